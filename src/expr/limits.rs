@@ -1,0 +1,83 @@
+//! Resource limits of the symbolic core, and its error type.
+//!
+//! Every operation that can grow an expression (multiplication, powers, substitution,
+//! differentiation) checks the term limit before it allocates, so no model file can make
+//! gpebo run out of memory; the limits can be raised per thread (the CLI's `--max-terms`).
+
+use std::cell::Cell;
+
+/// Default maximum number of terms one expression may have.
+pub const DEFAULT_MAX_TERMS: usize = 20_000;
+/// Maximum absolute integer exponent accepted by `^` and produced by powers.
+pub const MAX_EXPONENT: i64 = 64;
+/// Maximum nesting depth of a parsed expression.
+pub const MAX_DEPTH: usize = 64;
+/// Maximum length of one expression's source text, in bytes.
+pub const MAX_EXPR_LEN: usize = 20_000;
+
+thread_local! {
+    static MAX_TERMS: Cell<usize> = const { Cell::new(DEFAULT_MAX_TERMS) };
+}
+
+/// Sets this thread's term limit (returns the previous one).
+pub fn set_max_terms(n: usize) -> usize {
+    MAX_TERMS.with(|c| c.replace(n.max(1)))
+}
+
+/// This thread's term limit.
+pub fn max_terms() -> usize {
+    MAX_TERMS.with(Cell::get)
+}
+
+pub(crate) fn check_terms(needed: usize) -> Result<(), SymError> {
+    let limit = max_terms();
+    if needed > limit {
+        Err(SymError::TooManyTerms { needed, limit })
+    } else {
+        Ok(())
+    }
+}
+
+pub(crate) fn check_exponent(n: i64) -> Result<(), SymError> {
+    if n.abs() > MAX_EXPONENT {
+        Err(SymError::ExponentTooLarge {
+            exponent: n,
+            limit: MAX_EXPONENT,
+        })
+    } else {
+        Ok(())
+    }
+}
+
+/// What can go wrong inside the symbolic core.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SymError {
+    /// An expansion would produce more terms than allowed.
+    #[error("expanding this expression needs {needed} terms, more than the limit of {limit} (raise it with --max-terms)")]
+    TooManyTerms {
+        /// terms the operation would create
+        needed: usize,
+        /// the limit in force
+        limit: usize,
+    },
+    /// An exponent outside ±MAX_EXPONENT.
+    #[error("exponent {exponent} is larger than the limit of {limit} in absolute value")]
+    ExponentTooLarge {
+        /// the exponent
+        exponent: i64,
+        /// the limit
+        limit: i64,
+    },
+    /// Division by an expression that is identically zero.
+    #[error("division by zero")]
+    DivisionByZero,
+    /// A function applied outside its domain to a constant.
+    #[error("{0} is undefined at {1}")]
+    Domain(&'static str, String),
+    /// Differentiating a function that has no derivative (min, max, clamp).
+    #[error("{0} is not differentiable; it may only be used in controller laws")]
+    NotDifferentiable(&'static str),
+    /// Rewriting with the output rules did not terminate.
+    #[error("rewriting with the output equations did not terminate within {0} steps")]
+    RewriteLimit(usize),
+}

@@ -1,0 +1,83 @@
+//! Models `ẋ = f(x,u)`, `y = h(x,u)`: what a model file says, resolved into symbols and
+//! canonical expressions.
+
+mod load;
+
+pub use load::{load_model, parse_model, MODEL_FILE_LIMIT};
+
+use crate::expr::{Expr, SymId, SymbolTable};
+
+/// A named identity `R(x, y, u) = 0` that holds along trajectories.
+#[derive(Clone, Debug)]
+pub struct Relation {
+    /// Its name in the model file.
+    pub name: String,
+    /// The left-hand side `R`.
+    pub expr: Expr,
+}
+
+/// An immersion printed somewhere (a paper), to check or to use as coordinates.
+#[derive(Clone, Debug, Default)]
+pub struct Proposed {
+    /// The extra coordinates `φ(x)`.
+    pub phi: Vec<Expr>,
+    /// `W(y,u)`, if given.
+    pub w: Option<Vec<Vec<Expr>>>,
+    /// `L(y,u)`, if given.
+    pub l: Option<Vec<Expr>>,
+}
+
+/// A model, resolved.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// Display name.
+    pub name: String,
+    /// Free text.
+    pub description: Option<String>,
+    /// Where the model comes from.
+    pub citation: Option<String>,
+    /// Path of the file it was read from (or a label).
+    pub path: String,
+    /// All symbols.
+    pub symbols: SymbolTable,
+    /// State symbols, in order.
+    pub states: Vec<SymId>,
+    /// Input symbols.
+    pub inputs: Vec<SymId>,
+    /// Output symbols.
+    pub outputs: Vec<SymId>,
+    /// Parameters with their values.
+    pub parameters: Vec<(SymId, f64)>,
+    /// `f`, one expression per state.
+    pub dynamics: Vec<Expr>,
+    /// `h`, one expression per output.
+    pub output_maps: Vec<Expr>,
+    /// Relations.
+    pub relations: Vec<Relation>,
+    /// The `[proposed]` block.
+    pub proposed: Option<Proposed>,
+    /// Units by symbol name (documentation only).
+    pub units: Vec<(String, String)>,
+}
+
+impl Model {
+    /// Number of states.
+    pub fn n(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Name of a symbol.
+    pub fn name_of(&self, s: SymId) -> &str {
+        self.symbols.name(s)
+    }
+
+    /// A vector of values indexed by symbol with the parameters filled in and everything
+    /// else NaN (so that a forgotten signal shows up as NaN, never as a silent 0).
+    pub fn parameter_values(&self) -> Vec<f64> {
+        let mut v = vec![f64::NAN; self.symbols.len()];
+        for (s, val) in &self.parameters {
+            v[s.index()] = *val;
+        }
+        v
+    }
+}
