@@ -13,3 +13,8 @@ pub mod diagnostics;
 pub mod expr;
 pub mod immersion;
 pub mod model;
+pub mod observer;
+pub mod regression;
+pub mod design;
+pub mod report;
+pub mod cli;

@@ -1,0 +1,256 @@
+//! The `gpebo` command line: raw arguments are parsed once by clap into [`Cli`], each command
+//! runs library code and returns an exit code. Exit codes: 0 success, 1 the job ran and
+//! failed (no immersion, verification failed, a check found wrong rows), 2 bad input or usage.
+
+pub mod bundled;
+
+use crate::design::{design, Design};
+use crate::diagnostics::{to_report, InputError};
+use crate::expr::limits;
+use crate::immersion::check::check_proposed;
+use crate::immersion::{ImmersionError, Options};
+use crate::model::{load_model, parse_model, Model};
+use crate::report::{self, Format};
+use clap::{Args, Parser, Subcommand};
+use std::path::Path;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+/// Success.
+pub const EXIT_OK: u8 = 0;
+/// The job ran and failed.
+pub const EXIT_FAILED: u8 = 1;
+/// Bad input or usage.
+pub const EXIT_INPUT: u8 = 2;
+
+/// gpebo: from a nonlinear model to a verified state-affine immersion, GPEBO observer and
+/// regression equation.
+#[derive(Parser, Debug)]
+#[command(name = "gpebo", version, about, long_about = None, after_help = "Examples:\n  gpebo models\n  gpebo design models/maglev.toml\n  gpebo design pmsm --format json\n  gpebo check remark4\n  gpebo immerse levine_marino --format latex")]
+pub struct Cli {
+    /// Output format of reports.
+    #[arg(long, global = true, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+    /// Print nothing but errors (the exit code tells the outcome).
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+    /// The command.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// List the bundled models (from the paper).
+    #[command(after_help = "Example:\n  gpebo models --format json")]
+    Models,
+    /// Find and verify an immersion z = col(x, phi(x)), dz/dt = W z + L.
+    #[command(after_help = "Example:\n  gpebo immerse models/bernard_7_1.toml --max-degree 4")]
+    Immerse(ModelArgs),
+    /// Immersion + GPEBO + regression equation + structure, all verified.
+    #[command(after_help = "Examples:\n  gpebo design models/maglev.toml\n  gpebo design my_system.toml --format latex > derivation.tex")]
+    Design(ModelArgs),
+    /// Verify the model's [proposed] immersion; show each wrong row with a counterexample.
+    #[command(after_help = "Example:\n  gpebo check models/remark4.toml")]
+    Check(ModelArgs),
+}
+
+/// A model and the bounds of the search.
+#[derive(Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Model file (TOML), or the name of a bundled model (see `gpebo models`).
+    pub model: String,
+    /// Most extra coordinates phi the search may add.
+    #[arg(long, default_value_t = 16)]
+    pub max_extra: usize,
+    /// Highest degree of a coordinate monomial.
+    #[arg(long, default_value_t = 8)]
+    pub max_degree: u32,
+    /// Most terms one expression may have while expanding.
+    #[arg(long, default_value_t = limits::DEFAULT_MAX_TERMS)]
+    pub max_terms: usize,
+    /// Ignore the model's [proposed] phi and search for coordinates from scratch.
+    #[arg(long)]
+    pub ignore_proposed: bool,
+    /// Random points of the numeric verification.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub points: u64,
+    /// Seed of the random points.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+impl ModelArgs {
+    fn options(&self) -> Options {
+        Options {
+            max_extra: self.max_extra,
+            max_degree: self.max_degree,
+            use_proposed: !self.ignore_proposed,
+            points: self.points as usize,
+            seed: self.seed,
+        }
+    }
+}
+
+/// Loads a model from a path or a bundled name.
+pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
+    let path = Path::new(arg);
+    if path.exists() {
+        return load_model(path);
+    }
+    if let Some((name, text)) = bundled::find(arg) {
+        return parse_model(&format!("<bundled>/{name}.toml"), Arc::new(text.to_string()));
+    }
+    let names: Vec<&str> = bundled::MODELS.iter().map(|m| m.0).collect();
+    Err(InputError::file(arg, "no such file, and not a bundled model").with_help(format!("bundled models: {}", names.join(", "))))
+}
+
+/// Runs the CLI with parsed arguments.
+pub fn run(cli: Cli) -> ExitCode {
+    let out = Output { format: cli.format, quiet: cli.quiet };
+    let code = match &cli.command {
+        Command::Models => models(&out),
+        Command::Immerse(a) => with_model(&out, a, |m| run_design(&out, m, a, false)),
+        Command::Design(a) => with_model(&out, a, |m| run_design(&out, m, a, true)),
+        Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
+    };
+    ExitCode::from(code)
+}
+
+struct Output {
+    format: Format,
+    quiet: bool,
+}
+
+impl Output {
+    fn print(&self, text: &str) {
+        if !self.quiet {
+            print!("{text}");
+            if !text.ends_with('\n') {
+                println!();
+            }
+        }
+    }
+
+    fn json(&self, v: &serde_json::Value) {
+        if !self.quiet {
+            println!("{}", serde_json::to_string_pretty(v).unwrap_or_default());
+        }
+    }
+
+    fn input_error(&self, e: &InputError) -> u8 {
+        if self.format == Format::Json && !self.quiet {
+            self.json(&serde_json::json!({"error": e.message, "location": e.location(), "file": e.path, "line": e.line, "column": e.column, "help": e.help}));
+        }
+        eprintln!("{:?}", to_report(e));
+        EXIT_INPUT
+    }
+}
+
+fn with_model(out: &Output, a: &ModelArgs, f: impl FnOnce(&Model) -> u8) -> u8 {
+    limits::set_max_terms(a.max_terms);
+    match resolve_model(&a.model) {
+        Ok(m) => f(&m),
+        Err(e) => out.input_error(&e),
+    }
+}
+
+fn models(out: &Output) -> u8 {
+    let mut rows = Vec::new();
+    for (name, text) in bundled::MODELS {
+        match parse_model(name, Arc::new(text.to_string())) {
+            Ok(m) => rows.push((name.to_string(), m)),
+            Err(e) => return out.input_error(&e),
+        }
+    }
+    match out.format {
+        Format::Json => out.json(&serde_json::Value::Array(
+            rows.iter()
+                .map(|(n, m)| serde_json::json!({"name": n, "title": m.name, "n": m.n(), "inputs": m.inputs.len(), "outputs": m.outputs.len(), "citation": m.citation}))
+                .collect(),
+        )),
+        _ => {
+            let mut s = String::new();
+            for (n, m) in &rows {
+                s.push_str(&format!("{n:<16} n={}  {}\n", m.n(), m.name));
+            }
+            s.push_str("\nrun e.g. `gpebo design maglev`; the files are in models/ of the source tree\n");
+            out.print(&s);
+        }
+    }
+    EXIT_OK
+}
+
+fn run_design(out: &Output, m: &Model, a: &ModelArgs, full: bool) -> u8 {
+    match design(m, &a.options()) {
+        Ok(d) => {
+            print_design(out, &d, full);
+            let ok = if full { d.verified() } else { d.immersion.verification.verified };
+            if ok {
+                EXIT_OK
+            } else {
+                eprintln!("error: the design did not pass verification (see the report)");
+                EXIT_FAILED
+            }
+        }
+        Err(e) => design_error(out, m, e),
+    }
+}
+
+fn print_design(out: &Output, d: &Design, full: bool) {
+    match out.format {
+        Format::Text => out.print(&report::design_text(d, full)),
+        Format::Json => out.json(&report::design_json(d, full)),
+        Format::Latex => out.print(&report::design_latex(d)),
+    }
+}
+
+fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
+    match e {
+        ImmersionError::NotClosed(nc) => {
+            match out.format {
+                Format::Json => out.json(&report::not_closed_json(m, &nc)),
+                _ => {
+                    if !out.quiet {
+                        eprint!("{}", report::not_closed_text(m, &nc));
+                    }
+                }
+            }
+            EXIT_FAILED
+        }
+        other => {
+            let msg = format!("{}: {other}", m.path);
+            if out.format == Format::Json {
+                out.json(&serde_json::json!({"model": m.name, "file": m.path, "closed": false, "error": other.to_string()}));
+            }
+            eprintln!("error: {msg}");
+            if matches!(other, ImmersionError::BadProposed { .. }) {
+                EXIT_INPUT
+            } else {
+                EXIT_FAILED
+            }
+        }
+    }
+}
+
+fn run_check(out: &Output, m: &Model, a: &ModelArgs) -> u8 {
+    if m.proposed.is_none() {
+        let e = InputError::file(&m.path, "the model has no [proposed] block to check").with_help("add [proposed] with phi (and W, L) as printed where you found them");
+        return out.input_error(&e);
+    }
+    match check_proposed(m, &a.options()) {
+        Ok(r) => {
+            match out.format {
+                Format::Json => out.json(&report::check_json(m, &r)),
+                _ => out.print(&report::check_text(m, &r)),
+            }
+            if r.wrong.is_empty() && r.derive_error.is_none() {
+                EXIT_OK
+            } else {
+                EXIT_FAILED
+            }
+        }
+        Err(e) => design_error(out, m, e),
+    }
+}

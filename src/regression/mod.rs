@@ -1,0 +1,471 @@
+//! The regression equation (steps S2–S3, D2–D3): `x = D(ξ − Φθ)` substituted into the
+//! output maps and relations, expanded in `θ`.
+//!
+//! Every equation `E(x, y, u) = 0` (an output `h_j(x,u) − y_j`, or a relation) gives
+//! `Y := E(Dξ, y, u)` (the `θ`-free part) and `Y = ψ G(θ)` with `ψ_m := −(coefficient of
+//! the θ-monomial G_m)`; for a linear `h = Cx` this is `Y = Cξ − y`, `ψ = CΦ` (D2 with the
+//! sign corrected, NOTES erratum 2). Entries of `Φ` that the structure of `W` keeps at 0 or 1
+//! are substituted first, so entries of `ψ` that vanish identically never appear; columns of
+//! `ψ` that are constant multiples of each other are merged (PMSM: `θ1² + θ2²`).
+//! Transcendental dependence on unmeasured states makes an equation non-separable: it is
+//! reported and left out when other equations remain.
+
+use crate::expr::{Atom, Expr, Monomial, Rat, SymError, SymId, SymbolKind, SymbolTable};
+use crate::immersion::rewrite::Kinds;
+use crate::immersion::verify::Sampler;
+use crate::immersion::Immersion;
+use crate::model::Model;
+use crate::observer::Structure;
+use num_bigint::BigInt;
+use num_integer::Integer;
+use num_traits::One;
+use std::collections::BTreeMap;
+
+/// The form of the regression.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kind {
+    /// `Y = ψθ`.
+    Linear,
+    /// `Y = ψ G(θ)` with `G` polynomial (over-parameterised).
+    Separable,
+    /// `Y = φ(t, θ)`, transcendental in `θ`.
+    NonSeparable,
+}
+
+impl Kind {
+    /// The JSON name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Linear => "linear",
+            Kind::Separable => "separable",
+            Kind::NonSeparable => "non_separable",
+        }
+    }
+}
+
+/// One scalar equation `Y = Σ_m ψ_m G_m(θ)`.
+#[derive(Clone, Debug)]
+pub struct Equation {
+    /// Where it comes from (`output y`, `relation circle`).
+    pub source: String,
+    /// `Y`.
+    pub y: Expr,
+    /// `ψ`, one entry per entry of `G`.
+    pub psi: Vec<Expr>,
+}
+
+/// An equation that could not be used, with the reason.
+#[derive(Clone, Debug)]
+pub struct Rejected {
+    /// Where it comes from.
+    pub source: String,
+    /// Why.
+    pub reason: String,
+    /// `0 = E(D(ξ − Φθ), y, u)` as an expression.
+    pub equation: Expr,
+}
+
+/// Numeric check of `Y = ψ G(θ)`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RegressionVerification {
+    /// Largest absolute residual.
+    pub residual: f64,
+    /// Largest relative residual.
+    pub relative_residual: f64,
+    /// Points evaluated.
+    pub points: usize,
+    /// Relations that fail at some point (they must hold wherever `y = h(x,u)`).
+    pub false_relations: Vec<String>,
+    /// Verdict.
+    pub verified: bool,
+}
+
+/// The regression equation of a design.
+#[derive(Clone, Debug)]
+pub struct Regression {
+    /// Linear, separable or non-separable.
+    pub kind: Kind,
+    /// The model's symbols plus `ξ_i`, `Φ_ij`, `θ_j`.
+    pub symbols: SymbolTable,
+    /// `ξ_i` symbols.
+    pub xi: Vec<SymId>,
+    /// `Φ_ij` symbols.
+    pub phi: Vec<Vec<SymId>>,
+    /// `θ_j` symbols.
+    pub theta: Vec<SymId>,
+    /// The equations used.
+    pub equations: Vec<Equation>,
+    /// `G(θ)`.
+    pub g: Vec<Expr>,
+    /// For each `θ_j`, the index of the entry of `G` that is exactly `θ_j`.
+    pub theta_in_g: Vec<Option<usize>>,
+    /// Entries of `G` of the regression without structure that vanish identically.
+    pub dropped: Vec<Expr>,
+    /// Length of `G` without using the structure of `Φ` (the paper's count).
+    pub unstructured_len: usize,
+    /// Equations left out.
+    pub rejected: Vec<Rejected>,
+    /// Rows of `Φ` that must be integrated to evaluate `ψ`.
+    pub rows_for_regression: Vec<usize>,
+    /// `x = D(ξ − Φθ)`, one expression per state, with the structure of `Φ` substituted.
+    pub state_in_theta: Vec<Expr>,
+    /// The numeric check.
+    pub verification: RegressionVerification,
+}
+
+/// Derives the regression of a design.
+pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usize, seed: u64) -> Result<Regression, SymError> {
+    let nz = im.nz();
+    let mut symbols = model.symbols.clone();
+    let xi: Vec<SymId> = (0..nz).map(|i| symbols.add_fresh(&format!("xi{}", i + 1), SymbolKind::Xi(i))).collect();
+    let phi: Vec<Vec<SymId>> = (0..nz)
+        .map(|i| {
+            (0..nz)
+                .map(|j| {
+                    let id = symbols.add_fresh(&format!("Phi{}_{}", i + 1, j + 1), SymbolKind::Phi(i, j));
+                    symbols.set_latex(id, format!("\\Phi_{{{},{}}}", i + 1, j + 1));
+                    id
+                })
+                .collect()
+        })
+        .collect();
+    let theta: Vec<SymId> = (0..nz).map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j))).collect();
+    let kinds = Kinds::new(&symbols);
+    let cx = Cx { model, symbols: &symbols, kinds: &kinds, xi: &xi, phi: &phi, theta: &theta };
+
+    let mut sources: Vec<(String, Expr)> = Vec::new();
+    for (y, h) in model.outputs.iter().zip(&model.output_maps) {
+        sources.push((format!("output {}", model.name_of(*y)), h.sub(&Expr::sym(*y))));
+    }
+    for r in &model.relations {
+        sources.push((format!("relation {}", r.name), r.expr.clone()));
+    }
+
+    let structured = cx.expand_all(&sources, Some(structure))?;
+    let unstructured = cx.expand_all(&sources, None)?;
+    let mut rejected = Vec::new();
+    let mut rows: Vec<(String, BTreeMap<Monomial, Expr>)> = Vec::new();
+    for (source, res) in structured {
+        match res {
+            Ok(poly) => rows.push((source, poly)),
+            Err((reason, equation)) => rejected.push(Rejected { source, reason, equation }),
+        }
+    }
+    let full_monomials: Vec<Monomial> = unstructured
+        .iter()
+        .filter_map(|(_, r)| r.as_ref().ok())
+        .flat_map(|p| p.keys().filter(|m| !m.is_one()).cloned())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+
+    let kind;
+    let mut equations = Vec::new();
+    let mut g: Vec<Expr> = Vec::new();
+    if rows.is_empty() {
+        kind = Kind::NonSeparable;
+    } else {
+        let mut monos: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().filter(|m| !m.is_one()).cloned()).collect();
+        monos.sort_by_key(|m| cx.g_order(m));
+        monos.dedup();
+        kind = if monos.iter().all(|m| m.degree() == 1) { Kind::Linear } else { Kind::Separable };
+        g = monos.iter().map(Monomial::to_expr).collect();
+        for (source, poly) in &rows {
+            let y = poly.get(&Monomial::one()).cloned().unwrap_or_else(Expr::zero);
+            let psi = monos.iter().map(|m| poly.get(m).map_or_else(Expr::zero, Expr::neg)).collect();
+            equations.push(Equation { source: source.clone(), y, psi });
+        }
+        merge_proportional_columns(&mut equations, &mut g, &kinds)?;
+    }
+    let present: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().cloned()).collect();
+    let dropped: Vec<Expr> = full_monomials.iter().filter(|m| !present.contains(m)).map(Monomial::to_expr).collect();
+    let theta_in_g: Vec<Option<usize>> = theta.iter().map(|t| g.iter().position(|e| e.as_symbol() == Some(*t))).collect();
+    let mut used_rows = Vec::new();
+    for e in &equations {
+        for x in std::iter::once(&e.y).chain(&e.psi) {
+            x.visit_symbols(&mut |s| {
+                if let SymbolKind::Phi(i, _) = symbols.kind(s) {
+                    used_rows.push(i);
+                }
+            });
+        }
+    }
+    used_rows.sort();
+    used_rows.dedup();
+    let rows_for_regression = structure.rows_to_integrate(&used_rows);
+    let state_in_theta: Vec<Expr> = (0..model.n()).map(|i| cx.state_value(i, Some(structure))).collect();
+    let mut reg = Regression {
+        kind,
+        symbols,
+        xi,
+        phi,
+        theta,
+        equations,
+        g,
+        theta_in_g,
+        dropped,
+        unstructured_len: full_monomials.len(),
+        rejected,
+        rows_for_regression,
+        state_in_theta,
+        verification: RegressionVerification { residual: 0.0, relative_residual: 0.0, points: 0, false_relations: Vec::new(), verified: false },
+    };
+    reg.verification = verify(model, im, structure, &reg, points, seed);
+    Ok(reg)
+}
+
+type Expansion = Result<BTreeMap<Monomial, Expr>, (String, Expr)>;
+
+struct Cx<'a> {
+    model: &'a Model,
+    symbols: &'a SymbolTable,
+    kinds: &'a Kinds,
+    xi: &'a [SymId],
+    phi: &'a [Vec<SymId>],
+    theta: &'a [SymId],
+}
+
+impl Cx<'_> {
+    fn is_theta(&self, s: SymId) -> bool {
+        matches!(self.symbols.kind(s), SymbolKind::Theta(_))
+    }
+
+    /// `x_i = ξ_i − Σ_j Φ_ij θ_j`, with structurally constant entries of `Φ` substituted.
+    fn state_value(&self, i: usize, structure: Option<&Structure>) -> Expr {
+        let mut e = Expr::sym(self.xi[i]);
+        for j in 0..self.xi.len() {
+            let phi_ij = match structure.and_then(|s| s.phi_constant(i, j)) {
+                Some(c) if c == 0.0 => continue,
+                Some(_) => Expr::one(),
+                None => Expr::sym(self.phi[i][j]),
+            };
+            let term = Monomial::from_factors(vec![(Atom::Sym(self.theta[j]), 1)]);
+            e = e.sub(&phi_ij.mul_term(&Rat::one(), &term));
+        }
+        e
+    }
+
+    fn expand_all(&self, sources: &[(String, Expr)], structure: Option<&Structure>) -> Result<Vec<(String, Expansion)>, SymError> {
+        let values: Vec<Expr> = (0..self.model.n()).map(|i| self.state_value(i, structure)).collect();
+        let mut out = Vec::new();
+        for (name, e) in sources {
+            let sub = e.substitute(&mut |s| self.kinds.state_index(s).map(|i| values[i].clone()))?;
+            out.push((name.clone(), self.split(e, sub)));
+        }
+        Ok(out)
+    }
+
+    /// Groups an expanded equation by θ-monomial, or explains why it is not separable.
+    fn split(&self, original: &Expr, e: Expr) -> Expansion {
+        for t in e.terms() {
+            for (a, p) in t.mono.factors() {
+                let inside = match a {
+                    Atom::Sym(s) => self.is_theta(*s) && *p < 0,
+                    _ => a.any_symbol(&mut |s| self.is_theta(s)),
+                };
+                if inside {
+                    return Err((self.why_not_separable(original), e));
+                }
+            }
+        }
+        let e = clear_denominators(&e, self.symbols);
+        let mut groups: BTreeMap<Monomial, Vec<crate::expr::Term>> = BTreeMap::new();
+        for t in e.terms() {
+            let (th, rest) = t.mono.split(|a| matches!(a, Atom::Sym(s) if self.is_theta(*s)));
+            groups.entry(th).or_default().push(crate::expr::Term { mono: rest, coeff: t.coeff.clone() });
+        }
+        Ok(groups.into_iter().map(|(m, ts)| (m, Expr::from_terms(ts))).collect())
+    }
+
+    fn why_not_separable(&self, original: &Expr) -> String {
+        let syms = &self.model.symbols;
+        for t in original.terms() {
+            for (a, p) in t.mono.factors() {
+                if !self.kinds.atom_has_state(a) {
+                    continue;
+                }
+                let text = Monomial::atom(a.clone(), 1).to_expr().to_text(syms);
+                match a {
+                    Atom::Func(..) => return format!("`{text}` is transcendental in unmeasured states, so θ enters non-polynomially; a relation free of it (e.g. from cos² + sin² = 1) gives a separable equation"),
+                    Atom::Sum(_) => return format!("`{text}` divides by unmeasured states; multiply the equation out or add a polynomial relation"),
+                    Atom::Sym(_) if *p < 0 => return format!("`{text}` appears with a negative power; multiply the equation out or add a polynomial relation"),
+                    _ => {}
+                }
+            }
+        }
+        "θ enters non-polynomially".into()
+    }
+
+    /// The paper's order of `G`: by degree, pure powers first, then lexicographic in the
+    /// indices (`θ1, …, θ4, θ1², …, θ4², θ1θ2, θ1θ3, …`).
+    fn g_order(&self, m: &Monomial) -> (u32, usize, Vec<usize>) {
+        let mut idx = Vec::new();
+        for (a, p) in m.factors() {
+            if let Atom::Sym(s) = a {
+                if let SymbolKind::Theta(j) = self.symbols.kind(*s) {
+                    for _ in 0..*p {
+                        idx.push(j);
+                    }
+                }
+            }
+        }
+        (m.degree(), m.factors().len(), idx)
+    }
+}
+
+/// Multiplies an equation by the parameter powers and the integer that clear its
+/// denominators (maglev: `× k`), so the printed equation looks like one written by hand.
+fn clear_denominators(e: &Expr, symbols: &SymbolTable) -> Expr {
+    let mut min_exp: BTreeMap<SymId, i32> = BTreeMap::new();
+    let mut lcm = BigInt::one();
+    for t in e.terms() {
+        lcm = lcm.lcm(t.coeff.denom());
+    }
+    let mut params = std::collections::BTreeSet::new();
+    for t in e.terms() {
+        for (a, _) in t.mono.factors() {
+            if let Atom::Sym(s) = a {
+                if matches!(symbols.kind(*s), SymbolKind::Parameter(_)) {
+                    params.insert(*s);
+                }
+            }
+        }
+    }
+    for s in &params {
+        let m = e
+            .terms()
+            .iter()
+            .map(|t| t.mono.factors().iter().find(|(a, _)| *a == Atom::Sym(*s)).map_or(0, |f| f.1))
+            .min()
+            .unwrap_or(0);
+        if m < 0 {
+            min_exp.insert(*s, m);
+        }
+    }
+    let factors: Vec<(Atom, i32)> = min_exp.into_iter().map(|(s, m)| (Atom::Sym(s), -m)).collect();
+    e.mul_term(&Rat::from_integer(lcm), &Monomial::from_factors(factors))
+}
+
+/// Merges columns of `ψ` that are constant multiples of an earlier column.
+fn merge_proportional_columns(eqs: &mut [Equation], g: &mut Vec<Expr>, kinds: &Kinds) -> Result<(), SymError> {
+    let mut a = 0;
+    while a < g.len() {
+        let mut b = a + 1;
+        while b < g.len() {
+            if let Some(k) = proportional(eqs, a, b, kinds)? {
+                g[a] = g[a].add(&g[b].mul(&k)?);
+                g.remove(b);
+                for e in eqs.iter_mut() {
+                    e.psi.remove(b);
+                }
+            } else {
+                b += 1;
+            }
+        }
+        a += 1;
+    }
+    Ok(())
+}
+
+/// `Some(κ)` when column `b` = κ · column `a` for a constant κ in every equation.
+fn proportional(eqs: &[Equation], a: usize, b: usize, kinds: &Kinds) -> Result<Option<Expr>, SymError> {
+    let mut ratio: Option<Expr> = None;
+    for e in eqs {
+        let (pa, pb) = (&e.psi[a], &e.psi[b]);
+        if pa.is_zero() != pb.is_zero() {
+            return Ok(None);
+        }
+        if pa.is_zero() {
+            continue;
+        }
+        let k = match &ratio {
+            Some(k) => k.clone(),
+            None => {
+                // Only single-term columns give a reliable ratio without polynomial division.
+                let ([ta], [tb]) = (pa.terms(), pb.terms()) else {
+                    if pa == pb {
+                        ratio = Some(Expr::one());
+                        continue;
+                    }
+                    return Ok(None);
+                };
+                let k = Expr::term(&tb.coeff / &ta.coeff, tb.mono.mul(&ta.mono.inverse()));
+                if kinds.has_signal(&k) || kinds.has_state(&k) {
+                    return Ok(None);
+                }
+                ratio = Some(k.clone());
+                k
+            }
+        };
+        if &pa.mul(&k)? != pb {
+            return Ok(None);
+        }
+    }
+    Ok(ratio.filter(|k| !k.is_zero()))
+}
+
+/// Checks `Y = ψ G(θ)` at random points: random `x, u` with `y = h(x,u)`, random `θ` and
+/// `Φ` (with its structural zeros and ones), and `ξ := z + Φθ`.
+fn verify(model: &Model, im: &Immersion, structure: &Structure, reg: &Regression, points: usize, seed: u64) -> RegressionVerification {
+    let nz = im.nz();
+    let mut sampler = Sampler::new(model, seed ^ 0x5eed);
+    let mut values = vec![f64::NAN; reg.symbols.len()];
+    let (mut residual, mut relative, mut accepted, mut attempts) = (0.0f64, 0.0f64, 0usize, 0usize);
+    let mut false_relations = Vec::new();
+    while accepted < points && attempts < points * 50 {
+        attempts += 1;
+        sampler.draw(&mut values);
+        let z: Vec<f64> = im.z.iter().map(|e| e.eval(&values)).collect();
+        if z.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        let mut theta = vec![0.0; nz];
+        for (j, t) in reg.theta.iter().enumerate() {
+            theta[j] = sampler.uniform(-1.0, 1.0);
+            values[t.index()] = theta[j];
+        }
+        for i in 0..nz {
+            let mut xi = z[i];
+            for j in 0..nz {
+                let p = structure.phi_constant(i, j).unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
+                values[reg.phi[i][j].index()] = p;
+                xi += p * theta[j];
+            }
+            values[reg.xi[i].index()] = xi;
+        }
+        for r in &model.relations {
+            let v = r.expr.eval(&values);
+            if v.is_finite() && v.abs() > 1e-8 * (1.0 + z.iter().map(|x| x.abs()).fold(0.0, f64::max)) && !false_relations.contains(&r.name) {
+                false_relations.push(r.name.clone());
+            }
+        }
+        let mut ok = true;
+        let mut worst = (0.0f64, 0.0f64);
+        for e in &reg.equations {
+            let y = e.y.eval(&values);
+            let mut rhs = 0.0;
+            let mut scale = y.abs();
+            for (p, gm) in e.psi.iter().zip(&reg.g) {
+                let v = p.eval(&values) * gm.eval(&values);
+                rhs += v;
+                scale += v.abs();
+            }
+            if !y.is_finite() || !rhs.is_finite() {
+                ok = false;
+                break;
+            }
+            let abs = (y - rhs).abs();
+            worst = (worst.0.max(abs), worst.1.max(abs / scale.max(1e-300)));
+        }
+        if !ok {
+            continue;
+        }
+        accepted += 1;
+        residual = residual.max(worst.0);
+        relative = relative.max(worst.1);
+    }
+    let verified = accepted > 0 && relative <= 1e-9 && false_relations.is_empty();
+    RegressionVerification { residual, relative_residual: relative, points: accepted, false_relations, verified }
+}
+
