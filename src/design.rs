@@ -21,7 +21,9 @@ pub struct Design {
 impl Design {
     /// True when the immersion and the regression passed verification.
     pub fn verified(&self) -> bool {
-        self.immersion.verification.verified && (self.regression.verification.verified || self.regression.kind == regression::Kind::NonSeparable)
+        self.immersion.verification.verified
+            && (self.regression.verification.verified
+                || self.regression.kind == regression::Kind::NonSeparable)
     }
 }
 
@@ -30,5 +32,10 @@ pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
     let structure = Structure::from_w(immersion.n, &immersion.w);
     let regression = regression::derive(model, &immersion, &structure, opts.points, opts.seed)?;
-    Ok(Design { model: model.clone(), immersion, structure, regression })
+    Ok(Design {
+        model: model.clone(),
+        immersion,
+        structure,
+        regression,
+    })
 }

@@ -8,10 +8,28 @@ use miette::{NamedSource, SourceSpan};
 use std::ops::Range;
 use std::sync::Arc;
 
-/// One located problem in an input file.
+/// One located problem in an input file (boxed: errors stay one pointer wide on the happy
+/// path; the fields are reached through `Deref`).
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("{message}")]
-pub struct InputError {
+#[error("{}", .0.message)]
+pub struct InputError(Box<Details>);
+
+impl std::ops::Deref for InputError {
+    type Target = Details;
+    fn deref(&self) -> &Details {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for InputError {
+    fn deref_mut(&mut self) -> &mut Details {
+        &mut self.0
+    }
+}
+
+/// What an [`InputError`] says.
+#[derive(Debug, Clone)]
+pub struct Details {
     /// What is wrong, for a person.
     pub message: String,
     /// The file's path as given.
@@ -38,7 +56,7 @@ impl InputError {
         let start = span.start.min(source.len());
         let end = span.end.clamp(start, source.len());
         let (line, column) = line_col(source, start);
-        InputError {
+        InputError(Box::new(Details {
             message: message.into(),
             path: path.to_string(),
             line,
@@ -47,12 +65,12 @@ impl InputError {
             label: "here".into(),
             span: Some(start..end),
             text: Some(source.clone()),
-        }
+        }))
     }
 
     /// An error about a file as a whole (cannot be read, too large, ...).
     pub fn file(path: &str, message: impl Into<String>) -> Self {
-        InputError {
+        InputError(Box::new(Details {
             message: message.into(),
             path: path.to_string(),
             line: 0,
@@ -61,7 +79,7 @@ impl InputError {
             label: String::new(),
             span: None,
             text: None,
-        }
+        }))
     }
 
     /// Adds advice.

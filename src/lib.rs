@@ -9,12 +9,12 @@
 //! [`immersion`] → [`observer`] (GPEBO structure) → [`regression`] → [`report`].
 #![warn(missing_docs)]
 
+pub mod cli;
+pub mod design;
 pub mod diagnostics;
 pub mod expr;
 pub mod immersion;
 pub mod model;
 pub mod observer;
 pub mod regression;
-pub mod design;
 pub mod report;
-pub mod cli;

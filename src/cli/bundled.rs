@@ -2,13 +2,19 @@
 
 /// `(name, file text)` of every bundled model.
 pub const MODELS: &[(&str, &str)] = &[
-    ("levine_marino", include_str!("../../models/levine_marino.toml")),
+    (
+        "levine_marino",
+        include_str!("../../models/levine_marino.toml"),
+    ),
     ("bernard_7_1", include_str!("../../models/bernard_7_1.toml")),
     ("bernard_7_2", include_str!("../../models/bernard_7_2.toml")),
     ("remark4", include_str!("../../models/remark4.toml")),
     ("maglev", include_str!("../../models/maglev.toml")),
     ("pmsm", include_str!("../../models/pmsm.toml")),
-    ("prismatic_robot", include_str!("../../models/prismatic_robot.toml")),
+    (
+        "prismatic_robot",
+        include_str!("../../models/prismatic_robot.toml"),
+    ),
     ("robotic_leg", include_str!("../../models/robotic_leg.toml")),
 ];
 

@@ -49,7 +49,9 @@ pub enum Command {
     #[command(after_help = "Example:\n  gpebo immerse models/bernard_7_1.toml --max-degree 4")]
     Immerse(ModelArgs),
     /// Immersion + GPEBO + regression equation + structure, all verified.
-    #[command(after_help = "Examples:\n  gpebo design models/maglev.toml\n  gpebo design my_system.toml --format latex > derivation.tex")]
+    #[command(
+        after_help = "Examples:\n  gpebo design models/maglev.toml\n  gpebo design my_system.toml --format latex > derivation.tex"
+    )]
     Design(ModelArgs),
     /// Verify the model's [proposed] immersion; show each wrong row with a counterexample.
     #[command(after_help = "Example:\n  gpebo check models/remark4.toml")]
@@ -100,15 +102,24 @@ pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
         return load_model(path);
     }
     if let Some((name, text)) = bundled::find(arg) {
-        return parse_model(&format!("<bundled>/{name}.toml"), Arc::new(text.to_string()));
+        return parse_model(
+            &format!("<bundled>/{name}.toml"),
+            Arc::new(text.to_string()),
+        );
     }
     let names: Vec<&str> = bundled::MODELS.iter().map(|m| m.0).collect();
-    Err(InputError::file(arg, "no such file, and not a bundled model").with_help(format!("bundled models: {}", names.join(", "))))
+    Err(
+        InputError::file(arg, "no such file, and not a bundled model")
+            .with_help(format!("bundled models: {}", names.join(", "))),
+    )
 }
 
 /// Runs the CLI with parsed arguments.
 pub fn run(cli: Cli) -> ExitCode {
-    let out = Output { format: cli.format, quiet: cli.quiet };
+    let out = Output {
+        format: cli.format,
+        quiet: cli.quiet,
+    };
     let code = match &cli.command {
         Command::Models => models(&out),
         Command::Immerse(a) => with_model(&out, a, |m| run_design(&out, m, a, false)),
@@ -186,7 +197,11 @@ fn run_design(out: &Output, m: &Model, a: &ModelArgs, full: bool) -> u8 {
     match design(m, &a.options()) {
         Ok(d) => {
             print_design(out, &d, full);
-            let ok = if full { d.verified() } else { d.immersion.verification.verified };
+            let ok = if full {
+                d.verified()
+            } else {
+                d.immersion.verification.verified
+            };
             if ok {
                 EXIT_OK
             } else {
@@ -236,7 +251,8 @@ fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
 
 fn run_check(out: &Output, m: &Model, a: &ModelArgs) -> u8 {
     if m.proposed.is_none() {
-        let e = InputError::file(&m.path, "the model has no [proposed] block to check").with_help("add [proposed] with phi (and W, L) as printed where you found them");
+        let e = InputError::file(&m.path, "the model has no [proposed] block to check")
+            .with_help("add [proposed] with phi (and W, L) as printed where you found them");
         return out.input_error(&e);
     }
     match check_proposed(m, &a.options()) {

@@ -6,6 +6,7 @@
 //!    coordinate, its derivative along `f` is rewritten and placed, until the set closes
 //!    (or a bound is hit, with the chain of terms that keeps growing);
 //! 3. [`verify`]: the result is checked symbolically and at random points with `y = h(x,u)`.
+//!
 //! [`check`] verifies an immersion printed elsewhere (`[proposed]`).
 
 pub mod check;

@@ -205,7 +205,7 @@ pub fn summarise(rows: &[RowCheck], points: usize) -> Verification {
     let failed_rows: Vec<usize> = rows
         .iter()
         .enumerate()
-        .filter(|(_, r)| !(r.rel <= RELATIVE_TOLERANCE))
+        .filter(|(_, r)| r.rel.is_nan() || r.rel > RELATIVE_TOLERANCE)
         .map(|(i, _)| i)
         .collect();
     let residual = rows.iter().map(|r| r.abs).fold(0.0, f64::max);

@@ -81,3 +81,13 @@ impl Model {
         v
     }
 }
+
+impl Model {
+    /// Parses an expression in this model's symbols (any kind), e.g. for tests and tools.
+    pub fn parse_expr(&self, text: &str) -> Result<Expr, crate::expr::ParseError> {
+        let syms = &self.symbols;
+        crate::expr::parse_expr(text, &mut |name, span| {
+            load::resolve_name(syms, name, span, &|_| true, "expressions")
+        })
+    }
+}

@@ -34,23 +34,29 @@ impl Structure {
     /// Derives the structure from `W`.
     pub fn from_w(n: usize, w: &[Vec<Expr>]) -> Self {
         let nz = w.len();
-        let w_nonzero: Vec<Vec<bool>> = w.iter().map(|r| r.iter().map(|e| !e.is_zero()).collect()).collect();
+        let w_nonzero: Vec<Vec<bool>> = w
+            .iter()
+            .map(|r| r.iter().map(|e| !e.is_zero()).collect())
+            .collect();
         // reach[i][j]: a path of length ≥ 1 from i to j.
         let mut reach = w_nonzero.clone();
         for k in 0..nz {
-            for i in 0..nz {
-                if reach[i][k] {
-                    for j in 0..nz {
-                        if reach[k][j] {
-                            reach[i][j] = true;
-                        }
+            let via = reach[k].clone();
+            for row in reach.iter_mut() {
+                if row[k] {
+                    for (r, v) in row.iter_mut().zip(&via) {
+                        *r |= *v;
                     }
                 }
             }
         }
-        let phi_zero: Vec<Vec<bool>> = (0..nz).map(|i| (0..nz).map(|j| i != j && !reach[i][j]).collect()).collect();
+        let phi_zero: Vec<Vec<bool>> = (0..nz)
+            .map(|i| (0..nz).map(|j| i != j && !reach[i][j]).collect())
+            .collect();
         let phi_one: Vec<bool> = (0..nz).map(|i| !reach[i][i]).collect();
-        let constant_rows: Vec<usize> = (0..nz).filter(|&i| !w_nonzero[i].iter().any(|&b| b)).collect();
+        let constant_rows: Vec<usize> = (0..nz)
+            .filter(|&i| !w_nonzero[i].iter().any(|&b| b))
+            .collect();
         let mut s = Structure {
             n,
             nz,
@@ -62,7 +68,9 @@ impl Structure {
             theta_for_state: Vec::new(),
         };
         s.rows_for_state = s.rows_to_integrate(&(0..n).collect::<Vec<_>>());
-        s.theta_for_state = (0..nz).filter(|&j| (0..n).any(|i| !s.phi_zero[i][j])).collect();
+        s.theta_for_state = (0..nz)
+            .filter(|&j| (0..n).any(|i| !s.phi_zero[i][j]))
+            .collect();
         s
     }
 
@@ -76,13 +84,11 @@ impl Structure {
                 continue;
             }
             need[i] = true;
-            for k in 0..self.nz {
-                if self.w_nonzero[i][k] && !need[k] {
-                    stack.push(k);
-                }
-            }
+            stack.extend((0..self.nz).filter(|&k| self.w_nonzero[i][k] && !need[k]));
         }
-        (0..self.nz).filter(|&i| need[i] && !self.constant_rows.contains(&i)).collect()
+        (0..self.nz)
+            .filter(|&i| need[i] && !self.constant_rows.contains(&i))
+            .collect()
     }
 
     /// `Φ_ij` as known structurally: `Some(0.0)`, `Some(1.0)`, or `None` when it varies.
@@ -98,6 +104,9 @@ impl Structure {
 
     /// Number of entries of `Φ` that are not structurally constant.
     pub fn varying_entries(&self) -> usize {
-        (0..self.nz).flat_map(|i| (0..self.nz).map(move |j| (i, j))).filter(|&(i, j)| self.phi_constant(i, j).is_none()).count()
+        (0..self.nz)
+            .flat_map(|i| (0..self.nz).map(move |j| (i, j)))
+            .filter(|&(i, j)| self.phi_constant(i, j).is_none())
+            .count()
     }
 }

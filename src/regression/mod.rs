@@ -115,28 +115,49 @@ pub struct Regression {
 }
 
 /// Derives the regression of a design.
-pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usize, seed: u64) -> Result<Regression, SymError> {
+pub fn derive(
+    model: &Model,
+    im: &Immersion,
+    structure: &Structure,
+    points: usize,
+    seed: u64,
+) -> Result<Regression, SymError> {
     let nz = im.nz();
     let mut symbols = model.symbols.clone();
-    let xi: Vec<SymId> = (0..nz).map(|i| symbols.add_fresh(&format!("xi{}", i + 1), SymbolKind::Xi(i))).collect();
+    let xi: Vec<SymId> = (0..nz)
+        .map(|i| symbols.add_fresh(&format!("xi{}", i + 1), SymbolKind::Xi(i)))
+        .collect();
     let phi: Vec<Vec<SymId>> = (0..nz)
         .map(|i| {
             (0..nz)
                 .map(|j| {
-                    let id = symbols.add_fresh(&format!("Phi{}_{}", i + 1, j + 1), SymbolKind::Phi(i, j));
+                    let id = symbols
+                        .add_fresh(&format!("Phi{}_{}", i + 1, j + 1), SymbolKind::Phi(i, j));
                     symbols.set_latex(id, format!("\\Phi_{{{},{}}}", i + 1, j + 1));
                     id
                 })
                 .collect()
         })
         .collect();
-    let theta: Vec<SymId> = (0..nz).map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j))).collect();
+    let theta: Vec<SymId> = (0..nz)
+        .map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j)))
+        .collect();
     let kinds = Kinds::new(&symbols);
-    let cx = Cx { model, symbols: &symbols, kinds: &kinds, xi: &xi, phi: &phi, theta: &theta };
+    let cx = Cx {
+        model,
+        symbols: &symbols,
+        kinds: &kinds,
+        xi: &xi,
+        phi: &phi,
+        theta: &theta,
+    };
 
     let mut sources: Vec<(String, Expr)> = Vec::new();
     for (y, h) in model.outputs.iter().zip(&model.output_maps) {
-        sources.push((format!("output {}", model.name_of(*y)), h.sub(&Expr::sym(*y))));
+        sources.push((
+            format!("output {}", model.name_of(*y)),
+            h.sub(&Expr::sym(*y)),
+        ));
     }
     for r in &model.relations {
         sources.push((format!("relation {}", r.name), r.expr.clone()));
@@ -149,7 +170,11 @@ pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usiz
     for (source, res) in structured {
         match res {
             Ok(poly) => rows.push((source, poly)),
-            Err((reason, equation)) => rejected.push(Rejected { source, reason, equation }),
+            Err((reason, equation)) => rejected.push(Rejected {
+                source,
+                reason,
+                equation,
+            }),
         }
     }
     let full_monomials: Vec<Monomial> = unstructured
@@ -166,21 +191,45 @@ pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usiz
     if rows.is_empty() {
         kind = Kind::NonSeparable;
     } else {
-        let mut monos: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().filter(|m| !m.is_one()).cloned()).collect();
+        let mut monos: Vec<Monomial> = rows
+            .iter()
+            .flat_map(|(_, p)| p.keys().filter(|m| !m.is_one()).cloned())
+            .collect();
         monos.sort_by_key(|m| cx.g_order(m));
         monos.dedup();
-        kind = if monos.iter().all(|m| m.degree() == 1) { Kind::Linear } else { Kind::Separable };
+        kind = if monos.iter().all(|m| m.degree() == 1) {
+            Kind::Linear
+        } else {
+            Kind::Separable
+        };
         g = monos.iter().map(Monomial::to_expr).collect();
         for (source, poly) in &rows {
-            let y = poly.get(&Monomial::one()).cloned().unwrap_or_else(Expr::zero);
-            let psi = monos.iter().map(|m| poly.get(m).map_or_else(Expr::zero, Expr::neg)).collect();
-            equations.push(Equation { source: source.clone(), y, psi });
+            let y = poly
+                .get(&Monomial::one())
+                .cloned()
+                .unwrap_or_else(Expr::zero);
+            let psi = monos
+                .iter()
+                .map(|m| poly.get(m).map_or_else(Expr::zero, Expr::neg))
+                .collect();
+            equations.push(Equation {
+                source: source.clone(),
+                y,
+                psi,
+            });
         }
         merge_proportional_columns(&mut equations, &mut g, &kinds)?;
     }
     let present: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().cloned()).collect();
-    let dropped: Vec<Expr> = full_monomials.iter().filter(|m| !present.contains(m)).map(Monomial::to_expr).collect();
-    let theta_in_g: Vec<Option<usize>> = theta.iter().map(|t| g.iter().position(|e| e.as_symbol() == Some(*t))).collect();
+    let dropped: Vec<Expr> = full_monomials
+        .iter()
+        .filter(|m| !present.contains(m))
+        .map(Monomial::to_expr)
+        .collect();
+    let theta_in_g: Vec<Option<usize>> = theta
+        .iter()
+        .map(|t| g.iter().position(|e| e.as_symbol() == Some(*t)))
+        .collect();
     let mut used_rows = Vec::new();
     for e in &equations {
         for x in std::iter::once(&e.y).chain(&e.psi) {
@@ -194,7 +243,9 @@ pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usiz
     used_rows.sort();
     used_rows.dedup();
     let rows_for_regression = structure.rows_to_integrate(&used_rows);
-    let state_in_theta: Vec<Expr> = (0..model.n()).map(|i| cx.state_value(i, Some(structure))).collect();
+    let state_in_theta: Vec<Expr> = (0..model.n())
+        .map(|i| cx.state_value(i, Some(structure)))
+        .collect();
     let mut reg = Regression {
         kind,
         symbols,
@@ -209,7 +260,13 @@ pub fn derive(model: &Model, im: &Immersion, structure: &Structure, points: usiz
         rejected,
         rows_for_regression,
         state_in_theta,
-        verification: RegressionVerification { residual: 0.0, relative_residual: 0.0, points: 0, false_relations: Vec::new(), verified: false },
+        verification: RegressionVerification {
+            residual: 0.0,
+            relative_residual: 0.0,
+            points: 0,
+            false_relations: Vec::new(),
+            verified: false,
+        },
     };
     reg.verification = verify(model, im, structure, &reg, points, seed);
     Ok(reg)
@@ -236,7 +293,7 @@ impl Cx<'_> {
         let mut e = Expr::sym(self.xi[i]);
         for j in 0..self.xi.len() {
             let phi_ij = match structure.and_then(|s| s.phi_constant(i, j)) {
-                Some(c) if c == 0.0 => continue,
+                Some(0.0) => continue,
                 Some(_) => Expr::one(),
                 None => Expr::sym(self.phi[i][j]),
             };
@@ -246,11 +303,18 @@ impl Cx<'_> {
         e
     }
 
-    fn expand_all(&self, sources: &[(String, Expr)], structure: Option<&Structure>) -> Result<Vec<(String, Expansion)>, SymError> {
-        let values: Vec<Expr> = (0..self.model.n()).map(|i| self.state_value(i, structure)).collect();
+    fn expand_all(
+        &self,
+        sources: &[(String, Expr)],
+        structure: Option<&Structure>,
+    ) -> Result<Vec<(String, Expansion)>, SymError> {
+        let values: Vec<Expr> = (0..self.model.n())
+            .map(|i| self.state_value(i, structure))
+            .collect();
         let mut out = Vec::new();
         for (name, e) in sources {
-            let sub = e.substitute(&mut |s| self.kinds.state_index(s).map(|i| values[i].clone()))?;
+            let sub =
+                e.substitute(&mut |s| self.kinds.state_index(s).map(|i| values[i].clone()))?;
             out.push((name.clone(), self.split(e, sub)));
         }
         Ok(out)
@@ -272,10 +336,18 @@ impl Cx<'_> {
         let e = clear_denominators(&e, self.symbols);
         let mut groups: BTreeMap<Monomial, Vec<crate::expr::Term>> = BTreeMap::new();
         for t in e.terms() {
-            let (th, rest) = t.mono.split(|a| matches!(a, Atom::Sym(s) if self.is_theta(*s)));
-            groups.entry(th).or_default().push(crate::expr::Term { mono: rest, coeff: t.coeff.clone() });
+            let (th, rest) = t
+                .mono
+                .split(|a| matches!(a, Atom::Sym(s) if self.is_theta(*s)));
+            groups.entry(th).or_default().push(crate::expr::Term {
+                mono: rest,
+                coeff: t.coeff.clone(),
+            });
         }
-        Ok(groups.into_iter().map(|(m, ts)| (m, Expr::from_terms(ts))).collect())
+        Ok(groups
+            .into_iter()
+            .map(|(m, ts)| (m, Expr::from_terms(ts)))
+            .collect())
     }
 
     fn why_not_separable(&self, original: &Expr) -> String {
@@ -336,19 +408,32 @@ fn clear_denominators(e: &Expr, symbols: &SymbolTable) -> Expr {
         let m = e
             .terms()
             .iter()
-            .map(|t| t.mono.factors().iter().find(|(a, _)| *a == Atom::Sym(*s)).map_or(0, |f| f.1))
+            .map(|t| {
+                t.mono
+                    .factors()
+                    .iter()
+                    .find(|(a, _)| *a == Atom::Sym(*s))
+                    .map_or(0, |f| f.1)
+            })
             .min()
             .unwrap_or(0);
         if m < 0 {
             min_exp.insert(*s, m);
         }
     }
-    let factors: Vec<(Atom, i32)> = min_exp.into_iter().map(|(s, m)| (Atom::Sym(s), -m)).collect();
+    let factors: Vec<(Atom, i32)> = min_exp
+        .into_iter()
+        .map(|(s, m)| (Atom::Sym(s), -m))
+        .collect();
     e.mul_term(&Rat::from_integer(lcm), &Monomial::from_factors(factors))
 }
 
 /// Merges columns of `ψ` that are constant multiples of an earlier column.
-fn merge_proportional_columns(eqs: &mut [Equation], g: &mut Vec<Expr>, kinds: &Kinds) -> Result<(), SymError> {
+fn merge_proportional_columns(
+    eqs: &mut [Equation],
+    g: &mut Vec<Expr>,
+    kinds: &Kinds,
+) -> Result<(), SymError> {
     let mut a = 0;
     while a < g.len() {
         let mut b = a + 1;
@@ -369,7 +454,12 @@ fn merge_proportional_columns(eqs: &mut [Equation], g: &mut Vec<Expr>, kinds: &K
 }
 
 /// `Some(κ)` when column `b` = κ · column `a` for a constant κ in every equation.
-fn proportional(eqs: &[Equation], a: usize, b: usize, kinds: &Kinds) -> Result<Option<Expr>, SymError> {
+fn proportional(
+    eqs: &[Equation],
+    a: usize,
+    b: usize,
+    kinds: &Kinds,
+) -> Result<Option<Expr>, SymError> {
     let mut ratio: Option<Expr> = None;
     for e in eqs {
         let (pa, pb) = (&e.psi[a], &e.psi[b]);
@@ -407,7 +497,14 @@ fn proportional(eqs: &[Equation], a: usize, b: usize, kinds: &Kinds) -> Result<O
 
 /// Checks `Y = ψ G(θ)` at random points: random `x, u` with `y = h(x,u)`, random `θ` and
 /// `Φ` (with its structural zeros and ones), and `ξ := z + Φθ`.
-fn verify(model: &Model, im: &Immersion, structure: &Structure, reg: &Regression, points: usize, seed: u64) -> RegressionVerification {
+fn verify(
+    model: &Model,
+    im: &Immersion,
+    structure: &Structure,
+    reg: &Regression,
+    points: usize,
+    seed: u64,
+) -> RegressionVerification {
     let nz = im.nz();
     let mut sampler = Sampler::new(model, seed ^ 0x5eed);
     let mut values = vec![f64::NAN; reg.symbols.len()];
@@ -428,7 +525,9 @@ fn verify(model: &Model, im: &Immersion, structure: &Structure, reg: &Regression
         for i in 0..nz {
             let mut xi = z[i];
             for j in 0..nz {
-                let p = structure.phi_constant(i, j).unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
+                let p = structure
+                    .phi_constant(i, j)
+                    .unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
                 values[reg.phi[i][j].index()] = p;
                 xi += p * theta[j];
             }
@@ -436,7 +535,10 @@ fn verify(model: &Model, im: &Immersion, structure: &Structure, reg: &Regression
         }
         for r in &model.relations {
             let v = r.expr.eval(&values);
-            if v.is_finite() && v.abs() > 1e-8 * (1.0 + z.iter().map(|x| x.abs()).fold(0.0, f64::max)) && !false_relations.contains(&r.name) {
+            if v.is_finite()
+                && v.abs() > 1e-8 * (1.0 + z.iter().map(|x| x.abs()).fold(0.0, f64::max))
+                && !false_relations.contains(&r.name)
+            {
                 false_relations.push(r.name.clone());
             }
         }
@@ -466,6 +568,11 @@ fn verify(model: &Model, im: &Immersion, structure: &Structure, reg: &Regression
         relative = relative.max(worst.1);
     }
     let verified = accepted > 0 && relative <= 1e-9 && false_relations.is_empty();
-    RegressionVerification { residual, relative_residual: relative, points: accepted, false_relations, verified }
+    RegressionVerification {
+        residual,
+        relative_residual: relative,
+        points: accepted,
+        false_relations,
+        verified,
+    }
 }
-

@@ -19,12 +19,25 @@ pub fn check_text(m: &Model, r: &CheckReport) -> String {
                 s.push_str(&super::matrix_text(&d.w, syms, "  "));
                 let _ = writeln!(s, "  L = [{}]", texts(&d.l, syms).join(", "));
                 if d.nz() > r.z.len() {
-                    let _ = writeln!(s, "  (needed {} more coordinates: {})", d.nz() - r.z.len(), texts(&d.z[r.z.len()..], syms).join(", "));
+                    let _ = writeln!(
+                        s,
+                        "  (needed {} more coordinates: {})",
+                        d.nz() - r.z.len(),
+                        texts(&d.z[r.z.len()..], syms).join(", ")
+                    );
                 }
-                let _ = writeln!(s, "  verified: {}", if d.verification.verified { "yes" } else { "NO" });
+                let _ = writeln!(
+                    s,
+                    "  verified: {}",
+                    if d.verification.verified { "yes" } else { "NO" }
+                );
             }
             None => {
-                let _ = writeln!(s, "these coordinates do not close: {}", r.derive_error.clone().unwrap_or_default());
+                let _ = writeln!(
+                    s,
+                    "these coordinates do not close: {}",
+                    r.derive_error.clone().unwrap_or_default()
+                );
             }
         }
         return s;
@@ -39,16 +52,50 @@ pub fn check_text(m: &Model, r: &CheckReport) -> String {
         );
         return s;
     }
-    let _ = writeln!(s, "WRONG: {} of {} rows do not hold", r.wrong.len(), r.z.len());
+    let _ = writeln!(
+        s,
+        "WRONG: {} of {} rows do not hold",
+        r.wrong.len(),
+        r.z.len()
+    );
     for w in &r.wrong {
-        let _ = writeln!(s, "  row {} (d/dt of {}):", w.row + 1, r.z[w.row].to_text(syms));
-        let _ = writeln!(s, "    printed W row: [{}], L: {}", texts(&w.proposed_w, syms).join(", "), w.proposed_l.to_text(syms));
+        let _ = writeln!(
+            s,
+            "  row {} (d/dt of {}):",
+            w.row + 1,
+            r.z[w.row].to_text(syms)
+        );
+        let _ = writeln!(
+            s,
+            "    printed W row: [{}], L: {}",
+            texts(&w.proposed_w, syms).join(", "),
+            w.proposed_l.to_text(syms)
+        );
         if let (Some(cw), Some(cl)) = (&w.correct_w, &w.correct_l) {
-            let _ = writeln!(s, "    correct W row: [{}], L: {}", texts(cw, syms).join(", "), cl.to_text(syms));
+            let _ = writeln!(
+                s,
+                "    correct W row: [{}], L: {}",
+                texts(cw, syms).join(", "),
+                cl.to_text(syms)
+            );
         }
-        let _ = writeln!(s, "    true derivative: {}", w.true_derivative.to_text(syms));
-        let pt: Vec<String> = w.point.iter().map(|(n, v)| format!("{n} = {v:.4}")).collect();
-        let _ = writeln!(s, "    counterexample: {}: dz/dt = {:.6}, (W z + L) = {:.6}", pt.join(", "), w.values.0, w.values.1);
+        let _ = writeln!(
+            s,
+            "    true derivative: {}",
+            w.true_derivative.to_text(syms)
+        );
+        let pt: Vec<String> = w
+            .point
+            .iter()
+            .map(|(n, v)| format!("{n} = {v:.4}"))
+            .collect();
+        let _ = writeln!(
+            s,
+            "    counterexample: {}: dz/dt = {:.6}, (W z + L) = {:.6}",
+            pt.join(", "),
+            w.values.0,
+            w.values.1
+        );
     }
     s
 }

@@ -13,13 +13,26 @@ fn rules_text(d: &Design) -> Vec<String> {
     let rw = &d.immersion.rewriter;
     let mut out = Vec::new();
     for s in &rw.substitutions {
-        out.push(format!("{}: {} := {}", m.name_of(m.outputs[s.output]), m.name_of(s.state), s.value.to_text(&m.symbols)));
+        out.push(format!(
+            "{}: {} := {}",
+            m.name_of(m.outputs[s.output]),
+            m.name_of(s.state),
+            s.value.to_text(&m.symbols)
+        ));
     }
     for r in &rw.rules {
-        out.push(format!("{}: {} -> {}", m.name_of(m.outputs[r.output]), r.lead.to_expr().to_text(&m.symbols), r.replacement.to_text(&m.symbols)));
+        out.push(format!(
+            "{}: {} -> {}",
+            m.name_of(m.outputs[r.output]),
+            r.lead.to_expr().to_text(&m.symbols),
+            r.replacement.to_text(&m.symbols)
+        ));
     }
     for (j, why) in &rw.unused {
-        out.push(format!("{}: not used for rewriting ({why})", m.name_of(m.outputs[*j])));
+        out.push(format!(
+            "{}: not used for rewriting ({why})",
+            m.name_of(m.outputs[*j])
+        ));
     }
     out
 }
@@ -30,7 +43,10 @@ fn origin_text(d: &Design, o: &Origin) -> String {
         Origin::Term { row } => {
             let n = d.immersion.n;
             if *row < n {
-                format!("nonlinear term of d{}/dt", d.model.name_of(d.model.states[*row]))
+                format!(
+                    "nonlinear term of d{}/dt",
+                    d.model.name_of(d.model.states[*row])
+                )
             } else {
                 format!("appears in d(phi{})/dt", row - n + 1)
             }
@@ -42,7 +58,10 @@ fn list(v: &[usize]) -> String {
     if v.is_empty() {
         "none".into()
     } else {
-        v.iter().map(|i| (i + 1).to_string()).collect::<Vec<_>>().join(", ")
+        v.iter()
+            .map(|i| (i + 1).to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -54,7 +73,13 @@ pub fn design_text(d: &Design, full: bool) -> String {
     let reg = &d.regression;
     let mut s = String::new();
     let _ = writeln!(s, "{}  ({})", m.name, m.path);
-    let _ = writeln!(s, "n = {} states, n_z = {} (phi adds {})", im.n, im.nz(), im.phi.len());
+    let _ = writeln!(
+        s,
+        "n = {} states, n_z = {} (phi adds {})",
+        im.n,
+        im.nz(),
+        im.phi.len()
+    );
     let rules = rules_text(d);
     if !rules.is_empty() {
         let _ = writeln!(s, "\nWhat the outputs measure (rewriting rules)");
@@ -62,12 +87,24 @@ pub fn design_text(d: &Design, full: bool) -> String {
             let _ = writeln!(s, "  {r}");
         }
     }
-    let _ = writeln!(s, "\nImmersion  z = col(x, phi(x)),  dz/dt = W(y,u) z + L(y,u)");
+    let _ = writeln!(
+        s,
+        "\nImmersion  z = col(x, phi(x)),  dz/dt = W(y,u) z + L(y,u)"
+    );
     if im.phi.is_empty() {
-        let _ = writeln!(s, "  no extra coordinates: the model is already state-affine (z = x)");
+        let _ = writeln!(
+            s,
+            "  no extra coordinates: the model is already state-affine (z = x)"
+        );
     }
     for (k, c) in im.phi.iter().enumerate() {
-        let _ = writeln!(s, "  phi{} = {}    ({})", k + 1, c.expr.to_text(syms), origin_text(d, &c.origin));
+        let _ = writeln!(
+            s,
+            "  phi{} = {}    ({})",
+            k + 1,
+            c.expr.to_text(syms),
+            origin_text(d, &c.origin)
+        );
     }
     let _ = writeln!(s, "  z = [{}]", texts(&im.z, syms).join(", "));
     let _ = writeln!(s, "  W =");
@@ -91,22 +128,51 @@ pub fn design_text(d: &Design, full: bool) -> String {
     }
 
     let st = &d.structure;
-    let _ = writeln!(s, "\nGPEBO  dxi/dt = W xi + L,  dPhi/dt = W Phi,  Phi(0) = I,  theta = xi(0) - z(0)");
+    let _ = writeln!(
+        s,
+        "\nGPEBO  dxi/dt = W xi + L,  dPhi/dt = W Phi,  Phi(0) = I,  theta = xi(0) - z(0)"
+    );
     let _ = writeln!(s, "  x = D(xi - Phi theta):");
     for (i, e) in reg.state_in_theta.iter().enumerate() {
-        let _ = writeln!(s, "    {} = {}", m.name_of(m.states[i]), e.to_text(&reg.symbols));
+        let _ = writeln!(
+            s,
+            "    {} = {}",
+            m.name_of(m.states[i]),
+            e.to_text(&reg.symbols)
+        );
     }
-    let _ = writeln!(s, "  Phi rows that stay e_i^T (not integrated): {}", list(&st.constant_rows));
-    let _ = writeln!(s, "  Phi rows integrated for x_hat: {}; for the regression: {}", list(&st.rows_for_state), list(&reg.rows_for_regression));
-    let _ = writeln!(s, "  Phi entries that vary: {} of {}", st.varying_entries(), st.nz * st.nz);
-    let _ = writeln!(s, "  theta entries x_hat needs: {}", list(&st.theta_for_state));
+    let _ = writeln!(
+        s,
+        "  Phi rows that stay e_i^T (not integrated): {}",
+        list(&st.constant_rows)
+    );
+    let _ = writeln!(
+        s,
+        "  Phi rows integrated for x_hat: {}; for the regression: {}",
+        list(&st.rows_for_state),
+        list(&reg.rows_for_regression)
+    );
+    let _ = writeln!(
+        s,
+        "  Phi entries that vary: {} of {}",
+        st.varying_entries(),
+        st.nz * st.nz
+    );
+    let _ = writeln!(
+        s,
+        "  theta entries x_hat needs: {}",
+        list(&st.theta_for_state)
+    );
 
     let _ = writeln!(s, "\nRegression ({})", reg.kind.as_str());
     for r in &reg.rejected {
         let _ = writeln!(s, "  {} is not used: {}", r.source, r.reason);
     }
     if reg.equations.is_empty() {
-        let _ = writeln!(s, "  no separable equation: Y = phi(t, theta) is transcendental in theta");
+        let _ = writeln!(
+            s,
+            "  no separable equation: Y = phi(t, theta) is transcendental in theta"
+        );
         for r in &reg.rejected {
             let _ = writeln!(s, "    0 = {}", r.equation.to_text(&reg.symbols));
         }
@@ -133,14 +199,23 @@ pub fn design_text(d: &Design, full: bool) -> String {
             if rv.verified { "yes" } else { "NO" },
             sci(rv.relative_residual),
             rv.points,
-            if rv.false_relations.is_empty() { String::new() } else { format!("; relations that do not hold: {}", rv.false_relations.join(", ")) }
+            if rv.false_relations.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; relations that do not hold: {}",
+                    rv.false_relations.join(", ")
+                )
+            }
         );
     }
     s
 }
 
 fn d_matrix(n: usize, nz: usize) -> Vec<Vec<u8>> {
-    (0..n).map(|i| (0..nz).map(|j| u8::from(i == j)).collect()).collect()
+    (0..n)
+        .map(|i| (0..nz).map(|j| u8::from(i == j)).collect())
+        .collect()
 }
 
 /// The JSON report of a design; `full = false` leaves out the GPEBO and the regression.
@@ -233,16 +308,33 @@ pub fn design_latex(d: &Design) -> String {
     let reg = &d.regression;
     let rs: &SymbolTable = &reg.symbols;
     let mut s = String::new();
-    let _ = writeln!(s, "% {} -- generated by gpebo {}", m.name, env!("CARGO_PKG_VERSION"));
+    let _ = writeln!(
+        s,
+        "% {} -- generated by gpebo {}",
+        m.name,
+        env!("CARGO_PKG_VERSION")
+    );
     let _ = writeln!(s, "\\begin{{align*}}");
     if !im.phi.is_empty() {
-        let _ = writeln!(s, "\\phi(x) &= {} \\\\", column_latex(&im.phi.iter().map(|c| c.expr.clone()).collect::<Vec<_>>(), syms));
+        let _ = writeln!(
+            s,
+            "\\phi(x) &= {} \\\\",
+            column_latex(
+                &im.phi.iter().map(|c| c.expr.clone()).collect::<Vec<_>>(),
+                syms
+            )
+        );
     }
     let _ = writeln!(s, "W(y,u) &= {} \\\\", matrix_latex(&im.w, syms));
     let _ = writeln!(s, "L(y,u) &= {}", column_latex(&im.l, syms));
     let _ = writeln!(s, "\\end{{align*}}");
     let _ = writeln!(s, "\\begin{{align*}}");
-    let xs: Vec<String> = reg.state_in_theta.iter().enumerate().map(|(i, e)| format!("{} &= {}", syms.latex(m.states[i]), e.to_latex(rs))).collect();
+    let xs: Vec<String> = reg
+        .state_in_theta
+        .iter()
+        .enumerate()
+        .map(|(i, e)| format!("{} &= {}", syms.latex(m.states[i]), e.to_latex(rs)))
+        .collect();
     let _ = writeln!(s, "{}", xs.join(" \\\\\n"));
     let _ = writeln!(s, "\\end{{align*}}");
     if !reg.equations.is_empty() {
@@ -259,7 +351,10 @@ pub fn design_latex(d: &Design) -> String {
 
 /// The text report when no immersion closes.
 pub fn not_closed_text(m: &Model, nc: &NotClosed) -> String {
-    let mut s = format!("{}  ({})\nno immersion found: {}\n", m.name, m.path, nc.reason);
+    let mut s = format!(
+        "{}  ({})\nno immersion found: {}\n",
+        m.name, m.path, nc.reason
+    );
     if !nc.chain.is_empty() {
         s.push_str("  the chain of terms:\n");
         for (t, w) in &nc.chain {

@@ -1,0 +1,107 @@
+//! Shared test helpers: the bundled models and the comparison with the paper's prints.
+#![allow(dead_code, clippy::needless_range_loop)]
+
+use gpebo::expr::Expr;
+use gpebo::immersion::{immerse, Immersion, Options};
+use gpebo::model::Model;
+
+/// A bundled model by name.
+pub fn model(name: &str) -> Model {
+    gpebo::cli::resolve_model(name).unwrap_or_else(|e| panic!("{name}: {}", e.one_line()))
+}
+
+/// The immersion found from scratch (ignoring `[proposed]`).
+pub fn automatic(m: &Model) -> Immersion {
+    immerse(
+        m,
+        &Options {
+            use_proposed: false,
+            ..Options::default()
+        },
+    )
+    .unwrap()
+}
+
+/// A disagreement between gpebo's immersion and the paper's print.
+#[derive(Debug, PartialEq)]
+pub enum Mismatch {
+    /// A paper coordinate with no gpebo coordinate of which it is a positive multiple.
+    Coordinate(String),
+    /// `W[row][col]` (1-based, in the paper's coordinates) differs: (gpebo, paper).
+    W(usize, usize, String, String),
+    /// `L[row]` differs.
+    L(usize, String, String),
+}
+
+/// Compares gpebo's automatic immersion with the paper's print (the model's `[proposed]`
+/// block, taken from the paper), up to a positive scale and the order of the coordinates.
+pub fn compare_with_paper(m: &Model) -> Vec<Mismatch> {
+    let im = automatic(m);
+    let p = m
+        .proposed
+        .clone()
+        .expect("a [proposed] block with the paper's print");
+    let (pw, pl) = (p.w.expect("paper W"), p.l.expect("paper L"));
+    let n = m.n();
+    let mut out = Vec::new();
+    assert_eq!(
+        im.phi.len(),
+        p.phi.len(),
+        "gpebo and the paper use different numbers of coordinates"
+    );
+    // perm[k] = gpebo coordinate index for paper coordinate k; scale: paper = c * gpebo.
+    let mut map: Vec<(usize, Expr)> = Vec::new();
+    for pphi in &p.phi {
+        let found = im.phi.iter().enumerate().find_map(|(k, c)| {
+            let ratio = pphi.div(&c.expr).ok()?;
+            let r = ratio.as_constant().map(|_| ratio.clone()).or_else(|| {
+                // parameter-only ratio, e.g. 1/(2k): evaluate its sign with the model's values
+                let v = ratio.eval(&m.parameter_values());
+                (v.is_finite() && !ratio.symbols().iter().any(|s| m.states.contains(s)))
+                    .then(|| ratio.clone())
+            })?;
+            (r.eval(&m.parameter_values()) > 0.0).then_some((k, r))
+        });
+        match found {
+            Some(f) => map.push(f),
+            None => out.push(Mismatch::Coordinate(pphi.to_text(&m.symbols))),
+        }
+    }
+    if !out.is_empty() {
+        return out;
+    }
+    // index of gpebo's z for paper's z row r, and the scale s_r with z_paper_r = s_r * z_gpebo
+    let idx = |r: usize| {
+        if r < n {
+            (r, Expr::one())
+        } else {
+            (n + map[r - n].0, map[r - n].1.clone())
+        }
+    };
+    let nz = n + p.phi.len();
+    for r in 0..nz {
+        let (gr, sr) = idx(r);
+        for c in 0..nz {
+            let (gc, sc) = idx(c);
+            // W_paper[r][c] = s_r * W[gr][gc] / s_c
+            let mine = im.w[gr][gc].mul(&sr).unwrap().div(&sc).unwrap();
+            if mine != pw[r][c] {
+                out.push(Mismatch::W(
+                    r + 1,
+                    c + 1,
+                    mine.to_text(&m.symbols),
+                    pw[r][c].to_text(&m.symbols),
+                ));
+            }
+        }
+        let mine = im.l[gr].mul(&sr).unwrap();
+        if mine != pl[r] {
+            out.push(Mismatch::L(
+                r + 1,
+                mine.to_text(&m.symbols),
+                pl[r].to_text(&m.symbols),
+            ));
+        }
+    }
+    out
+}

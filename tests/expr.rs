@@ -1,0 +1,193 @@
+//! The symbolic core: canonical form, parser, printers, derivatives, substitution.
+
+use gpebo::expr::parse::{parse, Ast, BinOp};
+use gpebo::expr::{parse_expr, Expr, SymError, SymbolKind, SymbolTable};
+use proptest::prelude::*;
+
+fn table() -> SymbolTable {
+    let mut t = SymbolTable::new();
+    for (i, n) in ["a", "b", "c"].iter().enumerate() {
+        t.try_add(n, SymbolKind::State(i));
+    }
+    t.try_add("k", SymbolKind::Parameter(0));
+    t
+}
+
+fn p(t: &SymbolTable, s: &str) -> Expr {
+    parse_expr(s, &mut |n, _| t.get(n).ok_or_else(|| panic!("{n}"))).unwrap()
+}
+
+fn eval_ast(ast: &Ast, t: &SymbolTable, v: &[f64]) -> f64 {
+    use num_traits::ToPrimitive;
+    match ast {
+        Ast::Num(r, _) => r.to_f64().unwrap(),
+        Ast::Ident(n, _) => v[t.get(n).unwrap().index()],
+        Ast::Neg(a, _) => -eval_ast(a, t, v),
+        Ast::Bin(op, l, r, _) => {
+            let (x, y) = (eval_ast(l, t, v), eval_ast(r, t, v));
+            match op {
+                BinOp::Add => x + y,
+                BinOp::Sub => x - y,
+                BinOp::Mul => x * y,
+                BinOp::Div => x / y,
+                BinOp::Pow => x.powi(y as i32),
+            }
+        }
+        Ast::Call(f, args, _) => {
+            let a: Vec<f64> = args.iter().map(|x| eval_ast(x, t, v)).collect();
+            gpebo::expr::Func::from_name(f).unwrap().apply(&a)
+        }
+    }
+}
+
+#[test]
+fn like_terms_collect_and_constants_fold() {
+    let t = table();
+    assert_eq!(p(&t, "a + a - 2*a"), Expr::zero());
+    assert_eq!(p(&t, "(a + b)^2"), p(&t, "a^2 + 2*a*b + b^2"));
+    assert_eq!(p(&t, "0.5*a"), p(&t, "a/2"));
+    assert_eq!(p(&t, "6.404e-3"), p(&t, "6404/1000000"));
+    assert_eq!(p(&t, "sin(-a)"), p(&t, "-sin(a)"));
+    assert_eq!(p(&t, "cos(-a)"), p(&t, "cos(a)"));
+    assert_eq!(p(&t, "exp(0) + cos(0) + sin(0)"), p(&t, "2"));
+    assert_eq!(p(&t, "(a*k)/k"), p(&t, "a"));
+    assert_eq!(p(&t, "1/(a + b) * (2*a + 2*b)^-1"), p(&t, "(a + b)^-2/2"));
+}
+
+#[test]
+fn derivatives_follow_the_rules() {
+    let t = table();
+    let a = t.get("a").unwrap();
+    assert_eq!(p(&t, "a^3*b").diff(a).unwrap(), p(&t, "3*a^2*b"));
+    assert_eq!(p(&t, "sin(2*a)").diff(a).unwrap(), p(&t, "2*cos(2*a)"));
+    assert_eq!(
+        p(&t, "1/(a^2 + k)").diff(a).unwrap(),
+        p(&t, "-2*a/(a^2 + k)^2")
+    );
+    assert_eq!(p(&t, "ln(a)").diff(a).unwrap(), p(&t, "1/a"));
+    assert!(matches!(
+        p(&t, "min(a, b)").diff(a),
+        Err(SymError::NotDifferentiable("min"))
+    ));
+}
+
+#[test]
+fn substitution_recanonicalises_inside_functions() {
+    let t = table();
+    let a = t.get("a").unwrap();
+    let e = p(&t, "sin(a) + a*b");
+    let s = e
+        .substitute(&mut |x| (x == a).then(Expr::zero))
+        .unwrap();
+    assert_eq!(s, Expr::zero());
+}
+
+#[test]
+fn term_limit_stops_blow_up() {
+    let t = table();
+    let e = parse_expr("(a + b + c + k + 1)^60", &mut |n, _| Ok(t.get(n).unwrap()));
+    let err = e.unwrap_err();
+    assert!(err.message.contains("terms"), "{}", err.message);
+}
+
+#[test]
+fn printers() {
+    let t = table();
+    assert_eq!(p(&t, "a^2/(2*k) - k*b").to_text(&t), "a^2/(2*k) - k*b");
+    assert_eq!(p(&t, "-3*a/(a*b + k)^2").to_text(&t), "-3*a/(a*b + k)^2");
+    assert_eq!(p(&t, "a^2/(2*k)").to_latex(&t), "\\frac{a^{2}}{2 k}");
+    assert_eq!(
+        p(&t, "sqrt(a)*sin(b)").to_latex(&t),
+        "\\sin\\left(b\\right) \\sqrt{a}"
+    );
+}
+
+fn arb_expr() -> impl Strategy<Value = String> {
+    let leaf = prop_oneof![
+        prop::sample::select(vec!["a", "b", "c", "k"]).prop_map(String::from),
+        (1i32..9).prop_map(|n| n.to_string()),
+        (1i32..99).prop_map(|n| format!("0.{n}")),
+    ];
+    leaf.prop_recursive(4, 24, 3, |inner| {
+        prop_oneof![
+            (inner.clone(), inner.clone()).prop_map(|(x, y)| format!("({x} + {y})")),
+            (inner.clone(), inner.clone()).prop_map(|(x, y)| format!("({x} - {y})")),
+            (inner.clone(), inner.clone()).prop_map(|(x, y)| format!("({x} * {y})")),
+            (inner.clone(), 0u32..4).prop_map(|(x, n)| format!("({x})^{n}")),
+            inner.clone().prop_map(|x| format!("-{x}")),
+            inner.clone().prop_map(|x| format!("sin({x})")),
+            inner.clone().prop_map(|x| format!("exp({x}/4)")),
+            inner.clone().prop_map(|x| format!("1/(2 + ({x})^2)")),
+        ]
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Expansion into the canonical form does not change the value.
+    #[test]
+    fn canonical_form_preserves_value(src in arb_expr(), v in prop::array::uniform4(-1.5f64..1.5)) {
+        let t = table();
+        let ast = parse(&src).unwrap();
+        let direct = eval_ast(&ast, &t, &v);
+        let e = p(&t, &src);
+        let canon = e.eval(&v);
+        prop_assume!(direct.is_finite() && direct.abs() < 1e6);
+        prop_assert!((direct - canon).abs() <= 1e-9 * (1.0 + direct.abs()), "{src}: {direct} vs {canon}");
+    }
+
+    /// The derivative agrees with a central finite difference.
+    #[test]
+    fn derivative_matches_finite_differences(src in arb_expr(), v in prop::array::uniform4(-1.0f64..1.0)) {
+        let t = table();
+        let e = p(&t, &src);
+        let a = t.get("a").unwrap();
+        let d = e.diff(a).unwrap().eval(&v);
+        let h = 1e-5;
+        let (mut vp, mut vm) = (v, v);
+        vp[0] += h;
+        vm[0] -= h;
+        let fd = (e.eval(&vp) - e.eval(&vm)) / (2.0 * h);
+        prop_assume!(d.is_finite() && d.abs() < 1e4);
+        prop_assert!((d - fd).abs() <= 1e-4 * (1.0 + d.abs()), "{src}: {d} vs {fd}");
+    }
+
+    /// Printing in the model syntax and parsing back gives the same canonical expression.
+    #[test]
+    fn text_round_trips(src in arb_expr()) {
+        let t = table();
+        let e = p(&t, &src);
+        let back = p(&t, &e.to_text(&t));
+        prop_assert_eq!(&back, &e, "{} printed as {}", src, e.to_text(&t));
+    }
+
+    /// The parser never panics on arbitrary text.
+    #[test]
+    fn parser_never_panics(s in "\\PC{0,60}") {
+        let t = table();
+        let _ = parse_expr(&s, &mut |n, _| t.get(n).ok_or(gpebo::expr::ParseError { message: "unknown".into(), span: 0..0, help: None }));
+    }
+}
+
+#[test]
+fn deep_nesting_is_an_error_not_a_stack_overflow() {
+    let s = format!("{}a{}", "(".repeat(100_000), ")".repeat(100_000));
+    let err = parse(&s).unwrap_err();
+    assert!(err.message.contains("too long") || err.message.contains("nested"));
+    let s = format!("{}a{}", "(".repeat(5_000), ")".repeat(5_000));
+    assert!(parse(&s).unwrap_err().message.contains("nested"));
+    let s = format!("{}a", "-".repeat(5_000));
+    assert!(parse(&s).unwrap_err().message.contains("nested"));
+}
+
+#[test]
+fn exponent_limits() {
+    let t = table();
+    let r = parse_expr("a^65", &mut |n, _| Ok(t.get(n).unwrap()));
+    assert!(r.unwrap_err().message.contains("exponent"));
+    let r = parse_expr("a^(1/2)", &mut |n, _| Ok(t.get(n).unwrap()));
+    assert!(r.unwrap_err().message.contains("integer"));
+    let r = parse_expr("1e999999", &mut |n, _| Ok(t.get(n).unwrap()));
+    assert!(r.unwrap_err().message.contains("out of range"));
+}

@@ -1,0 +1,220 @@
+//! The immersion of every example of the paper, compared with what the paper prints
+//! (Ortega, Bobtsov, Romero, Fang, Sec. 4), up to a positive scale of each coordinate and
+//! their order. The paper's prints are the `[proposed]` blocks of the bundled models.
+
+mod common;
+use common::{automatic, compare_with_paper, model, Mismatch};
+use gpebo::immersion::{immerse, ImmersionError, Options};
+
+#[test]
+fn levine_marino_matches_sec_4_1() {
+    assert_eq!(compare_with_paper(&model("levine_marino")), vec![]);
+}
+
+#[test]
+fn bernard_7_1_matches_sec_4_2() {
+    assert_eq!(compare_with_paper(&model("bernard_7_1")), vec![]);
+}
+
+#[test]
+fn bernard_7_2_matches_sec_4_2() {
+    assert_eq!(compare_with_paper(&model("bernard_7_2")), vec![]);
+}
+
+#[test]
+fn maglev_matches_sec_4_3() {
+    let m = model("maglev");
+    assert_eq!(compare_with_paper(&m), vec![]);
+    // The physical flux equation is reduced by the output rule, as the paper does by hand.
+    let im = automatic(&m);
+    assert_eq!(im.l[0], m.parse_expr("-R*y + u").unwrap());
+}
+
+#[test]
+fn prismatic_robot_matches_sec_4_5() {
+    assert_eq!(compare_with_paper(&model("prismatic_robot")), vec![]);
+}
+
+#[test]
+fn robotic_leg_matches_sec_4_5() {
+    assert_eq!(compare_with_paper(&model("robotic_leg")), vec![]);
+}
+
+/// NOTES erratum 1: the paper's Remark 4 prints row 4 as (0, -3y, 0, 1); the derivative of
+/// x2^3 is -3 y x2^2, i.e. (0, 0, -3y, 0). gpebo disagrees exactly there.
+#[test]
+fn remark4_differs_from_the_print_only_in_row_4() {
+    let mism = compare_with_paper(&model("remark4"));
+    assert_eq!(
+        mism,
+        vec![
+            Mismatch::W(4, 2, "0".into(), "-3*y".into()),
+            Mismatch::W(4, 3, "-3*y".into(), "0".into()),
+            Mismatch::W(4, 4, "0".into(), "1".into()),
+        ]
+    );
+}
+
+/// Sec. 4.4: the PMSM needs no extra coordinate once the currents rewrite cos and sin; W, L
+/// are those printed (for the corrected model, NOTES erratum 3).
+#[test]
+fn pmsm_needs_no_extension() {
+    let m = model("pmsm");
+    let im = automatic(&m);
+    assert!(im.phi.is_empty());
+    let w = [
+        ["0", "0", "0", "0"],
+        ["0", "0", "0", "0"],
+        ["0", "0", "0", "1"],
+        ["n_p/J*y2", "-n_p/J*y1", "0", "-f/J"],
+    ];
+    for (r, row) in w.iter().enumerate() {
+        for (c, e) in row.iter().enumerate() {
+            assert_eq!(im.w[r][c], m.parse_expr(e).unwrap(), "W[{r}][{c}]");
+        }
+    }
+    let l = ["-R*y1 + u1", "-R*y2 + u2", "0", "-tau_L/J"];
+    for (r, e) in l.iter().enumerate() {
+        assert_eq!(im.l[r], m.parse_expr(e).unwrap());
+    }
+    assert!(im.verification.verified && im.verification.symbolic);
+}
+
+#[test]
+fn every_bundled_model_is_verified() {
+    for (name, _) in gpebo::cli::bundled::MODELS {
+        let m = model(name);
+        for use_proposed in [false, true] {
+            let im = immerse(
+                &m,
+                &Options {
+                    use_proposed,
+                    ..Options::default()
+                },
+            )
+            .unwrap();
+            assert!(im.verification.verified, "{name}: {:?}", im.verification);
+            assert!(im.verification.relative_residual < 1e-12, "{name}");
+        }
+    }
+}
+
+/// The scaled coordinates of the paper are honoured when asked for (maglev: x1^2/(2k)).
+#[test]
+fn proposed_phi_sets_the_coordinates() {
+    let m = model("maglev");
+    let im = immerse(&m, &Options::default()).unwrap();
+    assert_eq!(im.phi[0].expr, m.parse_expr("x1^2/(2*k)").unwrap());
+    assert_eq!(im.w[2][3], m.parse_expr("1").unwrap());
+    assert_eq!(im.w[3][0], m.parse_expr("-(R*y - u)/k").unwrap());
+}
+
+fn inline(text: &str) -> gpebo::model::Model {
+    gpebo::model::parse_model("inline.toml", std::sync::Arc::new(text.to_string())).unwrap()
+}
+
+/// A chain that never closes: each derivative of x2^k brings x2^(k+1).
+#[test]
+fn growing_chain_is_reported_with_its_terms() {
+    let m = inline("name='grow'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='x2^2'\n[output]\ny='x1'\n");
+    let err = immerse(
+        &m,
+        &Options {
+            max_degree: 5,
+            ..Options::default()
+        },
+    )
+    .unwrap_err();
+    let ImmersionError::NotClosed(nc) = err else {
+        panic!("{err:?}")
+    };
+    let terms: Vec<&str> = nc.chain.iter().map(|(t, _)| t.as_str()).collect();
+    assert_eq!(terms, vec!["x2^2", "x2^3", "x2^4", "x2^5", "x2^6"]);
+    assert!(nc.reason.contains("degree"), "{}", nc.reason);
+}
+
+#[test]
+fn coordinate_bound_is_reported() {
+    let m = inline("name='grow'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='x2^2'\n[output]\ny='x1'\n");
+    let err = immerse(
+        &m,
+        &Options {
+            max_extra: 2,
+            ..Options::default()
+        },
+    )
+    .unwrap_err();
+    let ImmersionError::NotClosed(nc) = err else {
+        panic!()
+    };
+    assert!(
+        nc.reason.contains("more than 2 extra coordinates"),
+        "{}",
+        nc.reason
+    );
+}
+
+#[test]
+fn mixed_atom_is_explained() {
+    let m = inline("name='mix'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='sin(x1*x2)'\nx2='0'\n[output]\ny='x1'\n");
+    let ImmersionError::NotClosed(nc) = immerse(&m, &Options::default()).unwrap_err() else {
+        panic!()
+    };
+    assert!(
+        nc.reason.contains("mixes measured signals"),
+        "{}",
+        nc.reason
+    );
+}
+
+#[test]
+fn inverse_of_unmeasured_state_is_explained() {
+    let m = inline("name='inv'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='1/x2'\nx2='x1'\n[output]\ny='x1'\n");
+    let ImmersionError::NotClosed(nc) = immerse(&m, &Options::default()).unwrap_err() else {
+        panic!()
+    };
+    assert!(nc.reason.contains("x2 is not measured"), "{}", nc.reason);
+}
+
+/// Elementary functions of unmeasured states are atoms with their derivative rules: a
+/// pendulum measured in its velocity closes with sin and cos of the angle.
+#[test]
+fn trigonometric_atoms_close() {
+    let m = inline("name='pend'\nstates=['x1','x2']\noutputs=['y']\n[parameters]\na=2.0\n[dynamics]\nx1='x2'\nx2='-a*sin(x1)'\n[output]\ny='x2'\n");
+    let im = automatic(&m);
+    let phis: Vec<String> = im.phi.iter().map(|c| c.expr.to_text(&m.symbols)).collect();
+    assert_eq!(phis, vec!["sin(x1)", "cos(x1)"]);
+    assert!(im.verification.verified && im.verification.symbolic);
+}
+
+/// Random chains x_i' = x_{i+1}, x_n' = u, y = x1, with one term x_n^d added to a random
+/// row: the known smallest closure is x_n^d, x_n^(d-1), ..., x_n^2, so ℓ = d − 1.
+#[test]
+fn random_chains_close_with_the_expected_size() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..20 {
+        let n: usize = rng.random_range(2..6);
+        let d: u32 = rng.random_range(2..7);
+        let row = rng.random_range(1..n);
+        let mut dynamics = String::new();
+        for i in 1..n {
+            let extra = if i == row {
+                format!(" + x{n}^{d}")
+            } else {
+                String::new()
+            };
+            dynamics.push_str(&format!("x{i} = 'x{}{extra}'\n", i + 1));
+        }
+        dynamics.push_str(&format!("x{n} = 'u'\n"));
+        let states: Vec<String> = (1..=n).map(|i| format!("'x{i}'")).collect();
+        let text = format!("name='chain'\nstates=[{}]\ninputs=['u']\noutputs=['y']\n[dynamics]\n{dynamics}[output]\ny='x1'\n", states.join(","));
+        let m = inline(&text);
+        let im = automatic(&m);
+        assert_eq!(im.phi.len(), d as usize - 1, "{text}");
+        assert!(
+            im.verification.verified && im.verification.symbolic,
+            "{text}"
+        );
+    }
+}

@@ -1,0 +1,176 @@
+//! Regression equations (Sec. 3 D2–D3, Sec. 4) derived for the paper's examples.
+
+mod common;
+use common::model;
+use gpebo::design::{design, Design};
+use gpebo::immersion::Options;
+use gpebo::regression::Kind;
+
+fn designed(name: &str) -> Design {
+    design(&model(name), &Options::default()).unwrap()
+}
+
+fn g_texts(d: &Design) -> Vec<String> {
+    d.regression
+        .g
+        .iter()
+        .map(|e| e.to_text(&d.regression.symbols))
+        .collect()
+}
+
+fn parse(d: &Design, text: &str) -> gpebo::expr::Expr {
+    let syms = &d.regression.symbols;
+    gpebo::expr::parse_expr(text, &mut |n, _| {
+        syms.get(n).ok_or_else(|| panic!("unknown {n}"))
+    })
+    .unwrap()
+}
+
+/// Sec. 4.3: the paper's 14-entry G; with Φ's first row e1ᵀ (W's first row is zero),
+/// 6 entries vanish and 8 remain (NOTES erratum 8).
+#[test]
+fn maglev_is_separable_with_8_of_14_entries() {
+    let d = designed("maglev");
+    let r = &d.regression;
+    assert_eq!(r.kind, Kind::Separable);
+    assert_eq!(r.unstructured_len, 14);
+    assert_eq!(
+        g_texts(&d),
+        [
+            "theta1",
+            "theta2",
+            "theta3",
+            "theta4",
+            "theta1^2",
+            "theta1*theta2",
+            "theta1*theta3",
+            "theta1*theta4"
+        ]
+    );
+    let dropped: Vec<String> = r.dropped.iter().map(|e| e.to_text(&r.symbols)).collect();
+    assert_eq!(dropped.len(), 6);
+    for t in [
+        "theta2^2",
+        "theta3^2",
+        "theta4^2",
+        "theta2*theta3",
+        "theta2*theta4",
+        "theta3*theta4",
+    ] {
+        assert!(dropped.contains(&t.to_string()), "{t} in {dropped:?}");
+    }
+    // The paper's equation, k y − ξ1 + ξ1ξ2 = [(ξ2 − 1)Φ1 + ξ1Φ2]ᵀθ − Φ1ᵀθ θᵀΦ2, with Φ1 = e1ᵀ:
+    // gpebo writes E = h(x) − y, so Y and ψ are the paper's times −1.
+    let e = &r.equations[0];
+    assert_eq!(e.y, parse(&d, "-(k*y - xi1 + xi1*xi2)"));
+    let paper_psi = [
+        "(xi2 - 1) + xi1*Phi2_1",
+        "xi1",
+        "xi1*Phi2_3",
+        "xi1*Phi2_4",
+        "-Phi2_1",
+        "-1",
+        "-Phi2_3",
+        "-Phi2_4",
+    ];
+    for (mine, paper) in e.psi.iter().zip(paper_psi) {
+        assert_eq!(*mine, parse(&d, paper).neg(), "{paper}");
+    }
+    assert!(r.verification.verified);
+    assert_eq!(r.theta_in_g, vec![Some(0), Some(1), Some(2), Some(3)]);
+}
+
+/// Sec. 4.4 with the corrections of NOTES erratum 4: Y = (L y1 − ξ1)² + (L y2 − ξ2)² − λm²,
+/// ψ = (2(ξ1 − L y1), 2(ξ2 − L y2), −1), G = (θ1, θ2, θ1² + θ2²); Φ is not needed.
+#[test]
+fn pmsm_relation_gives_the_corrected_separable_regression() {
+    let d = designed("pmsm");
+    let r = &d.regression;
+    assert_eq!(r.kind, Kind::Separable);
+    assert_eq!(
+        r.rejected.len(),
+        2,
+        "both current equations are non-separable"
+    );
+    assert!(r.rejected[0].reason.contains("cos(n_p*x3)"));
+    assert_eq!(g_texts(&d), ["theta1", "theta2", "theta1^2 + theta2^2"]);
+    let e = &r.equations[0];
+    assert_eq!(
+        e.y,
+        parse(&d, "(L*y1 - xi1)^2 + (L*y2 - xi2)^2 - lambda_m^2")
+    );
+    assert_eq!(
+        e.psi,
+        vec![
+            parse(&d, "2*(xi1 - L*y1)"),
+            parse(&d, "2*(xi2 - L*y2)"),
+            parse(&d, "-1")
+        ]
+    );
+    assert!(
+        r.rows_for_regression.is_empty(),
+        "Φ need not be integrated for the regression"
+    );
+    assert_eq!(d.structure.constant_rows, vec![0, 1]);
+    assert!(r.verification.verified);
+}
+
+#[test]
+fn pmsm_without_the_relation_is_non_separable() {
+    let mut m = model("pmsm");
+    m.relations.clear();
+    let d = design(&m, &Options::default()).unwrap();
+    assert_eq!(d.regression.kind, Kind::NonSeparable);
+    assert!(d.regression.equations.is_empty());
+}
+
+/// Sec. 4.5 and D2 with the sign of NOTES erratum 2: Y = [I 0]ξ − y, ψ = [I 0]Φ.
+#[test]
+fn prismatic_robot_is_linear_with_the_corrected_sign() {
+    let d = designed("prismatic_robot");
+    let r = &d.regression;
+    assert_eq!(r.kind, Kind::Linear);
+    assert_eq!(r.equations[0].y, parse(&d, "xi1 - y1"));
+    assert_eq!(r.equations[1].y, parse(&d, "xi2 - y2"));
+    // Row 3 of W is zero: Φ's third row stays e3ᵀ, and entries of ψ that are 0 or 1 show it.
+    assert_eq!(
+        r.equations[0].psi,
+        ["1", "0", "Phi1_3", "0", "0"]
+            .map(|t| parse(&d, t))
+            .to_vec()
+    );
+}
+
+#[test]
+fn levine_marino_lre() {
+    let d = designed("levine_marino");
+    assert_eq!(d.regression.kind, Kind::Linear);
+    assert_eq!(d.regression.equations[0].y, parse(&d, "xi1 - y"));
+}
+
+#[test]
+fn every_regression_verifies() {
+    for (name, _) in gpebo::cli::bundled::MODELS {
+        let d = designed(name);
+        assert!(d.verified(), "{name}");
+        assert!(
+            d.regression.verification.relative_residual < 1e-12,
+            "{name}"
+        );
+    }
+}
+
+/// A relation that does not hold is caught by the numeric check.
+#[test]
+fn a_false_relation_is_reported() {
+    let mut m = model("pmsm");
+    m.relations[0].expr = m
+        .parse_expr("(L*y1 - x1)^2 + (L*y2 - x2)^2 - 2*lambda_m^2")
+        .unwrap();
+    let d = design(&m, &Options::default()).unwrap();
+    assert_eq!(
+        d.regression.verification.false_relations,
+        vec!["circle".to_string()]
+    );
+    assert!(!d.verified());
+}
