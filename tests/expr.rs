@@ -76,9 +76,7 @@ fn substitution_recanonicalises_inside_functions() {
     let t = table();
     let a = t.get("a").unwrap();
     let e = p(&t, "sin(a) + a*b");
-    let s = e
-        .substitute(&mut |x| (x == a).then(Expr::zero))
-        .unwrap();
+    let s = e.substitute(&mut |x| (x == a).then(Expr::zero)).unwrap();
     assert_eq!(s, Expr::zero());
 }
 

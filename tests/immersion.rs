@@ -218,3 +218,17 @@ fn random_chains_close_with_the_expected_size() {
         );
     }
 }
+
+/// NOTES erratum 6: with Hamilton's equations the robot's entry is W[4,5] = +2a y2/(a y2² + b)²
+/// in the paper's coordinate φ = x3²/2 (the printed −4a y2/(...)² fits the printed dynamics).
+#[test]
+fn hamiltonian_prismatic_robot_has_the_corrected_entry() {
+    let m = model("prismatic_robot_hamiltonian");
+    let im = immerse(&m, &Options::default()).unwrap();
+    assert_eq!(im.w[3][4], m.parse_expr("2*a*y2/(a*y2^2 + b)^2").unwrap());
+    let printed = immerse(&model("prismatic_robot"), &Options::default()).unwrap();
+    assert_eq!(
+        printed.w[3][4],
+        m.parse_expr("-4*a*y2/(a*y2^2 + b)^2").unwrap()
+    );
+}

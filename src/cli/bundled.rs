@@ -15,6 +15,10 @@ pub const MODELS: &[(&str, &str)] = &[
         "prismatic_robot",
         include_str!("../../models/prismatic_robot.toml"),
     ),
+    (
+        "prismatic_robot_hamiltonian",
+        include_str!("../../models/prismatic_robot_hamiltonian.toml"),
+    ),
     ("robotic_leg", include_str!("../../models/robotic_leg.toml")),
 ];
 
