@@ -18,7 +18,6 @@ fn p(t: &SymbolTable, s: &str) -> Expr {
 }
 
 fn eval_ast(ast: &Ast, t: &SymbolTable, v: &[f64]) -> f64 {
-    use num_traits::ToPrimitive;
     match ast {
         Ast::Num(r, _) => r.to_f64().unwrap(),
         Ast::Ident(n, _) => v[t.get(n).unwrap().index()],

@@ -3,13 +3,8 @@
 //! powers of sums are always expanded, so two equal polynomials (in any atoms) compare equal.
 
 use super::limits::{self, SymError};
+pub use super::rational::Rat;
 use super::symbols::SymId;
-use num_bigint::BigInt;
-use num_rational::BigRational;
-use num_traits::{One, Signed, ToPrimitive, Zero};
-
-/// Exact rational constant.
-pub type Rat = BigRational;
 
 /// The elementary functions the model language knows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -151,7 +146,7 @@ pub struct Expr {
 /// Converts a float parsed from decimal text to an exact rational is done by the parser; this
 /// helper makes small integers.
 pub fn rat(n: i64) -> Rat {
-    Rat::from_integer(BigInt::from(n))
+    Rat::int(n)
 }
 
 impl Monomial {
@@ -727,11 +722,7 @@ fn eval_atom(a: &Atom, values: &[f64]) -> f64 {
 
 /// `c^n` for a rational and a (possibly negative) integer power; `0^-n` is never asked for.
 fn rat_pow(c: &Rat, n: i32) -> Rat {
-    if n >= 0 {
-        num_traits::pow(c.clone(), n as usize)
-    } else {
-        num_traits::pow(c.recip(), n.unsigned_abs() as usize)
-    }
+    c.pow(n)
 }
 
 /// A monomial may hold a sum with a positive power after inversion of `S^-k`; expand it.

@@ -25,7 +25,7 @@ impl Expr {
                 if *e != 1 {
                     rest.push((a.clone(), e - 1));
                 }
-                let coeff = &t.coeff * rat(*e as i64);
+                let coeff = &t.coeff * &rat(*e as i64);
                 out = out.add(&da.mul_term(&coeff, &Monomial::from_factors(rest)));
             }
         }
@@ -68,7 +68,7 @@ fn diff_atom(a: &Atom, s: SymId) -> Result<Expr, SymError> {
 fn func_derivative(f: Func, args: &[Expr], k: usize) -> Result<Expr, SymError> {
     let g = &args[0];
     let same = |ff: Func| Expr::func(ff, vec![g.clone()]);
-    let half = Rat::new(1.into(), 2.into());
+    let half = Rat::Small(1, 2);
     debug_assert!(k == 0 || f.arity() > 1);
     match f {
         Func::Sin => same(Func::Cos),

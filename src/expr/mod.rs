@@ -7,6 +7,7 @@ mod diff;
 pub mod limits;
 pub mod parse;
 pub mod print;
+mod rational;
 pub mod symbols;
 
 pub use canonical::{rat, Atom, Expr, Func, Monomial, Rat, Term};

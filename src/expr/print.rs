@@ -2,8 +2,7 @@
 
 use super::canonical::{Atom, Expr, Func, Monomial, Rat, Term};
 use super::symbols::{SymbolKind, SymbolTable};
-use num_bigint::BigInt;
-use num_traits::{One, Signed};
+use num_traits::One;
 
 /// Output syntax.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -124,7 +123,7 @@ fn print_atom(a: &Atom, syms: &SymbolTable, style: Style) -> String {
 
 /// Prints a rational in the model syntax (`3/2`).
 pub fn rat_text(r: &Rat) -> String {
-    if r.denom() == &BigInt::one() {
+    if r.is_integer() {
         r.numer().to_string()
     } else {
         format!("{}/{}", r.numer(), r.denom())

@@ -9,7 +9,6 @@
 //! monomial order, so repeated rewriting terminates; a step limit guards it anyway.
 
 use crate::expr::{Atom, Expr, Monomial, SymError, SymId, SymbolKind, SymbolTable, Term};
-use num_traits::Zero;
 use std::collections::BTreeMap;
 
 /// Rewriting steps allowed for one expression.

@@ -392,7 +392,7 @@ fn clear_denominators(e: &Expr, symbols: &SymbolTable) -> Expr {
     let mut min_exp: BTreeMap<SymId, i32> = BTreeMap::new();
     let mut lcm = BigInt::one();
     for t in e.terms() {
-        lcm = lcm.lcm(t.coeff.denom());
+        lcm = lcm.lcm(&t.coeff.denom());
     }
     let mut params = std::collections::BTreeSet::new();
     for t in e.terms() {
