@@ -12,9 +12,12 @@
 pub mod cli;
 pub mod design;
 pub mod diagnostics;
+pub mod estimation;
 pub mod expr;
 pub mod immersion;
+pub mod integrators;
 pub mod model;
 pub mod observer;
+pub mod plot;
 pub mod regression;
 pub mod report;

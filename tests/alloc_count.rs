@@ -1,0 +1,155 @@
+//! Proves that estimator derivatives and integrator steps do not allocate,
+//! with a counting global allocator. Counting is per thread, so the test
+//! harness's own threads cannot disturb the result.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use gpebo::estimation::{
+    Drem, DremConfig, Estimator, Gradient, KreisselmeierDrem, KreisselmeierDremConfig,
+    LeastSquares, LeastSquaresConfig, MatrixNorm,
+};
+use gpebo::integrators::{DormandPrince54, Integrator, OdeSystem, Rk4, StepStats};
+
+struct Counting;
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ENABLED.try_with(|e| {
+        if e.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        System.alloc(layout)
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        bump();
+        System.alloc_zeroed(layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        System.realloc(ptr, layout, new_size)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Number of allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> u64 {
+    COUNT.with(|c| c.set(0));
+    ENABLED.with(|e| e.set(true));
+    f();
+    ENABLED.with(|e| e.set(false));
+    COUNT.with(|c| c.get())
+}
+
+/// Regression m = 5, p = 2, with preallocated buffers.
+struct Sim<E> {
+    est: E,
+    y: [f64; 2],
+    psi: [f64; 10],
+}
+
+impl<E: Estimator> OdeSystem for Sim<E> {
+    fn dim(&self) -> usize {
+        self.est.state_dim()
+    }
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) {
+        for (k, p) in self.psi.iter_mut().enumerate() {
+            *p = ((k + 1) as f64 * 0.3 * t).sin() + 0.1 * k as f64;
+        }
+        for r in 0..2 {
+            self.y[r] = (0..5).map(|j| self.psi[r * 5 + j] * (j as f64 - 2.0)).sum();
+        }
+        self.est.derivative(x, &self.y, &self.psi, dx);
+    }
+}
+
+fn exercise<E: Estimator>(est: E) {
+    let name = est.name();
+    let mut sim = Sim {
+        est,
+        y: [0.0; 2],
+        psi: [0.0; 10],
+    };
+    let n = sim.dim();
+    let mut s = vec![0.0; n];
+    sim.est.init(&mut s);
+    let mut ds = vec![0.0; n];
+    let mut eta = vec![0.0; 5];
+    let mut rk = Rk4::with_dim(1e-2, n).unwrap();
+    let mut dp = DormandPrince54::with_tolerances(n, 1e-8, 1e-10).unwrap();
+    let mut stats = StepStats::default();
+    let mut s2 = s.clone();
+
+    let count = allocations(|| {
+        for k in 0..50 {
+            sim.rhs(k as f64 * 0.1, &s, &mut ds);
+        }
+        rk.advance(&mut sim, 0.0, &mut s, 1.0, &mut stats).unwrap();
+        for k in 0..5 {
+            dp.advance(
+                &mut sim,
+                k as f64 * 0.2,
+                &mut s2,
+                (k + 1) as f64 * 0.2,
+                &mut stats,
+            )
+            .unwrap();
+        }
+        sim.est.estimate(&s, &mut eta);
+    });
+    assert_eq!(count, 0, "{name}: {count} allocations");
+    assert!(stats.steps >= 100);
+    // The counter does see allocations (the test would be vacuous otherwise).
+    assert_eq!(allocations(|| drop(std::hint::black_box(vec![1u8; 16]))), 1);
+}
+
+#[test]
+fn derivatives_and_steps_do_not_allocate() {
+    let eta0 = vec![0.0; 5];
+    exercise(Gradient::try_new(2, 1.0, eta0.clone()).unwrap());
+    for norm in [MatrixNorm::Spectral, MatrixNorm::Frobenius] {
+        let cfg = LeastSquaresConfig {
+            norm,
+            ..LeastSquaresConfig::new(1.0, 0.5, 1.0, eta0.clone())
+        };
+        exercise(LeastSquares::try_new(2, cfg.clone()).unwrap());
+        exercise(
+            Drem::try_new(
+                2,
+                cfg,
+                DremConfig {
+                    gamma: 1.0.into(),
+                    indices: Some(vec![0, 3]),
+                },
+            )
+            .unwrap(),
+        );
+    }
+    exercise(
+        KreisselmeierDrem::try_new(
+            2,
+            KreisselmeierDremConfig {
+                a: 1.0,
+                gamma: 1.0.into(),
+                indices: None,
+                eta0,
+            },
+        )
+        .unwrap(),
+    );
+}

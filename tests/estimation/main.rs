@@ -1,0 +1,9 @@
+//! Tests of `src/estimation/` (one test binary, one module per source file).
+
+mod common;
+mod config;
+mod drem;
+mod gradient;
+mod jacobi;
+mod kreisselmeier;
+mod least_squares;
