@@ -31,7 +31,7 @@ impl Design {
 pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
     let structure = Structure::from_w(immersion.n, &immersion.w);
-    let regression = regression::derive(model, &immersion, &structure, opts.points, opts.seed)?;
+    let regression = regression::derive(model, &immersion, &structure, opts)?;
     Ok(Design {
         model: model.clone(),
         immersion,

@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod compile;
 pub mod design;
 pub mod diagnostics;
 pub mod estimation;
@@ -21,3 +22,4 @@ pub mod observer;
 pub mod plot;
 pub mod regression;
 pub mod report;
+pub mod simulation;

@@ -3,6 +3,7 @@
 //! failed (no immersion, verification failed, a check found wrong rows), 2 bad input or usage.
 
 pub mod bundled;
+mod simulate;
 
 use crate::design::{design, Design};
 use crate::diagnostics::{to_report, InputError};
@@ -56,6 +57,27 @@ pub enum Command {
     /// Verify the model's [proposed] immersion; show each wrong row with a counterexample.
     #[command(after_help = "Example:\n  gpebo check models/remark4.toml")]
     Check(ModelArgs),
+    /// Simulate plant + observer + estimator + controller; write CSV, plots and a summary.
+    #[command(
+        after_help = "Examples:\n  gpebo simulate scenarios/prismatic_robot.toml --out out/robot\n  gpebo simulate scenarios/maglev.toml --out out/maglev --force --format json"
+    )]
+    Simulate(SimulateArgs),
+}
+
+/// Arguments of `simulate`.
+#[derive(Args, Debug, Clone)]
+pub struct SimulateArgs {
+    /// Scenario file (TOML).
+    pub scenario: String,
+    /// Directory for simulation.csv, summary.json and the figures (created if missing).
+    #[arg(long, default_value = "out")]
+    pub out: std::path::PathBuf,
+    /// Overwrite results already in the output directory.
+    #[arg(long)]
+    pub force: bool,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_plots: bool,
 }
 
 /// A model and the bounds of the search.
@@ -81,6 +103,9 @@ pub struct ModelArgs {
     /// Seed of the random points.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Derive the regression without using the structure of Phi (the paper's form).
+    #[arg(long)]
+    pub unstructured: bool,
 }
 
 impl ModelArgs {
@@ -91,6 +116,7 @@ impl ModelArgs {
             use_proposed: !self.ignore_proposed,
             points: self.points as usize,
             seed: self.seed,
+            structured_regression: !self.unstructured,
         }
     }
 }
@@ -125,17 +151,18 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Immerse(a) => with_model(&out, a, |m| run_design(&out, m, a, false)),
         Command::Design(a) => with_model(&out, a, |m| run_design(&out, m, a, true)),
         Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
+        Command::Simulate(a) => crate::cli::simulate::run(&out, a),
     };
     ExitCode::from(code)
 }
 
-struct Output {
-    format: Format,
-    quiet: bool,
+pub(crate) struct Output {
+    pub(crate) format: Format,
+    pub(crate) quiet: bool,
 }
 
 impl Output {
-    fn print(&self, text: &str) {
+    pub(crate) fn print(&self, text: &str) {
         if !self.quiet {
             print!("{text}");
             if !text.ends_with('\n') {
@@ -144,13 +171,13 @@ impl Output {
         }
     }
 
-    fn json(&self, v: &serde_json::Value) {
+    pub(crate) fn json(&self, v: &serde_json::Value) {
         if !self.quiet {
             println!("{}", serde_json::to_string_pretty(v).unwrap_or_default());
         }
     }
 
-    fn input_error(&self, e: &InputError) -> u8 {
+    pub(crate) fn input_error(&self, e: &InputError) -> u8 {
         if self.format == Format::Json && !self.quiet {
             self.json(&serde_json::json!({"error": e.message, "location": e.location(), "file": e.path, "line": e.line, "column": e.column, "help": e.help}));
         }
@@ -221,7 +248,7 @@ fn print_design(out: &Output, d: &Design, full: bool) {
     }
 }
 
-fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
+pub(crate) fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
     match e {
         ImmersionError::NotClosed(nc) => {
             match out.format {

@@ -21,6 +21,9 @@ pub struct Options {
     pub points: usize,
     /// Seed of the random points.
     pub seed: u64,
+    /// Use the structure of Φ in the regression (drop identically zero entries). Off, the
+    /// regression is the paper's unstructured one (maglev: 14 entries).
+    pub structured_regression: bool,
 }
 
 impl Default for Options {
@@ -31,6 +34,7 @@ impl Default for Options {
             use_proposed: true,
             points: 64,
             seed: 1,
+            structured_regression: true,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Models `ẋ = f(x,u)`, `y = h(x,u)`: what a model file says, resolved into symbols and
 //! canonical expressions.
 
-mod load;
+pub(crate) mod load;
 
 pub use load::{load_model, parse_model, MODEL_FILE_LIMIT};
 

@@ -119,9 +119,9 @@ pub fn derive(
     model: &Model,
     im: &Immersion,
     structure: &Structure,
-    points: usize,
-    seed: u64,
+    opts: &crate::immersion::Options,
 ) -> Result<Regression, SymError> {
+    let (points, seed) = (opts.points, opts.seed);
     let nz = im.nz();
     let mut symbols = model.symbols.clone();
     let xi: Vec<SymId> = (0..nz)
@@ -163,7 +163,7 @@ pub fn derive(
         sources.push((format!("relation {}", r.name), r.expr.clone()));
     }
 
-    let structured = cx.expand_all(&sources, Some(structure))?;
+    let structured = cx.expand_all(&sources, opts.structured_regression.then_some(structure))?;
     let unstructured = cx.expand_all(&sources, None)?;
     let mut rejected = Vec::new();
     let mut rows: Vec<(String, BTreeMap<Monomial, Expr>)> = Vec::new();

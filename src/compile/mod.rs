@@ -1,0 +1,209 @@
+//! Compiled, allocation-free evaluation of groups of expressions.
+//!
+//! [`Expr::eval`] walks the tree, converts every rational coefficient and recomputes every
+//! shared factor each time; that is fine for verification but wasteful when an observer
+//! evaluates the same `W`, `L`, `Y`, `ψ` at every integration step. A [`Tape`] compiles a
+//! group of expressions once into a flat list of `f64` instructions with
+//!
+//! - common sub-expressions shared across *all* outputs (every node is hash-consed: the same
+//!   operation on the same registers is the same register),
+//! - integer powers by multiplication chains that reuse lower powers already computed, and a
+//!   negative power as one division by the positive power,
+//! - coefficients folded to `f64`, `±1` costing nothing (signs become `+`/`−`),
+//! - known parameters and every constant sub-expression evaluated at compile time,
+//!
+//! and evaluates it with one `match` loop over a caller-provided register file.
+//!
+//! ```
+//! use gpebo::compile::Tape;
+//! use gpebo::expr::{Expr, SymId};
+//!
+//! let (x, y, k) = (Expr::sym(SymId(0)), Expr::sym(SymId(1)), Expr::sym(SymId(2)));
+//! let x2 = x.pow(2).unwrap();
+//! let outputs = [x2.mul(&y).unwrap(), x2.mul(&k).unwrap().add(&y)]; // x²y, k·x² + y
+//! let tape = Tape::compile(&outputs, 3, &[(SymId(2), 3.0)]); // k = 3 is folded
+//! let mut scratch = vec![0.0; tape.scratch_len()];
+//! let mut out = [0.0; 2];
+//! tape.eval(&[2.0, 5.0, f64::NAN], &mut scratch, &mut out);
+//! assert_eq!(out, [20.0, 17.0]);
+//! ```
+
+mod builder;
+mod lower;
+mod op;
+#[cfg(test)]
+mod tests;
+
+use crate::expr::{Expr, SymId};
+use op::Op;
+use std::fmt;
+
+/// A compiled group of expressions sharing one register file ("tape").
+///
+/// Instruction `i` writes register `i` (SSA), so [`Tape::scratch_len`] equals
+/// [`Tape::len`] and every node is computed exactly once per evaluation.
+#[derive(Clone, Debug)]
+pub struct Tape {
+    ops: Vec<Op>,
+    /// Register holding each output.
+    outputs: Vec<u32>,
+    n_inputs: usize,
+}
+
+/// Number of instructions of each kind in a [`Tape`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct OpCounts {
+    /// Reads of an input.
+    pub loads: usize,
+    /// Constants written to a register.
+    pub consts: usize,
+    /// Additions.
+    pub adds: usize,
+    /// Subtractions.
+    pub subs: usize,
+    /// Multiplications (including those of power chains).
+    pub muls: usize,
+    /// Divisions.
+    pub divs: usize,
+    /// Negations.
+    pub negs: usize,
+    /// Calls of elementary functions (`sin`, `exp`, `min`, `clamp`, ...).
+    pub calls: usize,
+}
+
+impl OpCounts {
+    /// Arithmetic operations and function calls: everything but loads and constants.
+    pub fn arithmetic(&self) -> usize {
+        self.adds + self.subs + self.muls + self.divs + self.negs + self.calls
+    }
+}
+
+impl fmt::Display for OpCounts {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} add, {} sub, {} mul, {} div, {} neg, {} call ({} loads, {} constants)",
+            self.adds,
+            self.subs,
+            self.muls,
+            self.divs,
+            self.negs,
+            self.calls,
+            self.loads,
+            self.consts
+        )
+    }
+}
+
+impl Tape {
+    /// Compiles `outputs` (expressions over symbols with ids `< n_inputs`). Inputs are read
+    /// from a slice indexed by [`SymId::index`].
+    ///
+    /// `constants`: symbols whose values are known at compile time (model parameters); they
+    /// are folded in, together with every sub-expression that depends only on them, and
+    /// their slots of the input slice are never read.
+    ///
+    /// A term whose coefficient folds to exactly 0 is dropped, as it would be if the
+    /// constants were substituted symbolically; so where the rest of such a term is not
+    /// finite (`0·ln(y)` at `y < 0`) the tape gives a number where [`Expr::eval`] of the
+    /// unsubstituted expression gives NaN. Elsewhere the two agree up to rounding.
+    ///
+    /// # Panics
+    /// If an expression mentions a symbol that is neither constant nor `< n_inputs`.
+    pub fn compile(outputs: &[Expr], n_inputs: usize, constants: &[(SymId, f64)]) -> Tape {
+        let mut lower = lower::Lowerer::new(n_inputs, constants);
+        let vals: Vec<_> = outputs.iter().map(|e| lower.expr(e)).collect();
+        let (ops, outputs) = lower.builder.finish(&vals);
+        Tape {
+            ops,
+            outputs,
+            n_inputs,
+        }
+    }
+
+    /// Number of instructions (for reporting the arithmetic of a step).
+    pub fn len(&self) -> usize {
+        self.ops.len()
+    }
+
+    /// True when the tape has no instructions (it has no outputs).
+    pub fn is_empty(&self) -> bool {
+        self.ops.is_empty()
+    }
+
+    /// Number of outputs.
+    pub fn n_outputs(&self) -> usize {
+        self.outputs.len()
+    }
+
+    /// Length the input slice of [`Tape::eval`] must have at least.
+    pub fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    /// Count of operations by kind (adds, muls, divs, function calls), for reporting.
+    pub fn op_counts(&self) -> OpCounts {
+        let mut c = OpCounts::default();
+        for op in &self.ops {
+            match op {
+                Op::Load(_) => c.loads += 1,
+                Op::Const(_) => c.consts += 1,
+                Op::Add(..) => c.adds += 1,
+                Op::Sub(..) => c.subs += 1,
+                Op::Mul(..) => c.muls += 1,
+                Op::Div(..) => c.divs += 1,
+                Op::Neg(_) => c.negs += 1,
+                Op::Call1(..) | Op::Call2(..) | Op::Call3(..) => c.calls += 1,
+            }
+        }
+        c
+    }
+
+    /// Length of the register file [`Tape::eval`] needs.
+    pub fn scratch_len(&self) -> usize {
+        self.ops.len()
+    }
+
+    /// Evaluates into `out` (len = outputs.len()), using `scratch` (len ≥
+    /// [`Tape::scratch_len`]) as registers. Does not allocate.
+    ///
+    /// # Panics
+    /// If `inputs` is shorter than [`Tape::n_inputs`], `scratch` shorter than
+    /// [`Tape::scratch_len`] or `out` not [`Tape::n_outputs`] long.
+    pub fn eval(&self, inputs: &[f64], scratch: &mut [f64], out: &mut [f64]) {
+        assert!(inputs.len() >= self.n_inputs, "tape: input slice too short");
+        assert!(scratch.len() >= self.ops.len(), "tape: scratch too short");
+        assert_eq!(
+            out.len(),
+            self.outputs.len(),
+            "tape: wrong number of outputs"
+        );
+        op::run(&self.ops, inputs, scratch);
+        for (o, &r) in out.iter_mut().zip(&self.outputs) {
+            *o = scratch[r as usize];
+        }
+    }
+}
+
+/// The listing, one instruction per line (`r5 = mul r2 r4`), then the output registers.
+impl fmt::Display for Tape {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, op) in self.ops.iter().enumerate() {
+            write!(f, "r{i} = ")?;
+            match *op {
+                Op::Load(k) => writeln!(f, "in[{k}]")?,
+                Op::Const(bits) => writeln!(f, "{:?}", f64::from_bits(bits))?,
+                Op::Add(a, b) => writeln!(f, "r{a} + r{b}")?,
+                Op::Sub(a, b) => writeln!(f, "r{a} - r{b}")?,
+                Op::Mul(a, b) => writeln!(f, "r{a} * r{b}")?,
+                Op::Div(a, b) => writeln!(f, "r{a} / r{b}")?,
+                Op::Neg(a) => writeln!(f, "-r{a}")?,
+                Op::Call1(g, a) => writeln!(f, "{}(r{a})", g.name())?,
+                Op::Call2(g, a, b) => writeln!(f, "{}(r{a}, r{b})", g.name())?,
+                Op::Call3(g, a, b, c) => writeln!(f, "{}(r{a}, r{b}, r{c})", g.name())?,
+            }
+        }
+        let outs: Vec<String> = self.outputs.iter().map(|r| format!("r{r}")).collect();
+        writeln!(f, "out = [{}]", outs.join(", "))
+    }
+}

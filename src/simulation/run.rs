@@ -1,0 +1,304 @@
+//! The runner: integrates the closed loop sample by sample and hands every sample to
+//! observers (a recorder, a progress bar, ...). Blow-up, non-finite values and signals that
+//! leave their limits stop the run with the signal and the time.
+
+use super::setup::{Method, Scenario};
+use super::system::ClosedLoop;
+use crate::integrators::{
+    DormandPrince54, DormandPrince54Config, IntegrationError, Integrator, Rk4, StepStats,
+};
+
+/// Something that watches the run (argmin-style: CSV writing and progress bars are just
+/// observers of the runner).
+pub trait Observer {
+    /// Called with every recorded sample (the row follows [`super::columns`]).
+    fn sample(&mut self, t: f64, row: &[f64]);
+    /// Called once at the end, successful or not.
+    fn finish(&mut self) {}
+}
+
+/// Keeps every sample in memory.
+#[derive(Default)]
+pub struct Recorder {
+    /// Row-major samples.
+    pub data: Vec<f64>,
+    /// Columns per row.
+    pub width: usize,
+}
+
+impl Recorder {
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.data.len().checked_div(self.width).unwrap_or(0)
+    }
+
+    /// One column as a vector.
+    pub fn column(&self, c: usize) -> Vec<f64> {
+        self.data.chunks(self.width).map(|r| r[c]).collect()
+    }
+}
+
+impl Observer for Recorder {
+    fn sample(&mut self, _t: f64, row: &[f64]) {
+        self.width = row.len();
+        self.data.extend_from_slice(row);
+    }
+}
+
+/// Why a run stopped early.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RunError {
+    /// A signal became NaN or infinite.
+    #[error("{signal} became {value} at t = {t:.6} s")]
+    NonFinite {
+        /// Which signal.
+        signal: String,
+        /// When.
+        t: f64,
+        /// The value.
+        value: f64,
+    },
+    /// A signal grew past the blow-up threshold.
+    #[error("{signal} blew up: |{signal}| = {value:.3e} > {limit:.1e} at t = {t:.6} s")]
+    BlowUp {
+        /// Which signal.
+        signal: String,
+        /// When.
+        t: f64,
+        /// The value.
+        value: f64,
+        /// The threshold.
+        limit: f64,
+    },
+    /// A signal left the scenario's `[limits]`.
+    #[error("{signal} = {value:.6} left its limits [{lo}, {hi}] at t = {t:.6} s")]
+    Limit {
+        /// Which signal.
+        signal: String,
+        /// When.
+        t: f64,
+        /// The value.
+        value: f64,
+        /// Lower limit.
+        lo: f64,
+        /// Upper limit.
+        hi: f64,
+    },
+    /// The adaptive step size collapsed.
+    #[error("the step size collapsed to {h:.3e} at t = {t:.6} s (the closed loop is stiff or singular there)")]
+    StepSizeCollapse {
+        /// When.
+        t: f64,
+        /// The step.
+        h: f64,
+    },
+    /// Too many steps between two samples.
+    #[error("more than {limit} steps between two samples at t = {t:.6} s")]
+    TooManySteps {
+        /// When.
+        t: f64,
+        /// The limit.
+        limit: u64,
+    },
+    /// A bad integrator configuration.
+    #[error("integrator: {0}")]
+    Config(String),
+}
+
+impl RunError {
+    /// The signal involved, if any.
+    pub fn signal(&self) -> Option<&str> {
+        match self {
+            RunError::NonFinite { signal, .. }
+            | RunError::BlowUp { signal, .. }
+            | RunError::Limit { signal, .. } => Some(signal),
+            _ => None,
+        }
+    }
+
+    /// The time it happened, if known.
+    pub fn time(&self) -> Option<f64> {
+        match self {
+            RunError::NonFinite { t, .. }
+            | RunError::BlowUp { t, .. }
+            | RunError::Limit { t, .. }
+            | RunError::StepSizeCollapse { t, .. }
+            | RunError::TooManySteps { t, .. } => Some(*t),
+            RunError::Config(_) => None,
+        }
+    }
+}
+
+/// Statistics of a finished (or stopped) run.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunStats {
+    /// Accepted integration steps.
+    pub steps: u64,
+    /// Rejected steps (adaptive method).
+    pub rejected: u64,
+    /// Right-hand side evaluations.
+    pub rhs_evals: u64,
+    /// Wall-clock time of the integration, seconds.
+    pub wall_time: f64,
+    /// Samples recorded.
+    pub samples: usize,
+}
+
+enum AnyIntegrator {
+    Rk4(Rk4),
+    Dopri(Box<DormandPrince54>),
+}
+
+/// Integrates `sc` from 0 to `t_end`, calling every observer at each sample.
+pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Result<(), RunError>) {
+    let mut sys = ClosedLoop::new(sc);
+    let mut s = sys.initial_state(sc);
+    let mut integ = match &sc.method {
+        Method::Rk4 { dt } => match Rk4::with_dim(*dt, s.len()) {
+            Ok(r) => AnyIntegrator::Rk4(r),
+            Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
+        },
+        Method::DormandPrince { rtol, atol } => {
+            let cfg = DormandPrince54Config {
+                rtol: *rtol,
+                atol: *atol,
+                h_max: sc.sample,
+                max_steps: 10_000_000,
+                ..DormandPrince54Config::default()
+            };
+            match DormandPrince54::new(s.len(), cfg) {
+                Ok(d) => AnyIntegrator::Dopri(Box::new(d)),
+                Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
+            }
+        }
+    };
+    let names = super::columns(&sc.design.model, sc.design.immersion.nz());
+    let limits: Vec<(usize, f64, f64)> = sc
+        .limits
+        .iter()
+        .filter_map(|(n, lo, hi)| names.iter().position(|c| c == n).map(|i| (i, *lo, *hi)))
+        .collect();
+    let mut stats = StepStats::default();
+    let mut row = Vec::with_capacity(names.len());
+    let n_samples = (sc.t_end / sc.sample - 1e-9).ceil() as usize;
+    let start = std::time::Instant::now();
+    let mut result = Ok(());
+    let mut recorded = 0;
+    let mut t = 0.0;
+    for k in 0..=n_samples {
+        let t_next = if k == n_samples {
+            sc.t_end
+        } else {
+            k as f64 * sc.sample
+        };
+        if k > 0 {
+            let r = match &mut integ {
+                AnyIntegrator::Rk4(i) => i.advance(&mut sys, t, &mut s, t_next, &mut stats),
+                AnyIntegrator::Dopri(i) => i.advance(&mut sys, t, &mut s, t_next, &mut stats),
+            };
+            if let Err(e) = r {
+                result = Err(match e {
+                    IntegrationError::NonFinite { index, t, value } => RunError::NonFinite {
+                        signal: sys.state_name(sc, index),
+                        t,
+                        value,
+                    },
+                    IntegrationError::StepSizeCollapse { t, h } => {
+                        RunError::StepSizeCollapse { t, h }
+                    }
+                    IntegrationError::TooManySteps { t, limit } => {
+                        RunError::TooManySteps { t, limit }
+                    }
+                    other => RunError::Config(other.to_string()),
+                });
+                break;
+            }
+            t = t_next;
+        }
+        sys.row(t, &s, &sc.theta, &mut row);
+        if let Some(err) = check_row(&row, &names, &limits, sc.blow_up, t, &s, &sys, sc) {
+            result = Err(err);
+            // The failing sample is recorded so that a failure report can show it.
+            for o in observers.iter_mut() {
+                o.sample(t, &row);
+            }
+            recorded += 1;
+            break;
+        }
+        for o in observers.iter_mut() {
+            o.sample(t, &row);
+        }
+        recorded += 1;
+    }
+    for o in observers.iter_mut() {
+        o.finish();
+    }
+    let stats = RunStats {
+        steps: stats.steps,
+        rejected: stats.rejected,
+        rhs_evals: stats.rhs_evals,
+        wall_time: start.elapsed().as_secs_f64(),
+        samples: recorded,
+    };
+    (stats, result)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_row(
+    row: &[f64],
+    names: &[String],
+    limits: &[(usize, f64, f64)],
+    blow_up: f64,
+    t: f64,
+    s: &[f64],
+    sys: &ClosedLoop,
+    sc: &Scenario,
+) -> Option<RunError> {
+    for (i, v) in row.iter().enumerate() {
+        if !v.is_finite() {
+            return Some(RunError::NonFinite {
+                signal: names[i].clone(),
+                t,
+                value: *v,
+            });
+        }
+        if v.abs() > blow_up {
+            return Some(RunError::BlowUp {
+                signal: names[i].clone(),
+                t,
+                value: *v,
+                limit: blow_up,
+            });
+        }
+    }
+    // Internal states (Φ, estimator) can blow up before any recorded signal does.
+    for (k, v) in s.iter().enumerate() {
+        if !v.is_finite() {
+            return Some(RunError::NonFinite {
+                signal: sys.state_name(sc, k),
+                t,
+                value: *v,
+            });
+        }
+        if v.abs() > blow_up {
+            return Some(RunError::BlowUp {
+                signal: sys.state_name(sc, k),
+                t,
+                value: *v,
+                limit: blow_up,
+            });
+        }
+    }
+    for &(i, lo, hi) in limits {
+        if row[i] < lo || row[i] > hi {
+            return Some(RunError::Limit {
+                signal: names[i].clone(),
+                t,
+                value: row[i],
+                lo,
+                hi,
+            });
+        }
+    }
+    None
+}

@@ -1,0 +1,730 @@
+//! Resolving a scenario against its model's design: dimensions, parameter values, the
+//! controller's expressions, the estimator.
+
+use super::scenario::{ScenarioFile, SpannedValue, MAX_FIXED_STEPS, MAX_RECORDED_VALUES};
+use crate::design::{design, Design};
+use crate::diagnostics::InputError;
+use crate::estimation::{
+    Drem, DremConfig, Estimator, Gain, Gradient, KreisselmeierDrem, KreisselmeierDremConfig,
+    LeastSquares, LeastSquaresConfig, MatrixNorm,
+};
+use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
+use crate::immersion::{ImmersionError, Options};
+use crate::model::Model;
+use serde_spanned::Spanned;
+
+/// How to integrate.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Method {
+    /// Classical RK4 with a fixed step.
+    Rk4 {
+        /// The step.
+        dt: f64,
+    },
+    /// Adaptive Dormand–Prince 5(4).
+    DormandPrince {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+    },
+}
+
+/// Which estimator, with its gains (validated when built).
+#[derive(Clone, Debug)]
+pub enum EstimatorSpec {
+    /// Gradient.
+    Gradient {
+        /// γ.
+        gamma: Gain,
+        /// η̂(0).
+        eta0: Vec<f64>,
+    },
+    /// Least squares with forgetting (Appendix A), "LS only".
+    LeastSquares(LeastSquaresConfig),
+    /// LS + DREM (Appendix A).
+    LsDrem(LeastSquaresConfig, DremConfig),
+    /// Kreisselmeier regressor extension + DREM.
+    KreisselmeierDrem(KreisselmeierDremConfig),
+}
+
+/// A scenario resolved against its design.
+pub struct Scenario {
+    /// The file.
+    pub file: ScenarioFile,
+    /// The design the observer runs.
+    pub design: Design,
+    /// The simulation's symbols: the regression's plus `t`, the estimates `x_i_hat` and the
+    /// controller's constants.
+    pub symbols: SymbolTable,
+    /// `t`.
+    pub t_sym: SymId,
+    /// `x1_hat`, ...
+    pub xhat_syms: Vec<SymId>,
+    /// Parameter values of the plant, by symbol (model values unless overridden).
+    pub plant_values: Vec<f64>,
+    /// Parameter values the observer and controller use (the model's), by symbol.
+    pub model_values: Vec<f64>,
+    /// `x(0)`.
+    pub x0: Vec<f64>,
+    /// `ξ(0)`.
+    pub xi0: Vec<f64>,
+    /// The true `θ = ξ(0) − z(0)`.
+    pub theta: Vec<f64>,
+    /// The estimator.
+    pub estimator: EstimatorSpec,
+    /// Controller law per input.
+    pub controller: Vec<Expr>,
+    /// The controller reads true states (not realisable; said in the output).
+    pub uses_true_state: bool,
+    /// Horizon.
+    pub t_end: f64,
+    /// Sample period of the outputs.
+    pub sample: f64,
+    /// Integration method.
+    pub method: Method,
+    /// Magnitude above which a signal counts as blown up.
+    pub blow_up: f64,
+    /// Noise standard deviation per output, and the seed.
+    pub noise: (Vec<f64>, u64),
+    /// Bounds on named signals (column name, lower, upper).
+    pub limits: Vec<(String, f64, f64)>,
+}
+
+/// Why a scenario could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// Bad input, located.
+    #[error("{}", .0.message)]
+    Input(InputError),
+    /// The model has no verified design.
+    #[error("{0}")]
+    Design(ImmersionError),
+}
+
+impl From<InputError> for SetupError {
+    fn from(e: InputError) -> Self {
+        SetupError::Input(e)
+    }
+}
+
+fn number_or_list(
+    file: &ScenarioFile,
+    v: &SpannedValue,
+    len: usize,
+    what: &str,
+) -> Result<Vec<f64>, InputError> {
+    let bad = || {
+        file.at(
+            v.span(),
+            format!("{what} must be a number or a list of {len} numbers"),
+        )
+    };
+    let num = |x: &toml::Value| match x {
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    };
+    let out = match v.get_ref() {
+        toml::Value::Array(a) => {
+            if a.len() != len {
+                return Err(file.at(
+                    v.span(),
+                    format!("{what} has {} entries, expected {len}", a.len()),
+                ));
+            }
+            a.iter()
+                .map(num)
+                .collect::<Option<Vec<f64>>>()
+                .ok_or_else(bad)?
+        }
+        x => vec![num(x).ok_or_else(bad)?; len],
+    };
+    if out.iter().any(|x| !x.is_finite()) {
+        return Err(file.at(v.span(), format!("{what} must be finite")));
+    }
+    Ok(out)
+}
+
+fn finite(
+    file: &ScenarioFile,
+    v: &Spanned<f64>,
+    what: &str,
+    positive: bool,
+) -> Result<f64, InputError> {
+    let x = *v.get_ref();
+    if !x.is_finite() || (positive && x <= 0.0) {
+        let need = if positive {
+            "a positive number"
+        } else {
+            "finite"
+        };
+        return Err(file.at(v.span(), format!("{what} must be {need}, got {x}")));
+    }
+    Ok(x)
+}
+
+fn vector(
+    file: &ScenarioFile,
+    v: &Spanned<Vec<f64>>,
+    len: usize,
+    what: &str,
+    hint: &str,
+) -> Result<Vec<f64>, InputError> {
+    if v.get_ref().len() != len {
+        return Err(file
+            .at(
+                v.span(),
+                format!("{what} has {} entries, expected {len}", v.get_ref().len()),
+            )
+            .with_help(hint.to_string()));
+    }
+    if let Some(x) = v.get_ref().iter().find(|x| !x.is_finite()) {
+        return Err(file.at(v.span(), format!("{what} contains {x}")));
+    }
+    Ok(v.get_ref().clone())
+}
+
+impl Scenario {
+    /// Resolves a scenario file: loads its model, designs the observer, checks everything.
+    pub fn resolve(file: ScenarioFile) -> Result<Scenario, SetupError> {
+        let model = crate::cli::resolve_model(&file.model_ref).map_err(|e| {
+            let mut e2 = file.at(
+                file.raw.model.span(),
+                format!("model `{}`: {}", file.raw.model.get_ref(), e.message),
+            );
+            if let Some(h) = &e.help {
+                e2 = e2.with_help(h.clone());
+            }
+            if e.line > 0 {
+                return e;
+            }
+            e2
+        })?;
+        let raw = &file.raw;
+        let opts = Options {
+            use_proposed: !raw.design.ignore_proposed,
+            max_extra: raw.design.max_extra.unwrap_or(Options::default().max_extra),
+            max_degree: raw
+                .design
+                .max_degree
+                .unwrap_or(Options::default().max_degree),
+            structured_regression: raw.design.structured_regression.unwrap_or(true),
+            ..Options::default()
+        };
+        let design = design(&model, &opts).map_err(SetupError::Design)?;
+        let n = model.n();
+        let nz = design.immersion.nz();
+        let m = design.regression.g.len();
+        let cx = file.cx();
+
+        // Symbols of the run.
+        let mut symbols = design.regression.symbols.clone();
+        let t_sym = symbols.add_fresh("t", SymbolKind::Signal(0));
+        let xhat_syms: Vec<SymId> = model
+            .states
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let name = format!("{}_hat", model.name_of(*s));
+                let id = symbols.add_fresh(&name, SymbolKind::Signal(1 + i));
+                symbols.set_latex(id, format!("\\hat{{{}}}", model.symbols.latex(*s)));
+                id
+            })
+            .collect();
+
+        // Plant parameters.
+        let model_values_base = model.parameter_values();
+        let mut plant_values_base = model_values_base.clone();
+        for (k, v) in &raw.plant.get_ref().parameters {
+            let Some(id) = model
+                .symbols
+                .get(k.get_ref())
+                .filter(|id| matches!(model.symbols.kind(*id), SymbolKind::Parameter(_)))
+            else {
+                let names: Vec<&str> = model
+                    .parameters
+                    .iter()
+                    .map(|(s, _)| model.name_of(*s))
+                    .collect();
+                return Err(file
+                    .at(
+                        k.span(),
+                        format!("`{}` is not a parameter of the model", k.get_ref()),
+                    )
+                    .with_help(format!("the parameters are {}", names.join(", ")))
+                    .into());
+            };
+            plant_values_base[id.index()] = finite(&file, v, "a plant parameter", false)?;
+        }
+
+        let x0 = vector(
+            &file,
+            &raw.plant.get_ref().x0,
+            n,
+            "x0",
+            &format!("one value per state: {}", names(&model, &model.states)),
+        )?;
+        let coords = design
+            .immersion
+            .z
+            .iter()
+            .map(|e| e.to_text(&model.symbols))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let xi0 = vector(
+            &file,
+            &raw.observer.get_ref().xi0,
+            nz,
+            "xi0",
+            &format!("one value per coordinate of z = ({coords})"),
+        )?;
+        // θ = ξ(0) − z(0), z(0) = col(x(0), φ(x(0))) with the model's parameters.
+        let mut vals = model_values_base.clone();
+        for (s, v) in model.states.iter().zip(&x0) {
+            vals[s.index()] = *v;
+        }
+        let theta: Vec<f64> = design
+            .immersion
+            .z
+            .iter()
+            .zip(&xi0)
+            .map(|(z, xi)| xi - z.eval(&vals))
+            .collect();
+
+        let estimator = estimator_spec(&file, &design, m)?;
+
+        // Controller.
+        let mut controller_values: Vec<(SymId, f64)> = Vec::new();
+        let mut controller = vec![Expr::zero(); model.inputs.len()];
+        let mut uses_true_state = false;
+        if let Some(c) = &raw.controller {
+            let laws = c.get_ref();
+            let mut consts: Vec<_> = raw.constants.iter().collect();
+            consts.sort_by_key(|(k, _)| k.span().start);
+            for (k, v) in consts {
+                let id = symbols
+                    .try_add(k.get_ref(), SymbolKind::Parameter(usize::MAX))
+                    .ok_or_else(|| {
+                        file.at(
+                            k.span(),
+                            format!(
+                                "controller constant `{}` clashes with a name of the model",
+                                k.get_ref()
+                            ),
+                        )
+                    })?;
+                let only_params = |kind: SymbolKind| matches!(kind, SymbolKind::Parameter(_));
+                let e = cx.expression(v, &symbols, &only_params, "controller constants")?;
+                let mut vv = model_values_base.clone();
+                vv.resize(symbols.len(), f64::NAN);
+                for (s, x) in &controller_values {
+                    vv[s.index()] = *x;
+                }
+                let value = e.eval(&vv);
+                if !value.is_finite() {
+                    return Err(file
+                        .at(
+                            v.span(),
+                            format!("controller constant `{}` evaluates to {value}", k.get_ref()),
+                        )
+                        .into());
+                }
+                controller_values.push((id, value));
+            }
+            for (k, v) in laws {
+                let Some(j) = model
+                    .inputs
+                    .iter()
+                    .position(|s| model.name_of(*s) == k.get_ref())
+                else {
+                    return Err(file
+                        .at(
+                            k.span(),
+                            format!("`{}` is not an input of the model", k.get_ref()),
+                        )
+                        .with_help(format!(
+                            "the inputs are {}; constants go in [constants]",
+                            names(&model, &model.inputs)
+                        ))
+                        .into());
+                };
+                let allowed = |kind: SymbolKind| {
+                    matches!(
+                        kind,
+                        SymbolKind::Output(_)
+                            | SymbolKind::Parameter(_)
+                            | SymbolKind::Signal(_)
+                            | SymbolKind::State(_)
+                    )
+                };
+                let e = cx.expression(v, &symbols, &allowed, "controller laws")?;
+                uses_true_state |=
+                    e.any_symbol(&mut |s| matches!(symbols.kind(s), SymbolKind::State(_)));
+                controller[j] = e;
+            }
+            for (j, s) in model.inputs.iter().enumerate() {
+                if !laws.keys().any(|k| k.get_ref() == model.name_of(*s)) {
+                    return Err(file
+                        .at(
+                            raw.controller.as_ref().map_or(0..0, |c| c.span()),
+                            format!(
+                                "the controller gives no law for input `{}`",
+                                model.name_of(*s)
+                            ),
+                        )
+                        .with_help(format!(
+                            "add `{} = '...'` (use '0' for none)",
+                            model.name_of(model.inputs[j])
+                        ))
+                        .into());
+                }
+            }
+        } else if !model.inputs.is_empty() {
+            return Err(InputError::file(
+                &file.path,
+                format!(
+                    "the model has inputs ({}) but the scenario has no [controller]",
+                    names(&model, &model.inputs)
+                ),
+            )
+            .with_help("add [controller] with one law per input, e.g. u = '0' or u = 'sin(t)'")
+            .into());
+        }
+        if model
+            .output_maps
+            .iter()
+            .any(|h| h.any_symbol(&mut |s| matches!(model.symbols.kind(s), SymbolKind::Input(_))))
+        {
+            return Err(InputError::file(&file.path, "an output map depends on an input: the simulator does not solve the algebraic loop y = h(x, u(y))").into());
+        }
+
+        let mut model_values = model_values_base;
+        model_values.resize(symbols.len(), f64::NAN);
+        let mut plant_values = plant_values_base;
+        plant_values.resize(symbols.len(), f64::NAN);
+        for (s, v) in &controller_values {
+            model_values[s.index()] = *v;
+            plant_values[s.index()] = *v;
+        }
+
+        // Simulation.
+        let sim = raw.simulation.get_ref();
+        let t_end = finite(&file, &sim.t_end, "t_end", true)?;
+        let sample = finite(&file, &sim.sample, "sample", true)?;
+        if sample > t_end {
+            return Err(file
+                .at(sim.sample.span(), "sample is longer than the horizon t_end")
+                .into());
+        }
+        let samples = (t_end / sample).ceil() + 1.0;
+        let columns = 1 + 3 * n + 2 * nz + model.outputs.len() + model.inputs.len();
+        if samples * columns as f64 > MAX_RECORDED_VALUES as f64 {
+            return Err(file
+                .at(sim.sample.span(), format!("t_end/sample × columns = {:.0} values, more than the limit of {MAX_RECORDED_VALUES}", samples * columns as f64))
+                .with_help("use a longer sample period or a shorter horizon")
+                .into());
+        }
+        let method = match sim.method.get_ref().as_str() {
+            "rk4" => {
+                let dt = sim.dt.as_ref().ok_or_else(|| {
+                    file.at(raw.simulation.span(), "method rk4 needs a step `dt`")
+                })?;
+                let dt_v = finite(&file, dt, "dt", true)?;
+                if t_end / dt_v > MAX_FIXED_STEPS {
+                    return Err(file.at(dt.span(), format!("t_end/dt = {:.3e} steps, more than the limit of {MAX_FIXED_STEPS:e}", t_end / dt_v)).into());
+                }
+                if dt_v > sample {
+                    return Err(file
+                        .at(dt.span(), "dt is longer than the sample period")
+                        .with_help("use dt ≤ sample")
+                        .into());
+                }
+                Method::Rk4 { dt: dt_v }
+            }
+            "dopri5" => {
+                let rtol = sim
+                    .rtol
+                    .as_ref()
+                    .map(|v| finite(&file, v, "rtol", true))
+                    .transpose()?
+                    .unwrap_or(1e-8);
+                let atol = sim
+                    .atol
+                    .as_ref()
+                    .map(|v| finite(&file, v, "atol", true))
+                    .transpose()?
+                    .unwrap_or(1e-10);
+                Method::DormandPrince { rtol, atol }
+            }
+            other => {
+                return Err(file
+                    .at(sim.method.span(), format!("unknown method `{other}`"))
+                    .with_help("use \"rk4\" (with dt) or \"dopri5\" (with rtol, atol)")
+                    .into())
+            }
+        };
+        let blow_up = sim
+            .blow_up
+            .as_ref()
+            .map(|v| finite(&file, v, "blow_up", true))
+            .transpose()?
+            .unwrap_or(1e12);
+
+        let mut noise_std = vec![0.0; model.outputs.len()];
+        let mut seed = 1;
+        if let Some(nz_tab) = &raw.noise {
+            for (k, v) in nz_tab.get_ref() {
+                if k.get_ref() == "seed" {
+                    seed = match v.get_ref() {
+                        toml::Value::Integer(i) if *i >= 0 => *i as u64,
+                        _ => {
+                            return Err(file
+                                .at(v.span(), "seed must be a non-negative integer")
+                                .into())
+                        }
+                    };
+                    continue;
+                }
+                let Some(j) = model
+                    .outputs
+                    .iter()
+                    .position(|s| model.name_of(*s) == k.get_ref())
+                else {
+                    return Err(file
+                        .at(k.span(), format!("`{}` is not an output", k.get_ref()))
+                        .with_help(format!("the outputs are {}", names(&model, &model.outputs)))
+                        .into());
+                };
+                let sd = match v.get_ref() {
+                    toml::Value::Float(f) if f.is_finite() => *f,
+                    toml::Value::Integer(i) => *i as f64,
+                    _ => {
+                        return Err(file
+                            .at(v.span(), "a noise standard deviation is a finite number")
+                            .into())
+                    }
+                };
+                if sd < 0.0 {
+                    return Err(file
+                        .at(v.span(), "a standard deviation cannot be negative")
+                        .into());
+                }
+                noise_std[j] = sd;
+            }
+        }
+        let mut limits = Vec::new();
+        for (k, v) in &raw.limits {
+            let name = k.get_ref().clone();
+            let allowed: Vec<String> = super::columns(&model, nz).into_iter().collect();
+            if !allowed.contains(&name) {
+                return Err(file
+                    .at(k.span(), format!("`{name}` is not a recorded signal"))
+                    .with_help(format!("signals: {}", allowed.join(", ")))
+                    .into());
+            }
+            match v.get_ref().as_slice() {
+                [lo, hi] if lo < hi => limits.push((name, *lo, *hi)),
+                _ => {
+                    return Err(file
+                        .at(v.span(), "a limit is [lower, upper] with lower < upper")
+                        .into())
+                }
+            }
+        }
+
+        Ok(Scenario {
+            design,
+            symbols,
+            t_sym,
+            xhat_syms,
+            plant_values,
+            model_values,
+            x0,
+            xi0,
+            theta,
+            estimator,
+            controller,
+            uses_true_state,
+            t_end,
+            sample,
+            method,
+            blow_up,
+            noise: (noise_std, seed),
+            limits,
+            file,
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.design.model
+    }
+
+    /// Builds the estimator (the gains were validated by `resolve` already).
+    pub fn build_estimator(&self) -> Box<dyn Estimator> {
+        let p = self.design.regression.equations.len();
+        match &self.estimator {
+            EstimatorSpec::Gradient { gamma, eta0 } => {
+                Box::new(Gradient::new(p, gamma.clone(), eta0.clone()))
+            }
+            EstimatorSpec::LeastSquares(c) => Box::new(LeastSquares::new(p, c.clone())),
+            EstimatorSpec::LsDrem(c, d) => Box::new(Drem::new(p, c.clone(), d.clone())),
+            EstimatorSpec::KreisselmeierDrem(c) => Box::new(KreisselmeierDrem::new(p, c.clone())),
+        }
+    }
+}
+
+fn names(m: &Model, syms: &[SymId]) -> String {
+    syms.iter()
+        .map(|s| m.name_of(*s))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn estimator_spec(
+    file: &ScenarioFile,
+    design: &Design,
+    m: usize,
+) -> Result<EstimatorSpec, InputError> {
+    let e = file.raw.estimator.get_ref();
+    let span = file.raw.estimator.span();
+    let reg = &design.regression;
+    if reg.equations.is_empty() {
+        return Err(file
+            .at(
+                span,
+                "the design has no separable regression equation to estimate from",
+            )
+            .with_help(
+                "add a relation that is polynomial in the states (see docs/model-files.md)",
+            ));
+    }
+    let need = |v: &Option<Spanned<f64>>, name: &str| -> Result<f64, InputError> {
+        let v = v.as_ref().ok_or_else(|| {
+            file.at(
+                span.clone(),
+                format!("estimator `{}` needs `{name}`", e.kind.get_ref()),
+            )
+        })?;
+        finite(file, v, name, true)
+    };
+    let eta0 = match &e.eta0 {
+        Some(v) => number_or_list(file, v, m, "eta0")?,
+        None => vec![0.0; m],
+    };
+    let gamma_value = |name: &str| -> Result<Gain, InputError> {
+        let v = e.gamma.as_ref().ok_or_else(|| {
+            file.at(
+                span.clone(),
+                format!("estimator `{}` needs `gamma`", e.kind.get_ref()),
+            )
+        })?;
+        let g = number_or_list(file, v, m, name)?;
+        if g.iter().any(|x| *x <= 0.0) {
+            return Err(file.at(v.span(), "gamma must be positive"));
+        }
+        Ok(if g.iter().all(|x| *x == g[0]) {
+            Gain::Scalar(g[0])
+        } else {
+            Gain::PerEntry(g)
+        })
+    };
+    let indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
+    let ls = || -> Result<LeastSquaresConfig, InputError> {
+        let gamma = match gamma_value("gamma")? {
+            Gain::Scalar(g) => g,
+            Gain::PerEntry(_) => return Err(file.at(span.clone(), "least squares takes one scalar gamma (the same gain in the estimate and in F, Appendix A)")),
+        };
+        let chi0 = need(&e.chi0, "chi0")?;
+        let f0 = need(&e.f0, "f0")?;
+        let k =
+            e.k.as_ref()
+                .map(|v| finite(file, v, "k", true))
+                .transpose()?;
+        let norm = match e.norm.as_ref().map(|s| s.get_ref().as_str()) {
+            None | Some("spectral") => MatrixNorm::Spectral,
+            Some("frobenius") => MatrixNorm::Frobenius,
+            Some(other) => {
+                return Err(file
+                    .at(
+                        e.norm.as_ref().map_or(span.clone(), |s| s.span()),
+                        format!("unknown norm `{other}`"),
+                    )
+                    .with_help("use \"spectral\" (the induced 2-norm, default) or \"frobenius\""))
+            }
+        };
+        let cfg = LeastSquaresConfig {
+            gamma,
+            chi0,
+            f0,
+            k,
+            eta0: eta0.clone(),
+            norm,
+        };
+        LeastSquares::try_new(reg.equations.len(), cfg.clone())
+            .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+        Ok(cfg)
+    };
+    let gamma_i = |n_idx: usize| -> Result<Gain, InputError> {
+        let v = e.gamma_i.as_ref().ok_or_else(|| {
+            file.at(
+                span.clone(),
+                "DREM needs `gamma_i` (a number or one per estimated θ entry)",
+            )
+        })?;
+        let g = number_or_list(file, v, n_idx, "gamma_i")?;
+        Ok(if g.iter().all(|x| *x == g[0]) {
+            Gain::Scalar(g[0])
+        } else {
+            Gain::PerEntry(g)
+        })
+    };
+    let spec =
+        match e.kind.get_ref().as_str() {
+            "gradient" => {
+                let g = gamma_value("gamma")?;
+                Gradient::try_new(reg.equations.len(), g.clone(), eta0.clone())
+                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+                EstimatorSpec::Gradient {
+                    gamma: g,
+                    eta0: eta0.clone(),
+                }
+            }
+            "ls" => EstimatorSpec::LeastSquares(ls()?),
+            "drem" | "ls+drem" => {
+                if indices.is_empty() {
+                    return Err(file.at(
+                        span,
+                        "no entry of G is a θ entry: DREM has nothing to estimate",
+                    ));
+                }
+                let d = DremConfig {
+                    gamma: gamma_i(indices.len())?,
+                    indices: Some(indices.clone()),
+                };
+                let c = ls()?;
+                Drem::try_new(reg.equations.len(), c.clone(), d.clone())
+                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+                EstimatorSpec::LsDrem(c, d)
+            }
+            "kreisselmeier+drem" => {
+                let a = need(&e.a, "a")?;
+                let c = KreisselmeierDremConfig {
+                    a,
+                    gamma: gamma_i(indices.len())?,
+                    indices: Some(indices.clone()),
+                    eta0: eta0.clone(),
+                };
+                KreisselmeierDrem::try_new(reg.equations.len(), c.clone())
+                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+                EstimatorSpec::KreisselmeierDrem(c)
+            }
+            other => return Err(file
+                .at(e.kind.span(), format!("unknown estimator `{other}`"))
+                .with_help(
+                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\") or \"kreisselmeier+drem\"",
+                )),
+        };
+    Ok(spec)
+}

@@ -1,0 +1,395 @@
+//! The closed loop as one ODE: plant `x`, observer `ξ` and the varying entries of `Φ`, and the
+//! estimator's state, with the controller in between. Every expression is compiled into a
+//! tape once; the right-hand side evaluates tapes and small loops only (no allocation, no
+//! tree-walking).
+
+use super::setup::Scenario;
+use crate::compile::Tape;
+use crate::estimation::Estimator;
+use crate::expr::{Expr, SymId};
+use crate::integrators::OdeSystem;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// Where an entry of `Φ` comes from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Slot {
+    /// Structurally constant.
+    Const(f64),
+    /// Integrated, at this offset of the state.
+    State(usize),
+}
+
+/// The closed-loop system.
+pub struct ClosedLoop {
+    n: usize,
+    nz: usize,
+    p: usize,
+    m: usize,
+    off_xi: usize,
+    off_phi: usize,
+    off_est: usize,
+    dim: usize,
+    /// Varying entries of Φ, in state order.
+    phi_var: Vec<(usize, usize)>,
+    /// All entries of Φ, row-major.
+    phi_slot: Vec<Slot>,
+    /// Non-zero entries of W, in the order of the observer tape's outputs.
+    w_entries: Vec<(usize, usize)>,
+    /// Range of `w_entries` of each row of W.
+    w_rows: Vec<std::ops::Range<usize>>,
+    h_tape: Tape,
+    ctrl_tape: Tape,
+    f_tape: Tape,
+    obs_tape: Tape,
+    scratch: Vec<f64>,
+    values: Vec<f64>,
+    y_true: Vec<f64>,
+    u: Vec<f64>,
+    obs_out: Vec<f64>,
+    phi_now: Vec<f64>,
+    eta: Vec<f64>,
+    theta_hat: Vec<f64>,
+    xhat: Vec<f64>,
+    estimator: Box<dyn Estimator>,
+    theta_in_g: Vec<Option<usize>>,
+    noise: Vec<f64>,
+    sample: f64,
+    t_sym: usize,
+    x_syms: Vec<usize>,
+    y_syms: Vec<usize>,
+    u_syms: Vec<usize>,
+    xi_syms: Vec<usize>,
+    phi_syms: Vec<usize>,
+    xhat_syms: Vec<usize>,
+}
+
+fn idx(v: &[SymId]) -> Vec<usize> {
+    v.iter().map(|s| s.index()).collect()
+}
+
+fn constants(values: &[f64]) -> Vec<(SymId, f64)> {
+    values
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.is_finite())
+        .map(|(i, v)| (SymId(i as u32), *v))
+        .collect()
+}
+
+impl ClosedLoop {
+    /// Builds the closed loop of a scenario.
+    pub fn new(sc: &Scenario) -> Self {
+        let d = &sc.design;
+        let m_ = &d.model;
+        let reg = &d.regression;
+        let (n, nz) = (m_.n(), d.immersion.nz());
+        let p = reg.equations.len();
+        let m = reg.g.len();
+        let nsym = sc.symbols.len();
+
+        // Φ layout from the structure.
+        let mut phi_var = Vec::new();
+        let mut phi_slot = Vec::with_capacity(nz * nz);
+        let off_phi = n + nz;
+        for i in 0..nz {
+            for j in 0..nz {
+                match d.structure.phi_constant(i, j) {
+                    Some(c) => phi_slot.push(Slot::Const(c)),
+                    None => {
+                        phi_slot.push(Slot::State(off_phi + phi_var.len()));
+                        phi_var.push((i, j));
+                    }
+                }
+            }
+        }
+        let estimator = sc.build_estimator();
+        let off_est = off_phi + phi_var.len();
+        let dim = off_est + estimator.state_dim();
+
+        // The plant uses the true y inside f (y := h(x, u)) and the plant's parameters.
+        let to_states = |e: &Expr| {
+            crate::immersion::verify::outputs_to_states(m_, e).unwrap_or_else(|_| e.clone())
+        };
+        let f_plant: Vec<Expr> = m_.dynamics.iter().map(to_states).collect();
+        let plant_consts = constants(&sc.plant_values);
+        let model_consts = constants(&sc.model_values);
+        let h_tape = Tape::compile(&m_.output_maps, nsym, &plant_consts);
+        let f_tape = Tape::compile(&f_plant, nsym, &plant_consts);
+        let ctrl_tape = Tape::compile(&sc.controller, nsym, &model_consts);
+        let mut w_entries = Vec::new();
+        let mut obs_exprs = Vec::new();
+        for i in 0..nz {
+            for k in 0..nz {
+                if !d.immersion.w[i][k].is_zero() {
+                    w_entries.push((i, k));
+                    obs_exprs.push(d.immersion.w[i][k].clone());
+                }
+            }
+        }
+        let w_rows = (0..nz)
+            .map(|i| {
+                let start = w_entries.iter().position(|e| e.0 == i).unwrap_or(0);
+                let len = w_entries.iter().filter(|e| e.0 == i).count();
+                start..start + len
+            })
+            .collect();
+        obs_exprs.extend(d.immersion.l.iter().cloned());
+        for e in &reg.equations {
+            obs_exprs.push(e.y.clone());
+        }
+        for e in &reg.equations {
+            obs_exprs.extend(e.psi.iter().cloned());
+        }
+        let obs_tape = Tape::compile(&obs_exprs, nsym, &model_consts);
+        let scratch_len = [&h_tape, &f_tape, &ctrl_tape, &obs_tape]
+            .iter()
+            .map(|t| t.scratch_len())
+            .max()
+            .unwrap_or(0);
+
+        // Sample-and-hold Gaussian measurement noise, one value per output per sample.
+        let (std, seed) = &sc.noise;
+        let samples = (sc.t_end / sc.sample).ceil() as usize + 2;
+        let mut noise = vec![
+            0.0;
+            if std.iter().any(|s| *s > 0.0) {
+                samples * std.len()
+            } else {
+                0
+            }
+        ];
+        if !noise.is_empty() {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(*seed);
+            for k in 0..samples {
+                for (j, sd) in std.iter().enumerate() {
+                    if *sd > 0.0 {
+                        noise[k * std.len() + j] =
+                            Normal::new(0.0, *sd).map_or(0.0, |d| d.sample(&mut rng));
+                    }
+                }
+            }
+        }
+
+        ClosedLoop {
+            n,
+            nz,
+            p,
+            m,
+            off_xi: n,
+            off_phi,
+            off_est,
+            dim,
+            phi_var,
+            phi_slot,
+            w_entries,
+            w_rows,
+            obs_out: vec![0.0; obs_tape.n_outputs()],
+            h_tape,
+            ctrl_tape,
+            f_tape,
+            obs_tape,
+            scratch: vec![0.0; scratch_len],
+            values: {
+                let mut v = vec![f64::NAN; nsym];
+                for (s, x) in &model_consts {
+                    v[s.index()] = *x;
+                }
+                v
+            },
+            y_true: vec![0.0; m_.outputs.len()],
+            u: vec![0.0; m_.inputs.len()],
+            phi_now: vec![0.0; nz * nz],
+            eta: vec![0.0; m],
+            theta_hat: vec![0.0; nz],
+            xhat: vec![0.0; n],
+            estimator,
+            theta_in_g: reg.theta_in_g.clone(),
+            noise,
+            sample: sc.sample,
+            t_sym: sc.t_sym.index(),
+            x_syms: idx(&m_.states),
+            y_syms: idx(&m_.outputs),
+            u_syms: idx(&m_.inputs),
+            xi_syms: idx(&reg.xi),
+            phi_syms: reg
+                .phi
+                .iter()
+                .flat_map(|r| r.iter().map(|s| s.index()))
+                .collect(),
+            xhat_syms: idx(&sc.xhat_syms),
+        }
+    }
+
+    /// The initial state: `x(0)`, `ξ(0)`, `Φ(0) = I` (its varying entries), the estimator's.
+    pub fn initial_state(&self, sc: &Scenario) -> Vec<f64> {
+        let mut s = vec![0.0; self.dim];
+        s[..self.n].copy_from_slice(&sc.x0);
+        s[self.off_xi..self.off_xi + self.nz].copy_from_slice(&sc.xi0);
+        for (k, (i, j)) in self.phi_var.iter().enumerate() {
+            s[self.off_phi + k] = if i == j { 1.0 } else { 0.0 };
+        }
+        self.estimator.init(&mut s[self.off_est..]);
+        s
+    }
+
+    /// Name of a state component (for error messages).
+    pub fn state_name(&self, sc: &Scenario, k: usize) -> String {
+        let d = &sc.design;
+        if k < self.n {
+            d.model.name_of(d.model.states[k]).to_string()
+        } else if k < self.off_phi {
+            format!("xi{}", k - self.n + 1)
+        } else if k < self.off_est {
+            let (i, j) = self.phi_var[k - self.off_phi];
+            format!("Phi{}_{}", i + 1, j + 1)
+        } else {
+            format!(
+                "{} estimator state {}",
+                self.estimator.name(),
+                k - self.off_est + 1
+            )
+        }
+    }
+
+    /// Evaluates every signal at `(t, s)`: measured outputs, Φ, estimates, `x̂`, `u`.
+    fn signals(&mut self, t: f64, s: &[f64]) {
+        let v = &mut self.values;
+        v[self.t_sym] = t;
+        for (k, &sym) in self.x_syms.iter().enumerate() {
+            v[sym] = s[k];
+        }
+        self.h_tape.eval(v, &mut self.scratch, &mut self.y_true);
+        let py = self.y_syms.len();
+        let k = if self.noise.is_empty() {
+            0
+        } else {
+            ((t / self.sample).floor() as usize).min(self.noise.len() / py.max(1) - 1)
+        };
+        for (j, &sym) in self.y_syms.iter().enumerate() {
+            let e = if self.noise.is_empty() {
+                0.0
+            } else {
+                self.noise[k * py + j]
+            };
+            v[sym] = self.y_true[j] + e;
+        }
+        for (i, &sym) in self.xi_syms.iter().enumerate() {
+            v[sym] = s[self.off_xi + i];
+        }
+        for (q, slot) in self.phi_slot.iter().enumerate() {
+            let x = match slot {
+                Slot::Const(c) => *c,
+                Slot::State(o) => s[*o],
+            };
+            self.phi_now[q] = x;
+            v[self.phi_syms[q]] = x;
+        }
+        self.estimator.estimate(&s[self.off_est..], &mut self.eta);
+        for (j, g) in self.theta_in_g.iter().enumerate() {
+            self.theta_hat[j] = g.map_or(0.0, |g| self.eta[g]);
+        }
+        let nz = self.nz;
+        for i in 0..self.n {
+            let mut x = s[self.off_xi + i];
+            for j in 0..nz {
+                x -= self.phi_now[i * nz + j] * self.theta_hat[j];
+            }
+            self.xhat[i] = x;
+            v[self.xhat_syms[i]] = x;
+        }
+        self.ctrl_tape.eval(v, &mut self.scratch, &mut self.u);
+        for (j, &sym) in self.u_syms.iter().enumerate() {
+            v[sym] = self.u[j];
+        }
+    }
+
+    /// Fills one output row: t, x, x̂, x̃, θ̂, θ̃, y (measured), u.
+    pub fn row(&mut self, t: f64, s: &[f64], theta: &[f64], row: &mut Vec<f64>) {
+        self.signals(t, s);
+        row.clear();
+        row.push(t);
+        row.extend_from_slice(&s[..self.n]);
+        row.extend_from_slice(&self.xhat);
+        row.extend(self.xhat.iter().zip(&s[..self.n]).map(|(a, b)| a - b));
+        row.extend_from_slice(&self.theta_hat);
+        row.extend(self.theta_hat.iter().zip(theta).map(|(a, b)| a - b));
+        row.extend(self.y_syms.iter().map(|&sym| self.values[sym]));
+        row.extend_from_slice(&self.u);
+    }
+
+    /// The current `η̂` (after [`ClosedLoop::row`]).
+    pub fn eta(&self) -> &[f64] {
+        &self.eta
+    }
+
+    /// The current regression `Y`, `ψ` at `(t, s)` (for excitation analysis).
+    pub fn regression(&mut self, t: f64, s: &[f64], y: &mut [f64], psi: &mut [f64]) {
+        self.signals(t, s);
+        self.obs_tape
+            .eval(&self.values, &mut self.scratch, &mut self.obs_out);
+        let base = self.w_entries.len() + self.nz;
+        y.copy_from_slice(&self.obs_out[base..base + self.p]);
+        psi.copy_from_slice(&self.obs_out[base + self.p..base + self.p + self.p * self.m]);
+    }
+
+    /// The current `Φ` (after a call that evaluated the signals), row-major.
+    pub fn phi(&self) -> &[f64] {
+        &self.phi_now
+    }
+
+    /// Sizes: (p, m).
+    pub fn regression_size(&self) -> (usize, usize) {
+        (self.p, self.m)
+    }
+
+    /// Operations per right-hand side evaluation in the tapes (for the benchmark report).
+    pub fn tape_ops(&self) -> usize {
+        self.h_tape.len() + self.ctrl_tape.len() + self.f_tape.len() + self.obs_tape.len()
+    }
+
+    /// The estimator's name.
+    pub fn estimator_name(&self) -> &'static str {
+        self.estimator.name()
+    }
+}
+
+impl OdeSystem for ClosedLoop {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+
+    fn rhs(&mut self, t: f64, s: &[f64], ds: &mut [f64]) {
+        self.signals(t, s);
+        self.f_tape
+            .eval(&self.values, &mut self.scratch, &mut ds[..self.n]);
+        self.obs_tape
+            .eval(&self.values, &mut self.scratch, &mut self.obs_out);
+        let nz = self.nz;
+        let nw = self.w_entries.len();
+        // ξ̇ = W ξ + L
+        for i in 0..nz {
+            ds[self.off_xi + i] = self.obs_out[nw + i];
+        }
+        for (q, &(i, k)) in self.w_entries.iter().enumerate() {
+            ds[self.off_xi + i] += self.obs_out[q] * s[self.off_xi + k];
+        }
+        // Φ̇ = W Φ, only the entries that vary.
+        for (q, &(i, j)) in self.phi_var.iter().enumerate() {
+            let mut acc = 0.0;
+            for e in self.w_rows[i].clone() {
+                let k = self.w_entries[e].1;
+                acc += self.obs_out[e] * self.phi_now[k * nz + j];
+            }
+            ds[self.off_phi + q] = acc;
+        }
+        let base = nw + nz;
+        let (y, psi) = self.obs_out[base..].split_at(self.p);
+        self.estimator.derivative(
+            &s[self.off_est..],
+            y,
+            &psi[..self.p * self.m],
+            &mut ds[self.off_est..],
+        );
+    }
+}
