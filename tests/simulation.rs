@@ -1,0 +1,66 @@
+//! Section 5 reproduced: the bundled scenarios run as a user runs them.
+
+use gpebo::simulation::{run, Recorder, Scenario, ScenarioFile, Summary};
+use std::path::Path;
+
+fn simulate(path: &str) -> (Summary, Recorder) {
+    let sc = Scenario::resolve(ScenarioFile::read(Path::new(path)).unwrap())
+        .unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut rec = Recorder::default();
+    let (stats, result) = run(&sc, &mut [&mut rec]);
+    (Summary::new(&sc, &rec, stats, &result), rec)
+}
+
+fn max_abs(rec: &Recorder, cols: std::ops::Range<usize>) -> f64 {
+    rec.data
+        .chunks(rec.width)
+        .flat_map(|r| r[cols.clone()].iter().map(|v| v.abs()))
+        .fold(0.0, f64::max)
+}
+
+/// Sec. 5.2 with every number of the paper: θ̃ → 0 and x̃ → 0, with x, u and x̂ bounded.
+#[test]
+fn prismatic_robot_converges() {
+    let (s, rec) = simulate("scenarios/prismatic_robot.toml");
+    assert!(s.success, "{:?}", s.failure);
+    assert!(
+        s.theta_error.last < 1e-6 * s.theta_error.initial,
+        "{:?}",
+        s.theta_error
+    );
+    assert!(
+        s.state_error.last < 1e-6 * s.state_error.initial,
+        "{:?}",
+        s.state_error
+    );
+    assert!(s.theta_error.t_01pct.is_some());
+    // x, x̂ (columns 1..9) and u (the last two) stay bounded.
+    assert!(max_abs(&rec, 1..9) < 200.0);
+    assert!(max_abs(&rec, rec.width - 2..rec.width) < 1e3);
+}
+
+/// Sec. 5.1 exactly as printed diverges, and gpebo says which signal and when.
+#[test]
+fn maglev_as_printed_diverges_and_says_so() {
+    let (s, _) = simulate("scenarios/maglev_paper.toml");
+    assert!(!s.success);
+    assert!(s.failure_signal.is_some(), "{:?}", s.failure);
+    assert!(s.failure_time.unwrap() < 0.01, "{:?}", s.failure);
+}
+
+/// The documented variant converges in closed loop.
+#[test]
+fn maglev_corrected_converges() {
+    let (s, _) = simulate("scenarios/maglev.toml");
+    assert!(s.success, "{:?}", s.failure);
+    assert!(
+        s.theta_error.last < 1e-6 * s.theta_error.initial,
+        "{:?}",
+        s.theta_error
+    );
+    assert!(
+        s.state_error.t_01pct.is_some_and(|t| t < 1.5),
+        "{:?}",
+        s.state_error
+    );
+}
