@@ -14,6 +14,7 @@ pub mod compile;
 pub mod design;
 pub mod diagnostics;
 pub mod estimation;
+pub mod excitation;
 pub mod expr;
 pub mod immersion;
 pub mod integrators;

@@ -62,6 +62,33 @@ pub enum Command {
         after_help = "Examples:\n  gpebo simulate scenarios/prismatic_robot.toml --out out/robot\n  gpebo simulate scenarios/maglev.toml --out out/maglev --force --format json"
     )]
     Simulate(SimulateArgs),
+    /// Excitation along a simulated trajectory: Gramian, interval excitation, identifiability.
+    #[command(
+        after_help = "Example:\n  gpebo excitation scenarios/prismatic_robot.toml --window 1 --delta 1e-3 --out out/robot"
+    )]
+    Excitation(ExcitationArgs),
+}
+
+/// Arguments of `excitation`.
+#[derive(Args, Debug, Clone)]
+pub struct ExcitationArgs {
+    /// Scenario file (TOML).
+    pub scenario: String,
+    /// Length of the sliding window of the Gramian, in seconds.
+    #[arg(long, default_value_t = 1.0)]
+    pub window: f64,
+    /// delta of the interval-excitation test: lambda_min(int_0^t psi^T psi) > delta.
+    #[arg(long, default_value_t = 1e-3)]
+    pub delta: f64,
+    /// Directory for excitation.json and the figure.
+    #[arg(long, default_value = "out")]
+    pub out: std::path::PathBuf,
+    /// Overwrite results already there.
+    #[arg(long)]
+    pub force: bool,
+    /// Skip the figure.
+    #[arg(long)]
+    pub no_plots: bool,
 }
 
 /// Arguments of `simulate`.
@@ -152,6 +179,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Design(a) => with_model(&out, a, |m| run_design(&out, m, a, true)),
         Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
         Command::Simulate(a) => crate::cli::simulate::run(&out, a),
+        Command::Excitation(a) => crate::cli::simulate::excitation(&out, a),
     };
     ExitCode::from(code)
 }

@@ -1,6 +1,6 @@
 //! `gpebo simulate`.
 
-use super::{design_error, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
+use super::{ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
 use crate::report::Format;
 use crate::simulation::output::{check_dir, write_failure, write_results};
 use crate::simulation::{columns, Observer, Recorder, Scenario, ScenarioFile, SetupError, Summary};
@@ -27,24 +27,135 @@ impl Observer for Progress {
     }
 }
 
-pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
-    let file = match ScenarioFile::read(Path::new(&a.scenario)) {
-        Ok(f) => f,
-        Err(e) => return out.input_error(&e),
-    };
-    let sc = match Scenario::resolve(file) {
-        Ok(s) => s,
-        Err(SetupError::Input(e)) => return out.input_error(&e),
+fn load(out: &Output, path: &str) -> Result<Scenario, u8> {
+    let file = ScenarioFile::read(Path::new(path)).map_err(|e| out.input_error(&e))?;
+    match Scenario::resolve(file) {
+        Ok(s) => Ok(s),
+        Err(SetupError::Input(e)) => Err(out.input_error(&e)),
         Err(SetupError::Design(e)) => {
-            let m = match crate::cli::resolve_model(&a.scenario) {
-                Ok(m) => m,
-                Err(_) => {
-                    eprintln!("error: {}: the model has no design: {e}", a.scenario);
-                    return EXIT_FAILED;
-                }
-            };
-            return design_error(out, &m, e);
+            eprintln!("error: {path}: the scenario's model has no design: {e}");
+            Err(EXIT_FAILED)
         }
+    }
+}
+
+fn progress_bar(out: &Output, t_end: f64) -> Progress {
+    let bar = (!out.quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {elapsed} (eta {eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    Progress { bar, t_end }
+}
+
+pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
+    let sc = match load(out, &a.scenario) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    if !(a.window > 0.0 && a.window.is_finite() && a.delta > 0.0 && a.delta.is_finite()) {
+        eprintln!("error: --window and --delta must be positive numbers");
+        return EXIT_INPUT;
+    }
+    let files = ["excitation.json", "excitation.png", "excitation.svg"];
+    if !a.force {
+        if let Some(f) = files.iter().map(|f| a.out.join(f)).find(|p| p.exists()) {
+            eprintln!("error: {} exists; pass --force to overwrite", f.display());
+            return EXIT_INPUT;
+        }
+    }
+    let reg = &sc.design.regression;
+    let g: Vec<String> = reg.g.iter().map(|e| e.to_text(&reg.symbols)).collect();
+    let mut exc =
+        crate::excitation::Excitation::new(g, reg.equations.len(), sc.sample, a.window, a.delta);
+    let mut progress = progress_bar(out, sc.t_end);
+    let (_, result) =
+        crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Observer, &mut progress]);
+    let rep = exc.report();
+    if let Err(e) = std::fs::create_dir_all(&a.out) {
+        eprintln!("error: {}: {e}", a.out.display());
+        return EXIT_FAILED;
+    }
+    let mut written = Vec::new();
+    if !a.no_plots && !rep.time.is_empty() {
+        let lg = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x.max(1e-300).log10()).collect() };
+        let (c, w) = (lg(&rep.lambda_min_cumulative), lg(&rep.lambda_min_window));
+        let fig = crate::plot::Figure {
+            title: format!("{}: excitation of the regressor", sc.design.model.name),
+            x_label: "t [s]".into(),
+            time: &rep.time,
+            panels: vec![
+                crate::plot::Panel {
+                    title: "smallest eigenvalue of the Gramian from 0".into(),
+                    y_label: "log10 λmin".into(),
+                    series: vec![crate::plot::Series {
+                        label: "∫₀ᵗ ψᵀψ".into(),
+                        values: &c,
+                    }],
+                },
+                crate::plot::Panel {
+                    title: format!("over a window of {} s", a.window),
+                    y_label: "log10 λmin".into(),
+                    series: vec![crate::plot::Series {
+                        label: "window".into(),
+                        values: &w,
+                    }],
+                },
+            ],
+            width: 1200,
+            height: 800,
+        };
+        match crate::plot::write_figure(&fig, &a.out.join("excitation")) {
+            Ok(w) => written.extend(w),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return EXIT_FAILED;
+            }
+        }
+    }
+    let mut json = serde_json::to_value(&rep).unwrap_or_default();
+    if let (Some(o), Err(e)) = (json.as_object_mut(), &result) {
+        o.insert("simulation_failure".into(), e.to_string().into());
+    }
+    let path = a.out.join("excitation.json");
+    if let Err(e) = crate::simulation::output::write_atomic(
+        &path,
+        serde_json::to_string_pretty(&json)
+            .unwrap_or_default()
+            .as_bytes(),
+    ) {
+        eprintln!("error: {e}");
+        return EXIT_FAILED;
+    }
+    written.push(path);
+    match out.format {
+        Format::Json => out.json(&json),
+        _ => {
+            let mut s = rep.text();
+            if let Err(e) = &result {
+                s.push_str(&format!("note: the simulation stopped early: {e}\n"));
+            }
+            s.push_str(&format!(
+                "wrote {}\n",
+                written
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+            out.print(&s);
+        }
+    }
+    EXIT_OK
+}
+
+pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
+    let sc = match load(out, &a.scenario) {
+        Ok(s) => s,
+        Err(code) => return code,
     };
     if let Err(e) = check_dir(&a.out, a.force) {
         eprintln!("error: {e}");

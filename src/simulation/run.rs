@@ -13,6 +13,9 @@ use crate::integrators::{
 pub trait Observer {
     /// Called with every recorded sample (the row follows [`super::columns`]).
     fn sample(&mut self, t: f64, row: &[f64]);
+    /// Called with every sample's full state and the system, for observers that need more
+    /// than the recorded columns (the excitation analysis evaluates ψ here).
+    fn state(&mut self, _t: f64, _s: &[f64], _sys: &mut ClosedLoop) {}
     /// Called once at the end, successful or not.
     fn finish(&mut self) {}
 }
@@ -227,6 +230,7 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
         }
         for o in observers.iter_mut() {
             o.sample(t, &row);
+            o.state(t, &s, &mut sys);
         }
         recorded += 1;
     }
