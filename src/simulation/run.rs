@@ -165,7 +165,7 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
             let cfg = DormandPrince54Config {
                 rtol: *rtol,
                 atol: *atol,
-                h_max: sc.sample,
+                h_max: f64::INFINITY,
                 max_steps: 10_000_000,
                 ..DormandPrince54Config::default()
             };
