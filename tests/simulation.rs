@@ -64,3 +64,24 @@ fn maglev_corrected_converges() {
         s.state_error
     );
 }
+
+/// Every bundled scenario runs (the paper-exact maglev is the one that must fail), and those
+/// that converge say so.
+#[test]
+fn every_bundled_scenario_runs() {
+    for entry in std::fs::read_dir("scenarios").unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_stem().unwrap().to_string_lossy().to_string();
+        let (s, _) = simulate(path.to_str().unwrap());
+        if name == "maglev_paper" {
+            assert!(!s.success);
+            continue;
+        }
+        assert!(s.success, "{name}: {:?}", s.failure);
+        assert!(
+            s.theta_error.last < 1e-3 * s.theta_error.initial,
+            "{name}: {:?}",
+            s.theta_error
+        );
+    }
+}

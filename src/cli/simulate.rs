@@ -69,8 +69,14 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     }
     let reg = &sc.design.regression;
     let g: Vec<String> = reg.g.iter().map(|e| e.to_text(&reg.symbols)).collect();
-    let mut exc =
-        crate::excitation::Excitation::new(g, reg.equations.len(), sc.sample, a.window, a.delta);
+    let mut exc = crate::excitation::Excitation::new(
+        g,
+        reg.equations.len(),
+        sc.sample,
+        a.window,
+        a.delta,
+        reg.rows_for_regression.clone(),
+    );
     let mut progress = progress_bar(out, sc.t_end);
     let (_, result) =
         crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Observer, &mut progress]);

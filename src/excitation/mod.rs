@@ -32,14 +32,23 @@ pub struct Report {
     pub lambda_min: f64,
     /// `λ_max` of the final Gramian from 0.
     pub lambda_max: f64,
-    /// Rank of the stacked regressors (eigenvalues above 1e-9 λ_max), and of how many.
+    /// Rank of the stacked regressors: the largest numerical rank (eigenvalues above 1e-9 of
+    /// the largest) the Gramian from 0 reached. Stacking more rows never lowers the rank; late
+    /// in a run a growing λ_max can hide small eigenvalues in roundoff, so the maximum is
+    /// the honest number.
     pub rank: usize,
+    /// Numerical rank of the final Gramian.
+    pub final_rank: usize,
     /// First sample time at which the stacked rank is full.
     pub full_rank_time: Option<f64>,
     /// Directions whose eigenvalue is below δ at the end.
     pub unexcited: Vec<Direction>,
-    /// Largest `|Φ_ij|` at the end.
+    /// Largest `|Φ_ij|` at the end, over the rows the regression uses (all rows when it uses
+    /// none).
     pub phi_max: f64,
+    /// The regression uses rows of `Φ` (so growth of `Φ` makes `ψ` unbounded).
+    #[serde(skip)]
+    pub phi_rows: Vec<usize>,
     /// A warning when `Φ` grows (D5: W(t) is not stable, ψ unbounded).
     pub phi_warning: Option<String>,
     /// Sample times.
@@ -70,8 +79,16 @@ pub struct Excitation {
 }
 
 impl Excitation {
-    /// An analysis for a regression of `p` equations and `m` entries, sampled every `dt`.
-    pub fn new(g: Vec<String>, p: usize, dt: f64, window: f64, delta: f64) -> Self {
+    /// An analysis for a regression of `p` equations and `m` entries, sampled every `dt`;
+    /// `phi_rows` are the rows of `Φ` the regression uses.
+    pub fn new(
+        g: Vec<String>,
+        p: usize,
+        dt: f64,
+        window: f64,
+        delta: f64,
+        phi_rows: Vec<usize>,
+    ) -> Self {
         let m = g.len();
         Excitation {
             m,
@@ -86,6 +103,7 @@ impl Excitation {
             contrib: vec![0.0; m * m],
             eig: JacobiEigen::new(m.max(1)),
             rep: Report {
+                phi_rows,
                 g,
                 delta,
                 window,
@@ -93,6 +111,7 @@ impl Excitation {
                 lambda_min: 0.0,
                 lambda_max: 0.0,
                 rank: 0,
+                final_rank: 0,
                 full_rank_time: None,
                 unexcited: Vec::new(),
                 phi_max: 0.0,
@@ -122,7 +141,8 @@ impl Excitation {
         self.rep.lambda_max = hi;
         let ev = self.eig.eigenvalues().to_vec();
         let vecs = self.eig.eigenvectors().to_vec();
-        self.rep.rank = ev.iter().filter(|l| **l > 1e-9 * hi.max(1e-300)).count();
+        self.rep.final_rank = ev.iter().filter(|l| **l > 1e-9 * hi.max(1e-300)).count();
+        self.rep.rank = self.rep.rank.max(self.rep.final_rank);
         let mut dirs: Vec<Direction> = (0..m)
             .filter(|&j| ev[j] <= self.rep.delta)
             .map(|j| Direction {
@@ -136,10 +156,17 @@ impl Excitation {
         dirs.sort_by(|a, b| a.eigenvalue.total_cmp(&b.eigenvalue));
         self.rep.unexcited = dirs;
         if self.rep.phi_max > 10.0 {
-            self.rep.phi_warning = Some(format!(
-                "Phi grows (max |Phi_ij| = {:.3e} at the end): W(y(t), u(t)) is not stable, so psi is unbounded (D5; Prop. 3 assumes it bounded)",
-                self.rep.phi_max
-            ));
+            self.rep.phi_warning = Some(if self.rep.phi_rows.is_empty() {
+                format!(
+                    "Phi grows (max |Phi_ij| = {:.3e} at the end): W(y(t), u(t)) is not stable; the regression uses no row of Phi, so psi stays bounded, but x_hat = D(xi - Phi theta_hat) amplifies estimation errors (D5)",
+                    self.rep.phi_max
+                )
+            } else {
+                format!(
+                    "Phi grows (max |Phi_ij| = {:.3e} at the end, rows the regression uses): W(y(t), u(t)) is not stable, so psi is unbounded (D5; Prop. 3 assumes it bounded)",
+                    self.rep.phi_max
+                )
+            });
         }
         self.rep
     }
@@ -151,7 +178,17 @@ impl Observer for Excitation {
     fn state(&mut self, t: f64, s: &[f64], sys: &mut ClosedLoop) {
         let (m, p) = (self.m, self.p);
         sys.regression(t, s, &mut self.y, &mut self.psi);
-        self.rep.phi_max = sys.phi().iter().fold(0.0, |a, v| a.max(v.abs()));
+        let phi = sys.phi();
+        let nz = (phi.len() as f64).sqrt() as usize;
+        self.rep.phi_max = if self.rep.phi_rows.is_empty() {
+            phi.iter().fold(0.0, |a, v| a.max(v.abs()))
+        } else {
+            self.rep
+                .phi_rows
+                .iter()
+                .flat_map(|&i| phi[i * nz..(i + 1) * nz].iter())
+                .fold(0.0, |a, v| a.max(v.abs()))
+        };
         // ψᵀψ·dt of this sample (rectangle rule at the sample period).
         // Reuse the oldest window entry's buffer once the window is full.
         let mut contrib = if self.ring.len() >= self.window_samples {
@@ -187,6 +224,9 @@ impl Observer for Excitation {
             .iter()
             .filter(|l| **l > 1e-9 * hi_c.max(1e-300))
             .count();
+        if hi_c > 0.0 {
+            self.rep.rank = self.rep.rank.max(rank);
+        }
         if rank == m && self.rep.full_rank_time.is_none() && hi_c > 0.0 {
             self.rep.full_rank_time = Some(t);
         }
@@ -219,10 +259,11 @@ impl Report {
             t(self.ie_time)
         ));
         s.push_str(&format!(
-            "stacked regressors: rank {} of {} (full rank {})\n",
+            "stacked regressors: rank {} of {} (full rank {}; numerical rank of the final Gramian {})\n",
             self.rank,
             self.g.len(),
-            t(self.full_rank_time)
+            t(self.full_rank_time),
+            self.final_rank
         ));
         s.push_str(&format!(
             "final Gramian int_0^T psi^T psi: lambda_min = {:.4e}, lambda_max = {:.4e}\n",

@@ -62,7 +62,7 @@ pub enum RunError {
         value: f64,
     },
     /// A signal grew past the blow-up threshold.
-    #[error("{signal} blew up: |{signal}| = {value:.3e} > {limit:.1e} at t = {t:.6} s")]
+    #[error("{signal} blew up: {signal} = {value:.3e}, beyond ±{limit:.1e}, at t = {t:.6} s")]
     BlowUp {
         /// Which signal.
         signal: String,
