@@ -62,11 +62,37 @@ pub enum Command {
         after_help = "Examples:\n  gpebo simulate scenarios/prismatic_robot.toml --out out/robot\n  gpebo simulate scenarios/maglev.toml --out out/maglev --force --format json"
     )]
     Simulate(SimulateArgs),
+    /// Write a commented model and scenario template (NAME.toml, NAME.scenario.toml) that run as written.
+    #[command(
+        after_help = "Example:\n  gpebo new my_system && gpebo design my_system.toml && gpebo simulate my_system.scenario.toml --out out/my_system"
+    )]
+    New(NewArgs),
+    /// Print a shell completion script.
+    #[command(
+        after_help = "Example:\n  gpebo completions bash > ~/.local/share/bash-completion/completions/gpebo"
+    )]
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
     /// Excitation along a simulated trajectory: Gramian, interval excitation, identifiability.
     #[command(
         after_help = "Example:\n  gpebo excitation scenarios/prismatic_robot.toml --window 1 --delta 1e-3 --out out/robot"
     )]
     Excitation(ExcitationArgs),
+}
+
+/// Arguments of `new`.
+#[derive(Args, Debug, Clone)]
+pub struct NewArgs {
+    /// Name of the system (letters, digits, `_`, `-`): writes NAME.toml and NAME.scenario.toml.
+    pub name: String,
+    /// Directory to write into.
+    #[arg(long, default_value = ".")]
+    pub dir: std::path::PathBuf,
+    /// Overwrite existing files.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Arguments of `excitation`.
@@ -180,6 +206,12 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
         Command::Simulate(a) => crate::cli::simulate::run(&out, a),
         Command::Excitation(a) => crate::cli::simulate::excitation(&out, a),
+        Command::New(a) => new_template(&out, a),
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(*shell, &mut Cli::command(), "gpebo", &mut std::io::stdout());
+            EXIT_OK
+        }
     };
     ExitCode::from(code)
 }
@@ -324,4 +356,57 @@ fn run_check(out: &Output, m: &Model, a: &ModelArgs) -> u8 {
         }
         Err(e) => design_error(out, m, e),
     }
+}
+
+fn new_template(out: &Output, a: &NewArgs) -> u8 {
+    let ok = !a.name.is_empty()
+        && a.name.len() <= 64
+        && a.name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if !ok {
+        eprintln!(
+            "error: `{}` is not a usable name: use letters, digits, `_` and `-` (at most 64)",
+            a.name
+        );
+        return EXIT_INPUT;
+    }
+    let model = a.dir.join(format!("{}.toml", a.name));
+    let scenario = a.dir.join(format!("{}.scenario.toml", a.name));
+    if !a.force {
+        for p in [&model, &scenario] {
+            if p.exists() {
+                eprintln!(
+                    "error: {} exists; pass --force to overwrite it",
+                    p.display()
+                );
+                return EXIT_INPUT;
+            }
+        }
+    }
+    if let Err(e) = std::fs::create_dir_all(&a.dir) {
+        eprintln!("error: {}: {e}", a.dir.display());
+        return EXIT_FAILED;
+    }
+    let model_text = include_str!("templates/model.toml").replace("NAME", &a.name);
+    let scenario_text = include_str!("templates/scenario.toml").replace("NAME", &a.name);
+    for (p, text) in [(&model, model_text), (&scenario, scenario_text)] {
+        if let Err(e) = crate::simulation::output::write_atomic(p, text.as_bytes()) {
+            eprintln!("error: {e}");
+            return EXIT_FAILED;
+        }
+    }
+    if out.format == Format::Json {
+        out.json(&serde_json::json!({"model": model.display().to_string(), "scenario": scenario.display().to_string()}));
+    } else {
+        out.print(&format!(
+            "wrote {} and {}\nnext: gpebo design {}\n      gpebo simulate {} --out out/{}\n",
+            model.display(),
+            scenario.display(),
+            model.display(),
+            scenario.display(),
+            a.name
+        ));
+    }
+    EXIT_OK
 }

@@ -550,7 +550,8 @@ fn named_constant(name: &str) -> Option<Expr> {
 pub fn suggest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
     candidates
         .map(|c| (strsim::damerau_levenshtein(name, c), c))
-        .filter(|(d, c)| *d <= 2.max(c.len() / 3) && *d < c.len().max(name.len()))
+        // One edit is a likely typo even between one-letter names (`v` for `u`).
+        .filter(|(d, c)| *d <= 2.max(c.len() / 3) && (*d < c.len().max(name.len()) || *d == 1))
         .min_by_key(|(d, _)| *d)
         .map(|(_, c)| c)
 }
