@@ -15,7 +15,7 @@ pub const SCENARIO_FILE_LIMIT: u64 = 1 << 20;
 /// Most samples × columns a run may record (the CSV and the plots are built from them).
 pub const MAX_RECORDED_VALUES: u64 = 50_000_000;
 /// Most integration steps a fixed-step run may take.
-pub const MAX_FIXED_STEPS: f64 = 2.0e9;
+pub const MAX_FIXED_STEPS: f64 = 2.0e8;
 
 pub(crate) type SpannedValue = Spanned<toml::Value>;
 
