@@ -31,6 +31,8 @@ pub enum Kind {
     Separable,
     /// `Y = φ(t, θ)`, transcendental in `θ`.
     NonSeparable,
+    /// No outputs and no relations: nothing to regress on.
+    None,
 }
 
 impl Kind {
@@ -40,6 +42,7 @@ impl Kind {
             Kind::Linear => "linear",
             Kind::Separable => "separable",
             Kind::NonSeparable => "non_separable",
+            Kind::None => "none",
         }
     }
 }
@@ -188,7 +191,9 @@ pub fn derive(
     let kind;
     let mut equations = Vec::new();
     let mut g: Vec<Expr> = Vec::new();
-    if rows.is_empty() {
+    if sources.is_empty() {
+        kind = Kind::None;
+    } else if rows.is_empty() {
         kind = Kind::NonSeparable;
     } else {
         let mut monos: Vec<Monomial> = rows

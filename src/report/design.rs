@@ -168,7 +168,12 @@ pub fn design_text(d: &Design, full: bool) -> String {
     for r in &reg.rejected {
         let _ = writeln!(s, "  {} is not used: {}", r.source, r.reason);
     }
-    if reg.equations.is_empty() {
+    if reg.kind == crate::regression::Kind::None {
+        let _ = writeln!(
+            s,
+            "  the model has no outputs and no relations: nothing to estimate theta from"
+        );
+    } else if reg.equations.is_empty() {
         let _ = writeln!(
             s,
             "  no separable equation: Y = phi(t, theta) is transcendental in theta"
