@@ -97,3 +97,12 @@ fn simulation_size_limits() {
         .stderr(predicate::str::contains("more than the limit"));
     assert!(start.elapsed() < Duration::from_secs(5));
 }
+
+/// Found by fuzzing: exact coefficients that grow to thousands of digits made one expression
+/// take seconds; the constant-size limit stops it at once.
+#[test]
+fn constant_size_limit() {
+    let (a, t) = run_model(&model_with("0 - 3*((-1.3*x2)^44 - 6 - 1.3*x2)^22 - 66"), &[]);
+    a.code(2).stderr(predicate::str::contains("bits, more than the limit of 2048"));
+    assert!(t < Duration::from_secs(5), "{t:?}");
+}

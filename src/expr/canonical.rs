@@ -482,9 +482,13 @@ impl Expr {
         let mut out = Vec::with_capacity(needed);
         for a in &self.terms {
             for b in &other.terms {
+                let coeff = &a.coeff * &b.coeff;
+                // Exact constants can grow without bound under repeated products (`(1.3*t)^44`
+                // raised again); stop them before they cost seconds.
+                limits::check_coeff(coeff.bits())?;
                 out.push(Term {
                     mono: a.mono.mul(&b.mono),
-                    coeff: &a.coeff * &b.coeff,
+                    coeff,
                 });
             }
         }
@@ -500,6 +504,7 @@ impl Expr {
         if n > 0 {
             if let [t] = self.terms.as_slice() {
                 // A single term: exponents multiply, no expansion.
+                limits::check_coeff(t.coeff.bits().saturating_mul(n as u64) / 2)?;
                 return Ok(Expr::term(
                     rat_pow(&t.coeff, n as i32),
                     t.mono.pow(n as i32),

@@ -10,6 +10,8 @@ use std::cell::Cell;
 pub const DEFAULT_MAX_TERMS: usize = 20_000;
 /// Maximum absolute integer exponent accepted by `^` and produced by powers.
 pub const MAX_EXPONENT: i64 = 64;
+/// Largest exact constant (numerator plus denominator bits) an operation may produce.
+pub const MAX_COEFF_BITS: u64 = 2048;
 /// Maximum nesting depth of a parsed expression.
 pub const MAX_DEPTH: usize = 64;
 /// Maximum length of one expression's source text, in bytes.
@@ -33,6 +35,17 @@ pub(crate) fn check_terms(needed: usize) -> Result<(), SymError> {
     let limit = max_terms();
     if needed > limit {
         Err(SymError::TooManyTerms { needed, limit })
+    } else {
+        Ok(())
+    }
+}
+
+pub(crate) fn check_coeff(bits: u64) -> Result<(), SymError> {
+    if bits > MAX_COEFF_BITS {
+        Err(SymError::ConstantTooLarge {
+            bits,
+            limit: MAX_COEFF_BITS,
+        })
     } else {
         Ok(())
     }
@@ -67,6 +80,14 @@ pub enum SymError {
         exponent: i64,
         /// the limit
         limit: i64,
+    },
+    /// An exact constant grew beyond the size limit.
+    #[error("an exact constant needs {bits} bits, more than the limit of {limit}; the expression multiplies out to enormous coefficients (lower the powers or the number of digits)")]
+    ConstantTooLarge {
+        /// bits needed
+        bits: u64,
+        /// the limit
+        limit: u64,
     },
     /// Division by an expression that is identically zero.
     #[error("division by zero")]

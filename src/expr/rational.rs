@@ -86,6 +86,14 @@ impl Rat {
         }
     }
 
+    /// Size in bits of numerator plus denominator (an upper bound of 128 for small values).
+    pub fn bits(&self) -> u64 {
+        match self {
+            Rat::Small(..) => 128,
+            Rat::Big(b) => b.numer().bits() + b.denom().bits(),
+        }
+    }
+
     /// True for 0.
     pub fn is_zero(&self) -> bool {
         matches!(self, Rat::Small(0, _))
