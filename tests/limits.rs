@@ -102,7 +102,12 @@ fn simulation_size_limits() {
 /// take seconds; the constant-size limit stops it at once.
 #[test]
 fn constant_size_limit() {
-    let (a, t) = run_model(&model_with("0 - 3*((-1.3*x2)^44 - 6 - 1.3*x2)^22 - 66"), &[]);
-    a.code(2).stderr(predicate::str::contains("bits, more than the limit of 2048"));
+    let (a, t) = run_model(
+        &model_with("0 - 3*((-1.3*x2)^44 - 6 - 1.3*x2)^22 - 66"),
+        &[],
+    );
+    a.code(2).stderr(predicate::str::contains(
+        "bits, more than the limit of 2048",
+    ));
     assert!(t < Duration::from_secs(5), "{t:?}");
 }

@@ -135,6 +135,22 @@ const MAX_SWEEPS: u64 = 60;
 /// rounding drift in `Q` cannot accumulate over millions of calls.
 const REORTHO_EVERY: u32 = 64;
 
+/// When an off-diagonal entry `a_pr` counts as negligible.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum JacobiThreshold {
+    /// `|a_pr| ≤ ε·sqrt(|a_pp a_rr|)` (Demmel–Veselić): keeps the relative
+    /// accuracy of tiny eigenvalues of definite matrices (needed for
+    /// `det Ω` in Kreisselmeier+DREM and for rank decisions), at the price
+    /// of rotating entries that are far below the matrix's rounding level.
+    #[default]
+    Relative,
+    /// `|a_pr| ≤ ε·max_k |a_kk|`: the entries left behind are below the
+    /// backward error of the warm-start transform itself, so eigenvalues are
+    /// accurate to `O(ε‖A‖)` absolutely — all LS+DREM needs (`‖F‖₂` and
+    /// `a_j = 1 − z f0 μ_j`) — and the last, almost empty sweeps vanish.
+    Absolute,
+}
+
 /// Allocation-free cyclic Jacobi eigen-solver for small symmetric matrices,
 /// warm-started from the previous call's eigenvectors.
 ///
@@ -143,15 +159,24 @@ const REORTHO_EVERY: u32 = 64;
 /// [`JacobiEigen::eigenvalues`]. Eigenvalues are **not sorted**: sorting
 /// would permute the basis between calls and spoil the warm start.
 ///
-/// Convergence test: an off-diagonal entry is negligible when
-/// `|a_pq| ≤ ε·sqrt(|a_pp a_qq|)` (Demmel–Veselić), which preserves the
-/// relative accuracy of small eigenvalues of definite matrices; that matters
-/// for `det Ω` in Kreisselmeier+DREM, a product of possibly tiny eigenvalues.
+/// Convergence test: see [`JacobiThreshold`]; the default
+/// ([`JacobiThreshold::Relative`]) preserves the relative accuracy of small
+/// eigenvalues of definite matrices.
+///
+/// Layout, chosen for the inner loops: only the upper triangle (and the
+/// diagonal) of the working matrix is kept up to date, which halves the
+/// stores of a rotation; the eigenvectors are carried as the *rows* of
+/// `V = Qᵀ`, so rotating two of them, the warm-start transform `V A Vᵀ` and
+/// the re-orthonormalisation all run over contiguous memory. `Q` itself is
+/// written once per call, for [`JacobiEigen::eigenvectors`].
 #[derive(Debug, Clone)]
 pub struct JacobiEigen {
     m: usize,
-    /// Working matrix; its diagonal holds the eigenvalues after a call.
+    /// Working matrix (row-major); only `a[i*m + j]`, `i ≤ j`, is meaningful
+    /// during the sweeps; its diagonal holds the eigenvalues after a call.
     a: Vec<f64>,
+    /// `V = Qᵀ`, row-major: row `j` is the eigenvector of eigenvalue `j`.
+    v: Vec<f64>,
     /// Eigenvectors, row-major, column `j` belongs to eigenvalue `j`.
     q: Vec<f64>,
     /// Scratch for the warm-start similarity transform.
@@ -160,6 +185,7 @@ pub struct JacobiEigen {
     cof: Vec<f64>,
     /// Pivot pairs of one sweep, in round-robin order (see [`round_robin_pairs`]).
     pairs: Vec<(usize, usize)>,
+    threshold: JacobiThreshold,
     warm_start: bool,
     have_basis: bool,
     warm_since_ortho: u32,
@@ -167,7 +193,7 @@ pub struct JacobiEigen {
 }
 
 impl JacobiEigen {
-    /// Solver for `m × m` matrices, warm start enabled.
+    /// Solver for `m × m` matrices, warm start enabled, relative threshold.
     pub fn new(m: usize) -> Self {
         let mut q = vec![0.0; m * m];
         for i in 0..m {
@@ -176,11 +202,13 @@ impl JacobiEigen {
         Self {
             m,
             a: vec![0.0; m * m],
+            v: q.clone(),
             q,
             tmp: vec![0.0; m * m],
             lambda: vec![0.0; m],
             cof: vec![0.0; m],
             pairs: round_robin_pairs(m),
+            threshold: JacobiThreshold::Relative,
             warm_start: true,
             have_basis: false,
             warm_since_ortho: 0,
@@ -201,6 +229,16 @@ impl JacobiEigen {
     /// Whether warm starting is enabled.
     pub fn warm_start(&self) -> bool {
         self.warm_start
+    }
+
+    /// Choose the convergence test (see [`JacobiThreshold`]).
+    pub fn set_threshold(&mut self, threshold: JacobiThreshold) {
+        self.threshold = threshold;
+    }
+
+    /// The convergence test in use.
+    pub fn threshold(&self) -> JacobiThreshold {
+        self.threshold
     }
 
     /// Forget the carried basis: the next call starts cold.
@@ -269,7 +307,8 @@ impl JacobiEigen {
         det
     }
 
-    /// `a` holds the input matrix; diagonalise it and accumulate into `q`.
+    /// `a` holds the full symmetric input matrix; diagonalise it and
+    /// accumulate the rotations into `v`.
     fn run(&mut self) {
         let m = self.m;
         self.stats.calls += 1;
@@ -279,31 +318,11 @@ impl JacobiEigen {
                 self.warm_since_ortho = 0;
                 self.reorthonormalize();
             }
-            // a <- Qᵀ a Q, the input expressed in the previous eigenbasis.
-            for i in 0..m {
-                for j in 0..m {
-                    let mut s = 0.0;
-                    for k in 0..m {
-                        s += self.a[i * m + k] * self.q[k * m + j];
-                    }
-                    self.tmp[i * m + j] = s;
-                }
-            }
-            for i in 0..m {
-                for j in i..m {
-                    let mut s = 0.0;
-                    for k in 0..m {
-                        s += self.q[k * m + i] * self.tmp[k * m + j];
-                    }
-                    // Written to both halves: exact symmetry for the sweeps.
-                    self.a[i * m + j] = s;
-                    self.a[j * m + i] = s;
-                }
-            }
+            self.transform_into_basis();
         } else {
-            self.q.fill(0.0);
+            self.v.fill(0.0);
             for i in 0..m {
-                self.q[i * m + i] = 1.0;
+                self.v[i * m + i] = 1.0;
             }
         }
 
@@ -320,87 +339,148 @@ impl JacobiEigen {
         self.stats.max_sweeps = self.stats.max_sweeps.max(sweeps);
         for i in 0..m {
             self.lambda[i] = self.a[i * m + i];
+            for j in 0..m {
+                self.q[i * m + j] = self.v[j * m + i];
+            }
         }
         // A basis built from non-finite input is garbage: do not warm-start from it.
         self.have_basis = self.lambda.iter().all(|l| l.is_finite());
     }
 
+    /// `a ← V a Vᵀ` (upper triangle only): the input expressed in the
+    /// previous eigenbasis, where it is nearly diagonal.
+    ///
+    /// `T = V A` is built row by row as axpys of rows of `A` (contiguous),
+    /// then `(V A Vᵀ)_ij = T_i · V_j` is a dot product of two rows, and only
+    /// `j ≥ i` is needed: 1.5 m³ multiply-adds instead of the 2 m³ of two
+    /// general products, all on contiguous slices.
+    fn transform_into_basis(&mut self) {
+        let m = self.m;
+        let (a, v, t) = (&mut self.a, &self.v, &mut self.tmp);
+        for (ti, vi) in t.chunks_exact_mut(m).zip(v.chunks_exact(m)) {
+            ti.fill(0.0);
+            for (&vik, ak) in vi.iter().zip(a.chunks_exact(m)) {
+                for (x, &y) in ti.iter_mut().zip(ak) {
+                    *x += vik * y;
+                }
+            }
+        }
+        for i in 0..m {
+            let ti = &t[i * m..(i + 1) * m];
+            for j in i..m {
+                let vj = &v[j * m..(j + 1) * m];
+                a[i * m + j] = ti.iter().zip(vj).map(|(x, y)| x * y).sum();
+            }
+        }
+    }
+
     /// One sweep over all pairs; returns the number of rotations.
     fn sweep(&mut self) -> u64 {
         let m = self.m;
-        let a = &mut self.a;
-        let q = &mut self.q;
+        let a = &mut self.a[..m * m];
+        let v = &mut self.v[..m * m];
+        // Absolute threshold: recomputed per sweep (the diagonal settles
+        // after the first one), m operations against m²/2 tests.
+        let tol = match self.threshold {
+            JacobiThreshold::Relative => 0.0,
+            JacobiThreshold::Absolute => {
+                f64::EPSILON * (0..m).map(|k| a[k * m + k].abs()).fold(0.0, f64::max)
+            }
+        };
         let mut rotations = 0;
         for &(p, r) in &self.pairs {
-            {
-                let apr = a[p * m + r];
-                let app = a[p * m + p];
-                let arr = a[r * m + r];
-                if !needs_rotation(apr, app, arr) {
-                    continue;
-                }
-                // Rotation annihilating a_pr (Golub & Van Loan, Alg. 8.5.2,
-                // in the stable form of Numerical Recipes §11.1).
-                let theta = (arr - app) / (2.0 * apr);
-                let (t, c, s) = if theta * theta > 1.0 / f64::EPSILON {
-                    // Tiny angle (the common case in a warm-started solve):
-                    // t = 1/(2θ) is exact to O(θ⁻³) and c = 1/sqrt(1+t²)
-                    // rounds to 1, so skip both square roots.
-                    let t = 0.5 / theta;
-                    (t, 1.0, t)
-                } else {
-                    let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                    let c = 1.0 / (t * t + 1.0).sqrt();
-                    (t, c, t * c)
-                };
-                a[p * m + p] = app - t * apr;
-                a[r * m + r] = arr + t * apr;
-                a[p * m + r] = 0.0;
-                a[r * m + p] = 0.0;
-                for k in 0..m {
-                    if k != p && k != r {
-                        let akp = a[k * m + p];
-                        let akr = a[k * m + r];
-                        let np = c * akp - s * akr;
-                        let nr = s * akp + c * akr;
-                        a[k * m + p] = np;
-                        a[p * m + k] = np;
-                        a[k * m + r] = nr;
-                        a[r * m + k] = nr;
-                    }
-                    let qkp = q[k * m + p];
-                    let qkr = q[k * m + r];
-                    q[k * m + p] = c * qkp - s * qkr;
-                    q[k * m + r] = s * qkp + c * qkr;
-                }
-                rotations += 1;
+            debug_assert!(p < r && r < m);
+            let apr = a[p * m + r];
+            let app = a[p * m + p];
+            let arr = a[r * m + r];
+            let rotate = match self.threshold {
+                JacobiThreshold::Relative => needs_rotation(apr, app, arr),
+                // NaN compares false: never triggers a rotation.
+                JacobiThreshold::Absolute => apr.abs() > tol,
+            };
+            if !rotate {
+                continue;
             }
+            // Rotation annihilating a_pr (Golub & Van Loan, Alg. 8.5.2,
+            // in the stable form of Numerical Recipes §11.1).
+            // θ = (a_rr − a_pp) / (2 a_pr); tested without dividing, since
+            // the tiny-angle branch needs only one division.
+            let d = arr - app;
+            let (t, c, s) = if d * d * f64::EPSILON > 4.0 * apr * apr {
+                // Tiny angle, θ² > 1/ε (the common case in a warm-started
+                // solve): t = 1/(2θ) = a_pr/d is exact to O(θ⁻³) and
+                // c = 1/sqrt(1+t²) rounds to 1, so skip both square roots
+                // and the second division (each division or square root is
+                // a long serial latency in a rotation of only ~2m entries).
+                let t = apr / d;
+                (t, 1.0, t)
+            } else {
+                let theta = d / (2.0 * apr);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                (t, c, t * c)
+            };
+            a[p * m + p] = app - t * apr;
+            a[r * m + r] = arr + t * apr;
+            a[p * m + r] = 0.0;
+            // Upper triangle only, in three index ranges so that no branch
+            // sits in the loops: k < p (columns p, r), p < k < r (row p,
+            // column r), k > r (rows p, r, contiguous).
+            for k in 0..p {
+                let akp = a[k * m + p];
+                let akr = a[k * m + r];
+                a[k * m + p] = c * akp - s * akr;
+                a[k * m + r] = s * akp + c * akr;
+            }
+            for k in p + 1..r {
+                let akp = a[p * m + k];
+                let akr = a[k * m + r];
+                a[p * m + k] = c * akp - s * akr;
+                a[k * m + r] = s * akp + c * akr;
+            }
+            {
+                let (head, tail) = a.split_at_mut(r * m);
+                let rowp = &mut head[p * m + r + 1..(p + 1) * m];
+                let rowr = &mut tail[r + 1..m];
+                for (x, y) in rowp.iter_mut().zip(rowr.iter_mut()) {
+                    let (akp, akr) = (*x, *y);
+                    *x = c * akp - s * akr;
+                    *y = s * akp + c * akr;
+                }
+            }
+            // Eigenvectors p and r are rows of V: a contiguous rotation.
+            {
+                let (head, tail) = v.split_at_mut(r * m);
+                let vp = &mut head[p * m..(p + 1) * m];
+                let vr = &mut tail[..m];
+                for (x, y) in vp.iter_mut().zip(vr.iter_mut()) {
+                    let (qkp, qkr) = (*x, *y);
+                    *x = c * qkp - s * qkr;
+                    *y = s * qkp + c * qkr;
+                }
+            }
+            rotations += 1;
         }
         rotations
     }
 
-    /// Modified Gram–Schmidt on the columns of `q`.
+    /// Modified Gram–Schmidt on the eigenvectors (rows of `v`).
     fn reorthonormalize(&mut self) {
         let m = self.m;
-        let q = &mut self.q;
+        let v = &mut self.v;
         for j in 0..m {
-            for i in 0..j {
-                let mut d = 0.0;
-                for k in 0..m {
-                    d += q[k * m + i] * q[k * m + j];
-                }
-                for k in 0..m {
-                    q[k * m + j] -= d * q[k * m + i];
+            let (done, rest) = v.split_at_mut(j * m);
+            let vj = &mut rest[..m];
+            for vi in done.chunks_exact(m) {
+                let d: f64 = vi.iter().zip(vj.iter()).map(|(x, y)| x * y).sum();
+                for (y, &x) in vj.iter_mut().zip(vi) {
+                    *y -= d * x;
                 }
             }
-            let mut n = 0.0;
-            for k in 0..m {
-                n += q[k * m + j] * q[k * m + j];
-            }
-            let n = n.sqrt();
+            let n = vj.iter().map(|x| x * x).sum::<f64>().sqrt();
             if n > 0.0 {
-                for k in 0..m {
-                    q[k * m + j] /= n;
+                for y in vj.iter_mut() {
+                    *y /= n;
                 }
             }
         }

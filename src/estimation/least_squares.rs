@@ -1,6 +1,6 @@
 //! Least-squares estimator with bounded-gain forgetting (the paper's Appendix A).
 
-use super::jacobi::{packed_index, packed_len, unpack_symmetric, JacobiEigen};
+use super::jacobi::{packed_index, packed_len, unpack_symmetric, JacobiEigen, JacobiThreshold};
 use super::{
     check_dim, check_finite_vec, check_non_negative, check_positive, Estimator,
     EstimatorConfigError, MatrixNorm,
@@ -105,6 +105,10 @@ impl LeastSquares {
                 k
             }
         };
+        // ‖F‖₂ and DREM's a_j = 1 − z f0 μ_j only need eigenvalues accurate
+        // to O(ε‖F‖) absolutely, so the cheaper absolute threshold suffices.
+        let mut eig = JacobiEigen::new(m);
+        eig.set_threshold(JacobiThreshold::Absolute);
         Ok(Self {
             p,
             m,
@@ -117,7 +121,7 @@ impl LeastSquares {
             f_full: vec![0.0; m * m],
             err: vec![0.0; p],
             b: vec![0.0; p * m],
-            eig: JacobiEigen::new(m),
+            eig,
             last_chi: 0.0,
         })
     }

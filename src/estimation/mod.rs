@@ -35,7 +35,7 @@ pub use drem::{Drem, DremConfig};
 pub use gradient::Gradient;
 pub use jacobi::{
     adjugate_apply, adjugate_from_eigen, eigen_cofactors, pack_upper, packed_index, packed_len,
-    unpack_symmetric, JacobiEigen, JacobiStats,
+    unpack_symmetric, JacobiEigen, JacobiStats, JacobiThreshold,
 };
 pub use kreisselmeier::{KreisselmeierDrem, KreisselmeierDremConfig};
 pub use least_squares::{LeastSquares, LeastSquaresConfig};
