@@ -1,6 +1,7 @@
 //! Runs every command of docs/guide.md in a scratch directory (after writing the files the
 //! guide writes) and checks that each output line the guide shows appears in gpebo's output,
-//! and the exit code (0 unless the command line says `# exit N`).
+//! and the exit code (0 unless the command line says `# exit N`). `...` in a shown line
+//! stands for any text (digits at roundoff level, wall times).
 
 use assert_cmd::Command;
 
@@ -62,7 +63,7 @@ fn every_command_of_the_guide_works_as_shown() {
                 );
                 for e in expected.iter().filter(|e| !e.is_empty()) {
                     assert!(
-                        text.contains(e),
+                        text.lines().any(|l| matches_line(l, e)),
                         "gpebo {cmd}: the guide shows\n  {e}\nbut gpebo printed\n{text}"
                     );
                 }
@@ -71,4 +72,20 @@ fn every_command_of_the_guide_works_as_shown() {
         }
     }
     assert!(commands >= 6, "the guide runs {commands} commands");
+}
+
+/// True when `line` contains the parts of `expected` separated by `...`, in order.
+fn matches_line(line: &str, expected: &str) -> bool {
+    let mut rest = line;
+    for part in expected
+        .split("...")
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+    {
+        match rest.find(part) {
+            Some(i) => rest = &rest[i + part.len()..],
+            None => return false,
+        }
+    }
+    true
 }
