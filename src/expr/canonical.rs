@@ -191,7 +191,9 @@ impl Monomial {
 
     /// Sum of absolute exponents.
     pub fn degree(&self) -> u32 {
-        self.factors.iter().map(|f| f.1.unsigned_abs()).sum()
+        self.factors
+            .iter()
+            .fold(0u32, |d, f| d.saturating_add(f.1.unsigned_abs()))
     }
 
     /// The product of two monomials.
@@ -210,7 +212,8 @@ impl Monomial {
                     j += 1;
                 }
                 std::cmp::Ordering::Equal => {
-                    let e = a[i].1 + b[j].1;
+                    // Saturating: exponents are bounded by the checks in `Expr::pow`; this is a backstop.
+                    let e = a[i].1.saturating_add(b[j].1);
                     if e != 0 {
                         out.push((a[i].0.clone(), e));
                     }
@@ -227,7 +230,11 @@ impl Monomial {
     /// The monomial with every exponent negated.
     pub fn inverse(&self) -> Monomial {
         Monomial {
-            factors: self.factors.iter().map(|(a, e)| (a.clone(), -e)).collect(),
+            factors: self
+                .factors
+                .iter()
+                .map(|(a, e)| (a.clone(), e.saturating_neg()))
+                .collect(),
         }
     }
 
@@ -505,6 +512,7 @@ impl Expr {
             if let [t] = self.terms.as_slice() {
                 // A single term: exponents multiply, no expansion.
                 limits::check_coeff(t.coeff.bits().saturating_mul(n as u64) / 2)?;
+                check_monomial_power(&t.mono, n)?;
                 return Ok(Expr::term(
                     rat_pow(&t.coeff, n as i32),
                     t.mono.pow(n as i32),
@@ -527,6 +535,7 @@ impl Expr {
         match self.terms.as_slice() {
             [] => Err(SymError::DivisionByZero),
             [t] => {
+                check_monomial_power(&t.mono, n)?;
                 let inv = t.mono.pow(n as i32);
                 let coeff = rat_pow(&t.coeff, n as i32);
                 expand_positive_sums(coeff, inv)
@@ -723,6 +732,15 @@ fn eval_atom(a: &Atom, values: &[f64]) -> f64 {
         }
         Atom::Sum(e) => e.eval(values),
     }
+}
+
+/// Powers of powers multiply exponents: `((x^64)^64)^64` stays one term but its exponent
+/// must stay within the limit.
+fn check_monomial_power(m: &Monomial, n: i64) -> Result<(), SymError> {
+    for (_, e) in m.factors() {
+        limits::check_monomial_exponent((*e as i64).saturating_mul(n))?;
+    }
+    Ok(())
 }
 
 /// `c^n` for a rational and a (possibly negative) integer power; `0^-n` is never asked for.

@@ -10,6 +10,8 @@ use std::cell::Cell;
 pub const DEFAULT_MAX_TERMS: usize = 20_000;
 /// Maximum absolute integer exponent accepted by `^` and produced by powers.
 pub const MAX_EXPONENT: i64 = 64;
+/// Largest exponent one factor of a monomial may reach (through powers of powers).
+pub const MAX_MONOMIAL_EXPONENT: i64 = 4096;
 /// Largest exact constant (numerator plus denominator bits) an operation may produce.
 pub const MAX_COEFF_BITS: u64 = 2048;
 /// Maximum nesting depth of a parsed expression.
@@ -35,6 +37,17 @@ pub(crate) fn check_terms(needed: usize) -> Result<(), SymError> {
     let limit = max_terms();
     if needed > limit {
         Err(SymError::TooManyTerms { needed, limit })
+    } else {
+        Ok(())
+    }
+}
+
+pub(crate) fn check_monomial_exponent(e: i64) -> Result<(), SymError> {
+    if e.abs() > MAX_MONOMIAL_EXPONENT {
+        Err(SymError::ExponentTooLarge {
+            exponent: e,
+            limit: MAX_MONOMIAL_EXPONENT,
+        })
     } else {
         Ok(())
     }

@@ -93,11 +93,25 @@ pub enum Ast {
 impl Ast {
     /// The span of the whole node (approximate for binary nodes: left start to right end).
     pub fn span(&self) -> Span {
+        // Iterative along the left spine: `a + b + ... + z` is a left-deep tree as long as
+        // the expression, and recursion there could exhaust the stack.
+        let mut left = self;
+        while let Ast::Bin(_, l, _, _) = left {
+            left = l;
+        }
+        let start = match left {
+            Ast::Num(_, s) | Ast::Ident(_, s) | Ast::Neg(_, s) | Ast::Call(_, _, s) => s.start,
+            Ast::Bin(..) => unreachable!("the loop above leaves a non-binary node"),
+        };
+        start..self.end()
+    }
+
+    fn end(&self) -> usize {
         match self {
-            Ast::Num(_, s) | Ast::Ident(_, s) => s.clone(),
-            Ast::Neg(a, s) => s.start..a.span().end,
-            Ast::Bin(_, l, r, _) => l.span().start..r.span().end,
-            Ast::Call(_, args, s) => s.start..args.last().map_or(s.end, |a| a.span().end + 1),
+            Ast::Num(_, s) | Ast::Ident(_, s) => s.end,
+            Ast::Neg(a, _) => a.end(),
+            Ast::Bin(_, _, r, _) => r.end(),
+            Ast::Call(_, args, s) => args.last().map_or(s.end, |a| a.end() + 1),
         }
     }
 
@@ -433,6 +447,23 @@ pub fn lower(
             resolve(name, span).map(Expr::sym)
         }
         Ast::Neg(a, _) => Ok(lower(a, resolve)?.neg()),
+        Ast::Bin(op, _, _, _) if *op != BinOp::Pow => {
+            // Left-deep chains (`a + b + ... + z`) are folded in a loop, not by recursion.
+            let mut spine = Vec::new();
+            let mut node = ast;
+            while let Ast::Bin(op, l, r, span) = node {
+                if *op == BinOp::Pow {
+                    break;
+                }
+                spine.push((*op, r.as_ref(), span));
+                node = l;
+            }
+            let mut acc = lower(node, resolve)?;
+            for (op, r, span) in spine.into_iter().rev() {
+                acc = lower_bin(op, acc, r, span, resolve)?;
+            }
+            Ok(acc)
+        }
         Ast::Bin(op, l, r, span) => {
             let a = lower(l, resolve)?;
             if *op == BinOp::Pow {
@@ -513,6 +544,27 @@ fn inverse(
             v.pow(-1).map_err(|e| ParseError::from_sym(e, span))
         }
     }
+}
+
+/// `acc op r` for `+ - * /`.
+fn lower_bin(
+    op: BinOp,
+    a: Expr,
+    r: &Ast,
+    span: &Span,
+    resolve: &mut dyn FnMut(&str, &Span) -> Result<SymId, ParseError>,
+) -> Result<Expr, ParseError> {
+    let res = match op {
+        BinOp::Add => Ok(a.add(&lower(r, resolve)?)),
+        BinOp::Sub => Ok(a.sub(&lower(r, resolve)?)),
+        BinOp::Mul => a.mul(&lower(r, resolve)?),
+        BinOp::Div => {
+            let inv = inverse(r, resolve)?;
+            a.mul(&inv)
+        }
+        BinOp::Pow => unreachable!("powers are lowered by `lower`"),
+    };
+    res.map_err(|e| ParseError::from_sym(e, span.clone()))
 }
 
 fn integer_exponent(
