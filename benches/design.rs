@@ -51,7 +51,11 @@ fn scaling(c: &mut Criterion) {
     g.sample_size(20);
     for k in [1usize, 2, 4, 8, 16, 32] {
         let m = parse_model("chain", Arc::new(chain(k))).unwrap();
-        let opts = Options::default();
+        // k extra coordinates: raise the default bound of 16.
+        let opts = Options {
+            max_extra: 64,
+            ..Options::default()
+        };
         let d = design(&m, &opts).unwrap();
         assert_eq!(d.immersion.nz(), 3 * k);
         g.bench_with_input(BenchmarkId::from_parameter(k), &m, |b, m| {
