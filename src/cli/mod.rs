@@ -106,15 +106,9 @@ pub struct ExcitationArgs {
     /// delta of the interval-excitation test: lambda_min(int_0^t psi^T psi) > delta.
     #[arg(long, default_value_t = 1e-3)]
     pub delta: f64,
-    /// Directory for excitation.json and the figure.
-    #[arg(long, default_value = "out")]
-    pub out: std::path::PathBuf,
-    /// Overwrite results already there.
-    #[arg(long)]
-    pub force: bool,
-    /// Skip the figure.
-    #[arg(long)]
-    pub no_plots: bool,
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
 }
 
 /// Arguments of `simulate`.
@@ -122,7 +116,15 @@ pub struct ExcitationArgs {
 pub struct SimulateArgs {
     /// Scenario file (TOML).
     pub scenario: String,
-    /// Directory for simulation.csv, summary.json and the figures (created if missing).
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
+}
+
+/// The output directory of a command that writes files.
+#[derive(Args, Debug, Clone)]
+pub struct OutputDir {
+    /// Directory for the results (created if missing).
     #[arg(long, default_value = "out")]
     pub out: std::path::PathBuf,
     /// Overwrite results already in the output directory.

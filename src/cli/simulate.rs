@@ -61,8 +61,12 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
         return EXIT_INPUT;
     }
     let files = ["excitation.json", "excitation.png", "excitation.svg"];
-    if !a.force {
-        if let Some(f) = files.iter().map(|f| a.out.join(f)).find(|p| p.exists()) {
+    if !a.output.force {
+        if let Some(f) = files
+            .iter()
+            .map(|f| a.output.out.join(f))
+            .find(|p| p.exists())
+        {
             eprintln!("error: {} exists; pass --force to overwrite", f.display());
             return EXIT_INPUT;
         }
@@ -81,12 +85,12 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     let (_, result) =
         crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Observer, &mut progress]);
     let rep = exc.report();
-    if let Err(e) = std::fs::create_dir_all(&a.out) {
-        eprintln!("error: {}: {e}", a.out.display());
+    if let Err(e) = std::fs::create_dir_all(&a.output.out) {
+        eprintln!("error: {}: {e}", a.output.out.display());
         return EXIT_FAILED;
     }
     let mut written = Vec::new();
-    if !a.no_plots && !rep.time.is_empty() {
+    if !a.output.no_plots && !rep.time.is_empty() {
         let lg = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x.max(1e-300).log10()).collect() };
         let (c, w) = (lg(&rep.lambda_min_cumulative), lg(&rep.lambda_min_window));
         let fig = crate::plot::Figure {
@@ -114,7 +118,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
             width: 1200,
             height: 800,
         };
-        match crate::plot::write_figure(&fig, &a.out.join("excitation")) {
+        match crate::plot::write_figure(&fig, &a.output.out.join("excitation")) {
             Ok(w) => written.extend(w),
             Err(e) => {
                 eprintln!("error: {e}");
@@ -126,7 +130,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     if let (Some(o), Err(e)) = (json.as_object_mut(), &result) {
         o.insert("simulation_failure".into(), e.to_string().into());
     }
-    let path = a.out.join("excitation.json");
+    let path = a.output.out.join("excitation.json");
     if let Err(e) = crate::simulation::output::write_atomic(
         &path,
         serde_json::to_string_pretty(&json)
@@ -144,14 +148,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
             if let Err(e) = &result {
                 s.push_str(&format!("note: the simulation stopped early: {e}\n"));
             }
-            s.push_str(&format!(
-                "wrote {}\n",
-                written
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            s.push_str(&wrote(&written));
             out.print(&s);
         }
     }
@@ -163,7 +160,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         Ok(s) => s,
         Err(code) => return code,
     };
-    if let Err(e) = check_dir(&a.out, a.force) {
+    if let Err(e) = check_dir(&a.output.out, a.output.force) {
         eprintln!("error: {e}");
         return EXIT_INPUT;
     }
@@ -187,8 +184,16 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     let n = sc.design.model.n();
     let nz = sc.design.immersion.nz();
     let written = match &result {
-        Ok(()) => write_results(&a.out, &cols, &rec, &summary, n, nz, !a.no_plots),
-        Err(_) => write_failure(&a.out, &cols, &rec, &summary),
+        Ok(()) => write_results(
+            &a.output.out,
+            &cols,
+            &rec,
+            &summary,
+            n,
+            nz,
+            !a.output.no_plots,
+        ),
+        Err(_) => write_failure(&a.output.out, &cols, &rec, &summary),
     };
     let written = match written {
         Ok(w) => w,
@@ -210,14 +215,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         }
         _ => {
             let mut s = summary.text();
-            s.push_str(&format!(
-                "wrote {}\n",
-                written
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            s.push_str(&wrote(&written));
             out.print(&s);
         }
     }
@@ -226,4 +224,10 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         return EXIT_FAILED;
     }
     EXIT_OK
+}
+
+/// "wrote a, b, c" for the terminal.
+fn wrote(paths: &[std::path::PathBuf]) -> String {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    format!("wrote {}\n", names.join(", "))
 }
