@@ -152,62 +152,60 @@ pub fn write_results(
             height: 300 + 220 * n as u32,
         };
         written.extend(write_figure(&fig, &dir.join("states"))?);
-        let th: Vec<Panel> = summary
-            .estimated_theta
-            .iter()
-            .map(|&j| {
-                let name = format!("θ{}", j + 1);
-                Panel {
+        // One panel per error component: (label, column) pairs.
+        let errors = |items: Vec<(String, usize)>| -> Vec<Panel> {
+            items
+                .into_iter()
+                .map(|(name, c)| Panel {
                     title: String::new(),
                     y_label: pretty(&name, Some('\u{303}')),
                     series: vec![Series {
                         label: pretty(&name, Some('\u{303}')),
-                        values: &cols[1 + 3 * n + nz + j],
+                        values: &cols[c],
                     }],
-                }
-            })
-            .collect();
-        if !th.is_empty() {
-            let h = 300 + 200 * th.len() as u32;
+                })
+                .collect()
+        };
+        let theta_panels = errors(
+            summary
+                .estimated_theta
+                .iter()
+                .map(|&j| (format!("θ{}", j + 1), 1 + 3 * n + nz + j))
+                .collect(),
+        );
+        let state_panels = errors(
+            summary
+                .reconstructed_states
+                .iter()
+                .map(|&i| (state(i), 1 + 2 * n + i))
+                .collect(),
+        );
+        let figures = [
+            (
+                theta_panels,
+                "parameter estimation errors θ\u{303}(t) = θ\u{302}(t) − θ",
+                "theta_error",
+            ),
+            (
+                state_panels,
+                "state estimation errors x\u{303}(t) = x\u{302}(t) − x(t)",
+                "state_error",
+            ),
+        ];
+        for (panels, what, stem) in figures {
+            if panels.is_empty() {
+                continue;
+            }
+            let height = 300 + 200 * panels.len() as u32;
             let fig = Figure {
-                title: format!(
-                    "{}: parameter estimation errors θ\u{303}(t) = θ\u{302}(t) − θ",
-                    summary.model
-                ),
+                title: format!("{}: {what}", summary.model),
                 x_label: "t [s]".into(),
                 time: &t,
-                panels: th,
+                panels,
                 width: 1200,
-                height: h,
+                height,
             };
-            written.extend(write_figure(&fig, &dir.join("theta_error"))?);
-        }
-        let xe: Vec<Panel> = summary
-            .reconstructed_states
-            .iter()
-            .map(|&i| Panel {
-                title: String::new(),
-                y_label: pretty(&state(i), Some('\u{303}')),
-                series: vec![Series {
-                    label: pretty(&state(i), Some('\u{303}')),
-                    values: &cols[1 + 2 * n + i],
-                }],
-            })
-            .collect();
-        if !xe.is_empty() {
-            let h = 300 + 200 * xe.len() as u32;
-            let fig = Figure {
-                title: format!(
-                    "{}: state estimation errors x\u{303}(t) = x\u{302}(t) − x(t)",
-                    summary.model
-                ),
-                x_label: "t [s]".into(),
-                time: &t,
-                panels: xe,
-                width: 1200,
-                height: h,
-            };
-            written.extend(write_figure(&fig, &dir.join("state_error"))?);
+            written.extend(write_figure(&fig, &dir.join(stem))?);
         }
     }
     let csv_path = dir.join("simulation.csv");
