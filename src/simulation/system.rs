@@ -88,7 +88,16 @@ impl ClosedLoop {
         let m = reg.g.len();
         let nsym = sc.symbols.len();
 
-        // Φ layout from the structure.
+        // Φ layout from the structure: only the varying entries of the rows that x̂ or the
+        // regression need (with their dependencies through W) are integrated. Rows nobody
+        // reads are NaN, so a use of one would show at once.
+        let needed: Vec<usize> = d
+            .structure
+            .rows_for_state
+            .iter()
+            .chain(&reg.rows_for_regression)
+            .copied()
+            .collect();
         let mut phi_var = Vec::new();
         let mut phi_slot = Vec::with_capacity(nz * nz);
         let off_phi = n + nz;
@@ -96,6 +105,7 @@ impl ClosedLoop {
             for j in 0..nz {
                 match d.structure.phi_constant(i, j) {
                     Some(c) => phi_slot.push(Slot::Const(c)),
+                    None if !needed.contains(&i) => phi_slot.push(Slot::Const(f64::NAN)),
                     None => {
                         phi_slot.push(Slot::State(off_phi + phi_var.len()));
                         phi_var.push((i, j));
