@@ -85,3 +85,29 @@ fn every_bundled_scenario_runs() {
         );
     }
 }
+
+/// Only the rows of Φ that x̂ or the regression need are integrated: here φ = x3² feeds no
+/// state (its row of W is only its own 2φ), so Φ's row 4 is never part of the state.
+#[test]
+fn unneeded_rows_of_phi_are_not_integrated() {
+    use gpebo::integrators::OdeSystem;
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("m.toml"),
+        "name='m'\nstates=['x1','x2','x3']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\nx3='-x3'\n[output]\ny='x1'\n[proposed]\nphi=['x3^2']\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("s.toml"),
+        "model='m.toml'\n[plant]\nx0=[1.0,0.0,0.5]\n[observer]\nxi0=[0.0,0.0,0.0,0.0]\n[estimator]\nkind='ls'\ngamma=10.0\nchi0=1.0\nf0=1.0\nk=10.0\n[simulation]\nt_end=1.0\ndt=1e-3\nsample=1e-2\n",
+    )
+    .unwrap();
+    let sc = Scenario::resolve(ScenarioFile::read(&dir.path().join("s.toml")).unwrap()).unwrap();
+    let sys = gpebo::simulation::system::ClosedLoop::new(&sc);
+    let names: Vec<String> = (0..sys.dim()).map(|k| sys.state_name(&sc, k)).collect();
+    assert!(names.iter().any(|n| n.starts_with("Phi1_")), "{names:?}");
+    assert!(!names.iter().any(|n| n.starts_with("Phi4_")), "{names:?}");
+    let mut rec = Recorder::default();
+    let (_, r) = run(&sc, &mut [&mut rec]);
+    assert!(r.is_ok(), "{r:?}");
+}
