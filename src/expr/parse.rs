@@ -114,20 +114,6 @@ impl Ast {
             Ast::Call(_, args, s) => args.last().map_or(s.end, |a| a.end() + 1),
         }
     }
-
-    /// Calls `f` on every identifier (not function names).
-    pub fn visit_idents(&self, f: &mut impl FnMut(&str, &Span)) {
-        match self {
-            Ast::Num(..) => {}
-            Ast::Ident(n, s) => f(n, s),
-            Ast::Neg(a, _) => a.visit_idents(f),
-            Ast::Bin(_, l, r, _) => {
-                l.visit_idents(f);
-                r.visit_idents(f);
-            }
-            Ast::Call(_, args, _) => args.iter().for_each(|a| a.visit_idents(f)),
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq)]

@@ -120,12 +120,3 @@ fn print_atom(a: &Atom, syms: &SymbolTable, style: Style) -> String {
         }
     }
 }
-
-/// Prints a rational in the model syntax (`3/2`).
-pub fn rat_text(r: &Rat) -> String {
-    if r.is_integer() {
-        r.numer().to_string()
-    } else {
-        format!("{}/{}", r.numer(), r.denom())
-    }
-}

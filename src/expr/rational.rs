@@ -3,7 +3,6 @@
 //! stored small, so structural equality and hashing are value equality.
 
 use num_bigint::BigInt;
-use num_integer::Integer;
 use num_rational::BigRational;
 use num_traits::{Signed, ToPrimitive};
 use std::cmp::Ordering;
@@ -185,11 +184,6 @@ impl Rat {
             }
         }
         result
-    }
-
-    /// Least common multiple of two denominators, as a big integer.
-    pub fn lcm_denom(a: &BigInt, r: &Rat) -> BigInt {
-        a.lcm(&r.denom())
     }
 }
 

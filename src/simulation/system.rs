@@ -328,11 +328,6 @@ impl ClosedLoop {
         row.extend_from_slice(&self.u);
     }
 
-    /// The current `η̂` (after [`ClosedLoop::row`]).
-    pub fn eta(&self) -> &[f64] {
-        &self.eta
-    }
-
     /// The current regression `Y`, `ψ` at `(t, s)` (for excitation analysis).
     pub fn regression(&mut self, t: f64, s: &[f64], y: &mut [f64], psi: &mut [f64]) {
         self.signals(t, s);
@@ -348,19 +343,9 @@ impl ClosedLoop {
         &self.phi_now
     }
 
-    /// Sizes: (p, m).
-    pub fn regression_size(&self) -> (usize, usize) {
-        (self.p, self.m)
-    }
-
     /// Operations per right-hand side evaluation in the tapes (for the benchmark report).
     pub fn tape_ops(&self) -> usize {
         self.h_tape.len() + self.ctrl_tape.len() + self.f_tape.len() + self.obs_tape.len()
-    }
-
-    /// The estimator's name.
-    pub fn estimator_name(&self) -> &'static str {
-        self.estimator.name()
     }
 }
 
