@@ -2,7 +2,7 @@
 
 use crate::immersion::{self, Immersion, ImmersionError, Options};
 use crate::model::Model;
-use crate::observer::Structure;
+use crate::observer::{reconstruction, Reconstruction, Structure};
 use crate::regression::{self, Regression};
 
 /// A complete, verified design.
@@ -16,6 +16,8 @@ pub struct Design {
     pub structure: Structure,
     /// The regression equation.
     pub regression: Regression,
+    /// How each state is delivered (or why not).
+    pub reconstruction: Reconstruction,
 }
 
 impl Design {
@@ -32,10 +34,12 @@ pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
     let structure = Structure::from_w(immersion.n, &immersion.w);
     let regression = regression::derive(model, &immersion, &structure, opts)?;
+    let reconstruction = reconstruction::reconstruct(model, &immersion, &structure, &regression)?;
     Ok(Design {
         model: model.clone(),
         immersion,
         structure,
         regression,
+        reconstruction,
     })
 }

@@ -49,7 +49,7 @@ fn simulate_writes_csv_plots_and_summary() {
     let csv = std::fs::read_to_string(out.join("simulation.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(header.starts_with("t,x1,x2,x3,x4,x1_hat,"), "{header}");
-    assert!(header.ends_with(",y1,y2,u1,u2"), "{header}");
+    assert!(header.ends_with(",y1,y2,u1,u2,phi1_hat"), "{header}");
     assert_eq!(csv.lines().count(), 1 + 4001);
     // A second run into the same directory needs --force.
     gpebo()

@@ -67,6 +67,8 @@ fn atom_sensitivity(a: &Atom, x: &[f64]) -> f64 {
                 Func::Sqrt => 0.5 / v.sqrt(),
                 Func::Tanh => 1.0 - v.tanh().powi(2),
                 Func::Atan => 1.0 / (1.0 + v * v),
+                // |∇atan2(a, b)| = 1/√(a² + b²)
+                Func::Atan2 => 1.0 / v.hypot(args[1].eval(x)),
                 Func::Abs | Func::Min | Func::Max | Func::Clamp => 1.0,
             };
             let value = f

@@ -161,6 +161,10 @@ pub struct ModelArgs {
     /// Derive the regression without using the structure of Phi (the paper's form).
     #[arg(long)]
     pub unstructured: bool,
+    /// Leave out the relations the coordinates imply by themselves (sin^2 + cos^2 = 1,
+    /// exp(a) exp(-a) = 1, a coordinate that is a product of others).
+    #[arg(long)]
+    pub no_auto_relations: bool,
 }
 
 impl ModelArgs {
@@ -172,6 +176,7 @@ impl ModelArgs {
             points: self.points as usize,
             seed: self.seed,
             structured_regression: !self.unstructured,
+            implied_relations: !self.no_auto_relations,
         }
     }
 }

@@ -180,7 +180,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     let (stats, result) =
         crate::simulation::run(&sc, &mut [&mut rec as &mut dyn Observer, &mut progress]);
     let summary = Summary::new(&sc, &rec, stats, &result);
-    let cols = columns(&sc.design.model, sc.design.immersion.nz());
+    let cols = columns(&sc.design);
     let n = sc.design.model.n();
     let nz = sc.design.immersion.nz();
     let written = match &result {

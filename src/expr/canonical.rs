@@ -27,6 +27,8 @@ pub enum Func {
     Tanh,
     /// arc tangent
     Atan,
+    /// `atan2(a, b)`: the angle of the point `(b, a)`, in `(−π, π]`
+    Atan2,
     /// minimum of two values (controllers only: not differentiable)
     Min,
     /// maximum of two values (controllers only: not differentiable)
@@ -37,7 +39,7 @@ pub enum Func {
 
 impl Func {
     /// All functions, for name lookup and suggestions.
-    pub const ALL: [Func; 12] = [
+    pub const ALL: [Func; 13] = [
         Func::Sin,
         Func::Cos,
         Func::Tan,
@@ -47,6 +49,7 @@ impl Func {
         Func::Abs,
         Func::Tanh,
         Func::Atan,
+        Func::Atan2,
         Func::Min,
         Func::Max,
         Func::Clamp,
@@ -64,6 +67,7 @@ impl Func {
             Func::Abs => "abs",
             Func::Tanh => "tanh",
             Func::Atan => "atan",
+            Func::Atan2 => "atan2",
             Func::Min => "min",
             Func::Max => "max",
             Func::Clamp => "clamp",
@@ -78,7 +82,7 @@ impl Func {
     /// Number of arguments.
     pub fn arity(self) -> usize {
         match self {
-            Func::Min | Func::Max => 2,
+            Func::Min | Func::Max | Func::Atan2 => 2,
             Func::Clamp => 3,
             _ => 1,
         }
@@ -96,6 +100,7 @@ impl Func {
             Func::Abs => a[0].abs(),
             Func::Tanh => a[0].tanh(),
             Func::Atan => a[0].atan(),
+            Func::Atan2 => a[0].atan2(a[1]),
             Func::Min => a[0].min(a[1]),
             Func::Max => a[0].max(a[1]),
             // NaN bounds propagate as NaN rather than panicking like f64::clamp would.

@@ -81,6 +81,16 @@ fn func_derivative(f: Func, args: &[Expr], k: usize) -> Result<Expr, SymError> {
         // d|g|/dg = g/|g| (away from 0)
         Func::Abs => g.mul(&same(Func::Abs)?.pow(-1)?),
         Func::Atan => Expr::one().add(&g.pow(2)?).pow(-1),
+        // ∂atan2(a, b)/∂a = b/(a² + b²), ∂/∂b = −a/(a² + b²)
+        Func::Atan2 => {
+            let (a, b) = (&args[0], &args[1]);
+            let r2 = a.pow(2)?.add(&b.pow(2)?).pow(-1)?;
+            if k == 0 {
+                b.mul(&r2)
+            } else {
+                Ok(a.mul(&r2)?.neg())
+            }
+        }
         Func::Min | Func::Max | Func::Clamp => Err(SymError::NotDifferentiable(f.name())),
     }
 }

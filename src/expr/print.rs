@@ -115,6 +115,7 @@ fn print_atom(a: &Atom, syms: &SymbolTable, style: Style) -> String {
                 Func::Abs => format!("\\left|{joined}\\right|"),
                 Func::Atan => format!("\\arctan\\left({joined}\\right)"),
                 Func::Clamp => format!("\\operatorname{{clamp}}\\left({joined}\\right)"),
+                Func::Atan2 => format!("\\operatorname{{atan2}}\\left({joined}\\right)"),
                 _ => format!("\\{}\\left({joined}\\right)", f.name()),
             }
         }

@@ -31,6 +31,8 @@ pub enum SymbolKind {
     Phi(usize, usize),
     /// Unknown initial-condition parameter `θ_j`.
     Theta(usize),
+    /// Coordinate `z_i` of the immersion, as a variable (equations written in `z`).
+    Coord(usize),
     /// A run-time signal (estimate `x̂_i`, time, a controller constant, ...).
     Signal(usize),
 }
@@ -38,7 +40,10 @@ pub enum SymbolKind {
 impl SymbolKind {
     /// Measured quantities (and constants) are coefficients; states and θ are variables.
     pub fn is_measured(self) -> bool {
-        !matches!(self, SymbolKind::State(_) | SymbolKind::Theta(_))
+        !matches!(
+            self,
+            SymbolKind::State(_) | SymbolKind::Theta(_) | SymbolKind::Coord(_)
+        )
     }
 
     /// Time-varying quantities whose time derivative is not available to the observer.

@@ -24,6 +24,9 @@ pub struct Options {
     /// Use the structure of Φ in the regression (drop identically zero entries). Off, the
     /// regression is the paper's unstructured one (maglev: 14 entries).
     pub structured_regression: bool,
+    /// Add the relations the coordinates imply by themselves (`sin² + cos² = 1`, ...) to the
+    /// regression.
+    pub implied_relations: bool,
 }
 
 impl Default for Options {
@@ -35,6 +38,7 @@ impl Default for Options {
             points: 64,
             seed: 1,
             structured_regression: true,
+            implied_relations: true,
         }
     }
 }

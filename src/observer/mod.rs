@@ -6,6 +6,16 @@
 //! entries, and `Φ_ii` stays 1 when `i` lies on no cycle. A row of `W` that is zero keeps
 //! that row of `Φ` at `e_iᵀ`. The runtime integrates only what is not constant, and the
 //! regression drops what is identically zero.
+//!
+//! A pair of rows `a, b` of `W` that only couple with each other through a skew-symmetric
+//! block `[[0, c], [−c, 0]]` (the derivative of a `sin`/`cos` pair along a measured rate) makes
+//! that block of `Φ` a rotation: `Φ_bb = Φ_aa`, `Φ_ba = −Φ_ab`, `Φ_aa² + Φ_ab² = 1` for all
+//! time. The regression uses these identities, so that columns of `ψ` that are equal along
+//! every trajectory are merged instead of leaving directions that no signal can excite.
+
+pub mod reconstruction;
+
+pub use reconstruction::{Reconstruction, StateMap, Via};
 
 use crate::expr::Expr;
 
@@ -28,6 +38,8 @@ pub struct Structure {
     pub rows_for_state: Vec<usize>,
     /// Entries of `θ` that `x̂` depends on.
     pub theta_for_state: Vec<usize>,
+    /// Pairs `(a, b)`, `a < b`, whose block of `Φ` is a rotation `[[C, S], [−S, C]]`.
+    pub rotations: Vec<(usize, usize)>,
 }
 
 impl Structure {
@@ -66,6 +78,7 @@ impl Structure {
             constant_rows,
             rows_for_state: Vec::new(),
             theta_for_state: Vec::new(),
+            rotations: rotation_blocks(w),
         };
         s.rows_for_state = s.rows_to_integrate(&(0..n).collect::<Vec<_>>());
         s.theta_for_state = (0..nz)
@@ -102,6 +115,14 @@ impl Structure {
         }
     }
 
+    /// `Some((a, b))` when row `i` belongs to a rotation block.
+    pub fn rotation_of(&self, i: usize) -> Option<(usize, usize)> {
+        self.rotations
+            .iter()
+            .copied()
+            .find(|&(a, b)| a == i || b == i)
+    }
+
     /// Number of entries of `Φ` that are not structurally constant.
     pub fn varying_entries(&self) -> usize {
         (0..self.nz)
@@ -109,4 +130,21 @@ impl Structure {
             .filter(|&(i, j)| self.phi_constant(i, j).is_none())
             .count()
     }
+}
+
+/// Pairs of rows of `W` that form a closed skew-symmetric 2×2 block: rows `a` and `b` have
+/// non-zero entries only at `W_ab = c` and `W_ba = −c`. Then `Φ̇` on that block is
+/// `[[0, c], [−c, 0]] Φ`, with `Φ(0) = I`, so the block stays a rotation.
+fn rotation_blocks(w: &[Vec<Expr>]) -> Vec<(usize, usize)> {
+    let nz = w.len();
+    let only = |i: usize, j: usize| (0..nz).all(|k| k == j || w[i][k].is_zero());
+    let mut out = Vec::new();
+    for (a, row) in w.iter().enumerate() {
+        for (b, wab) in row.iter().enumerate().skip(a + 1) {
+            if !wab.is_zero() && w[b][a] == wab.neg() && only(a, b) && only(b, a) {
+                out.push((a, b));
+            }
+        }
+    }
+    out
 }

@@ -10,6 +10,10 @@
 //! Transcendental dependence on unmeasured states makes an equation non-separable: it is
 //! reported and left out when other equations remain.
 
+pub mod coordinates;
+
+pub use coordinates::ImpliedRelation;
+
 use crate::expr::{Atom, Expr, Monomial, Rat, SymError, SymId, SymbolKind, SymbolTable};
 use crate::immersion::rewrite::Kinds;
 use crate::immersion::verify::Sampler;
@@ -19,7 +23,7 @@ use crate::observer::Structure;
 use num_bigint::BigInt;
 use num_integer::Integer;
 use num_traits::One;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// The form of the regression.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -50,8 +54,11 @@ impl Kind {
 /// One scalar equation `Y = Σ_m ψ_m G_m(θ)`.
 #[derive(Clone, Debug)]
 pub struct Equation {
-    /// Where it comes from (`output y`, `relation circle`).
+    /// Where it comes from (`output y`, `relation circle`, `implied sin(x1)^2 + cos(x1)^2 = 1`).
     pub source: String,
+    /// The equation `0 = E(z, y, u)` in the coordinates of `z` (symbols `z1`, …), before
+    /// `z = ξ − Φθ` is substituted.
+    pub z_form: Expr,
     /// `Y`.
     pub y: Expr,
     /// `ψ`, one entry per entry of `G`.
@@ -97,6 +104,13 @@ pub struct Regression {
     pub phi: Vec<Vec<SymId>>,
     /// `θ_j` symbols.
     pub theta: Vec<SymId>,
+    /// `z_i` symbols (equations written in the coordinates of `z`).
+    pub z: Vec<SymId>,
+    /// The relations the coordinates imply by themselves (used unless turned off).
+    pub implied: Vec<ImpliedRelation>,
+    /// Implied relations not added, with the reason (a model relation says the same, or
+    /// the other equations already determine what it would).
+    pub implied_left_out: Vec<(String, String)>,
     /// The equations used.
     pub equations: Vec<Equation>,
     /// `G(θ)`.
@@ -145,34 +159,100 @@ pub fn derive(
     let theta: Vec<SymId> = (0..nz)
         .map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j)))
         .collect();
+    let z: Vec<SymId> = (0..nz)
+        .map(|i| symbols.add_fresh(&format!("z{}", i + 1), SymbolKind::Coord(i)))
+        .collect();
     let kinds = Kinds::new(&symbols);
     let cx = Cx {
-        model,
         symbols: &symbols,
         kinds: &kinds,
         xi: &xi,
         phi: &phi,
         theta: &theta,
+        z: &z,
     };
 
+    // Every equation is written in the coordinates of z first, so that an output polynomial
+    // in z (`Eq·sin δ` with `sin δ` a coordinate) becomes a separable equation.
+    let coords = coordinates::Coordinates::new(im, &kinds, &z);
     let mut sources: Vec<(String, Expr)> = Vec::new();
     for (y, h) in model.outputs.iter().zip(&model.output_maps) {
         sources.push((
             format!("output {}", model.name_of(*y)),
-            h.sub(&Expr::sym(*y)),
+            coords.to_z(&h.sub(&Expr::sym(*y)))?,
         ));
     }
     for r in &model.relations {
-        sources.push((format!("relation {}", r.name), r.expr.clone()));
+        sources.push((format!("relation {}", r.name), coords.to_z(&r.expr)?));
+    }
+    // An implied relation is added when it determines an entry of θ that the model's own
+    // equations do not; the others are listed, so a linear regression stays linear.
+    let implied = coords.implied_relations(&|e: &Expr| e.to_text(&symbols))?;
+    let st = opts.structured_regression.then_some(structure);
+    let linear_thetas = |expansions: &[(String, Expansion)]| -> BTreeSet<SymId> {
+        expansions
+            .iter()
+            .filter_map(|(_, r)| r.as_ref().ok())
+            .flat_map(|p| p.keys())
+            .filter_map(|m| match m.factors() {
+                [(Atom::Sym(s), 1)] => Some(*s),
+                _ => None,
+            })
+            .collect()
+    };
+    let mut determined = linear_thetas(&cx.expand_all(&sources, st)?);
+    let mut implied_left_out = Vec::new();
+    let influencing = crate::observer::reconstruction::influencing_states(model, &kinds);
+    let uninformed = |e: &Expr| {
+        e.any_symbol(&mut |s| {
+            z.iter().position(|zz| *zz == s).is_some_and(|k| {
+                im.z[k].any_symbol(&mut |x| kinds.state_index(x).is_some_and(|i| !influencing[i]))
+            })
+        })
+    };
+    if opts.implied_relations {
+        for r in &implied {
+            if uninformed(&r.z_form) {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "its coordinates depend on states that no measurement depends on".to_string(),
+                ));
+                continue;
+            }
+            if sources
+                .iter()
+                .any(|(_, e)| coordinates::same_equation(e, &r.z_form))
+            {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "a relation of the model says the same".to_string(),
+                ));
+                continue;
+            }
+            let source = (format!("implied {}", r.origin), r.z_form.clone());
+            let new: Vec<SymId> = linear_thetas(&cx.expand_all(std::slice::from_ref(&source), st)?)
+                .difference(&determined)
+                .copied()
+                .collect();
+            if new.is_empty() {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "not needed: the other equations already contain every entry of theta it would determine".to_string(),
+                ));
+            } else {
+                determined.extend(new);
+                sources.push(source);
+            }
+        }
     }
 
-    let structured = cx.expand_all(&sources, opts.structured_regression.then_some(structure))?;
+    let structured = cx.expand_all(&sources, st)?;
     let unstructured = cx.expand_all(&sources, None)?;
     let mut rejected = Vec::new();
-    let mut rows: Vec<(String, BTreeMap<Monomial, Expr>)> = Vec::new();
-    for (source, res) in structured {
+    let mut rows: Vec<(String, Expr, BTreeMap<Monomial, Expr>)> = Vec::new();
+    for ((source, res), (_, z_form)) in structured.into_iter().zip(&sources) {
         match res {
-            Ok(poly) => rows.push((source, poly)),
+            Ok(poly) => rows.push((source, z_form.clone(), poly)),
             Err((reason, equation)) => rejected.push(Rejected {
                 source,
                 reason,
@@ -198,7 +278,7 @@ pub fn derive(
     } else {
         let mut monos: Vec<Monomial> = rows
             .iter()
-            .flat_map(|(_, p)| p.keys().filter(|m| !m.is_one()).cloned())
+            .flat_map(|(_, _, p)| p.keys().filter(|m| !m.is_one()).cloned())
             .collect();
         monos.sort_by_key(|m| cx.g_order(m));
         monos.dedup();
@@ -208,7 +288,7 @@ pub fn derive(
             Kind::Separable
         };
         g = monos.iter().map(Monomial::to_expr).collect();
-        for (source, poly) in &rows {
+        for (source, z_form, poly) in &rows {
             let y = poly
                 .get(&Monomial::one())
                 .cloned()
@@ -219,13 +299,17 @@ pub fn derive(
                 .collect();
             equations.push(Equation {
                 source: source.clone(),
+                z_form: z_form.clone(),
                 y,
                 psi,
             });
         }
         merge_proportional_columns(&mut equations, &mut g, &kinds)?;
     }
-    let present: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().cloned()).collect();
+    let present: Vec<Monomial> = rows
+        .iter()
+        .flat_map(|(_, _, p)| p.keys().cloned())
+        .collect();
     let dropped: Vec<Expr> = full_monomials
         .iter()
         .filter(|m| !present.contains(m))
@@ -257,6 +341,9 @@ pub fn derive(
         xi,
         phi,
         theta,
+        z,
+        implied,
+        implied_left_out,
         equations,
         g,
         theta_in_g,
@@ -280,12 +367,12 @@ pub fn derive(
 type Expansion = Result<BTreeMap<Monomial, Expr>, (String, Expr)>;
 
 struct Cx<'a> {
-    model: &'a Model,
     symbols: &'a SymbolTable,
     kinds: &'a Kinds,
     xi: &'a [SymId],
     phi: &'a [Vec<SymId>],
     theta: &'a [SymId],
+    z: &'a [SymId],
 }
 
 impl Cx<'_> {
@@ -294,13 +381,17 @@ impl Cx<'_> {
     }
 
     /// `x_i = ξ_i − Σ_j Φ_ij θ_j`, with structurally constant entries of `Φ` substituted.
+    /// In a rotation block `(a, b)`, `Φ_bb = Φ_aa` and `Φ_ba = −Φ_ab`.
     fn state_value(&self, i: usize, structure: Option<&Structure>) -> Expr {
         let mut e = Expr::sym(self.xi[i]);
+        let rotation = structure.and_then(|s| s.rotation_of(i));
         for j in 0..self.xi.len() {
-            let phi_ij = match structure.and_then(|s| s.phi_constant(i, j)) {
-                Some(0.0) => continue,
-                Some(_) => Expr::one(),
-                None => Expr::sym(self.phi[i][j]),
+            let phi_ij = match (structure.and_then(|s| s.phi_constant(i, j)), rotation) {
+                (Some(0.0), _) => continue,
+                (Some(_), _) => Expr::one(),
+                (None, Some((a, b))) if i == b && j == b => Expr::sym(self.phi[a][a]),
+                (None, Some((a, b))) if i == b && j == a => Expr::sym(self.phi[a][b]).neg(),
+                (None, _) => Expr::sym(self.phi[i][j]),
             };
             let term = Monomial::from_factors(vec![(Atom::Sym(self.theta[j]), 1)]);
             e = e.sub(&phi_ij.mul_term(&Rat::one(), &term));
@@ -313,13 +404,28 @@ impl Cx<'_> {
         sources: &[(String, Expr)],
         structure: Option<&Structure>,
     ) -> Result<Vec<(String, Expansion)>, SymError> {
-        let values: Vec<Expr> = (0..self.model.n())
+        let values: Vec<Expr> = (0..self.xi.len())
             .map(|i| self.state_value(i, structure))
             .collect();
         let mut out = Vec::new();
+        // z_i := ξ_i − Σ_j Φ_ij θ_j; states left in x (inside functions, negative powers)
+        // get the same value, and make the equation non-separable.
+        let rotations: Vec<(SymId, SymId)> = structure
+            .map(|s| {
+                s.rotations
+                    .iter()
+                    .map(|&(a, b)| (self.phi[a][a], self.phi[a][b]))
+                    .collect()
+            })
+            .unwrap_or_default();
         for (name, e) in sources {
-            let sub =
-                e.substitute(&mut |s| self.kinds.state_index(s).map(|i| values[i].clone()))?;
+            let sub = e.substitute(&mut |s| {
+                self.kinds
+                    .state_index(s)
+                    .or_else(|| self.z.iter().position(|z| *z == s))
+                    .map(|i| values[i].clone())
+            })?;
+            let sub = reduce_rotations(&sub, &rotations)?;
             out.push((name.clone(), self.split(e, sub)));
         }
         Ok(out)
@@ -356,7 +462,7 @@ impl Cx<'_> {
     }
 
     fn why_not_separable(&self, original: &Expr) -> String {
-        let syms = &self.model.symbols;
+        let syms = self.symbols;
         for t in original.terms() {
             for (a, p) in t.mono.factors() {
                 if !self.kinds.atom_has_state(a) {
@@ -389,6 +495,42 @@ impl Cx<'_> {
         }
         (m.degree(), m.factors().len(), idx)
     }
+}
+
+/// Reduces `S² → 1 − C²` for every rotation block `(C, S)` of `Φ`, until no term holds `S`
+/// to a power above 1 (a normal form, so equal columns of `ψ` compare equal).
+fn reduce_rotations(e: &Expr, rotations: &[(SymId, SymId)]) -> Result<Expr, SymError> {
+    let mut e = e.clone();
+    for &(c, s) in rotations {
+        let one_minus_c2 = Expr::one().sub(&Expr::sym(c).pow(2)?);
+        loop {
+            let mut out = Expr::zero();
+            let mut changed = false;
+            for t in e.terms() {
+                let p = t
+                    .mono
+                    .factors()
+                    .iter()
+                    .find(|(a, _)| *a == Atom::Sym(s))
+                    .map_or(0, |f| f.1);
+                if p >= 2 {
+                    let rest = t
+                        .mono
+                        .divide(&Monomial::atom(Atom::Sym(s), 2))
+                        .unwrap_or_else(Monomial::one);
+                    out = out.add(&one_minus_c2.mul_term(&t.coeff, &rest));
+                    changed = true;
+                } else {
+                    out = out.add(&Expr::term(t.coeff.clone(), t.mono.clone()));
+                }
+            }
+            e = out;
+            if !changed {
+                break;
+            }
+        }
+    }
+    Ok(e)
 }
 
 /// Multiplies an equation by the parameter powers and the integer that clear its
@@ -527,14 +669,27 @@ fn verify(
             theta[j] = sampler.uniform(-1.0, 1.0);
             values[t.index()] = theta[j];
         }
+        let mut phi = vec![vec![0.0; nz]; nz];
+        for (i, row) in phi.iter_mut().enumerate() {
+            for (j, p) in row.iter_mut().enumerate() {
+                *p = structure
+                    .phi_constant(i, j)
+                    .unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
+            }
+        }
+        // A rotation block of Φ is a rotation along every trajectory.
+        for &(a, b) in &structure.rotations {
+            let angle = sampler.uniform(-3.0, 3.0);
+            phi[a][a] = angle.cos();
+            phi[a][b] = angle.sin();
+            phi[b][a] = -angle.sin();
+            phi[b][b] = angle.cos();
+        }
         for i in 0..nz {
             let mut xi = z[i];
             for j in 0..nz {
-                let p = structure
-                    .phi_constant(i, j)
-                    .unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
-                values[reg.phi[i][j].index()] = p;
-                xi += p * theta[j];
+                values[reg.phi[i][j].index()] = phi[i][j];
+                xi += phi[i][j] * theta[j];
             }
             values[reg.xi[i].index()] = xi;
         }

@@ -146,10 +146,11 @@ pub fn design_text(d: &Design, full: bool) -> String {
         "  Phi rows that stay e_i^T (not integrated): {}",
         list(&st.constant_rows)
     );
+    let rc = &d.reconstruction;
     let _ = writeln!(
         s,
         "  Phi rows integrated for x_hat: {}; for the regression: {}",
-        list(&st.rows_for_state),
+        list(&rc.rows),
         list(&reg.rows_for_regression)
     );
     let _ = writeln!(
@@ -158,11 +159,7 @@ pub fn design_text(d: &Design, full: bool) -> String {
         st.varying_entries(),
         st.nz * st.nz
     );
-    let _ = writeln!(
-        s,
-        "  theta entries x_hat needs: {}",
-        list(&st.theta_for_state)
-    );
+    let _ = writeln!(s, "  theta entries x_hat needs: {}", list(&rc.theta_needed));
 
     let _ = writeln!(s, "\nRegression ({})", reg.kind.as_str());
     for r in &reg.rejected {
@@ -193,10 +190,14 @@ pub fn design_text(d: &Design, full: bool) -> String {
         }
         for e in &reg.equations {
             let _ = writeln!(s, "  from {}:", e.source);
+            let _ = writeln!(s, "    0   = {}", e.z_form.to_text(&reg.symbols));
             let _ = writeln!(s, "    Y   = {}", e.y.to_text(&reg.symbols));
             let _ = writeln!(s, "    psi = [{}]", texts(&e.psi, &reg.symbols).join(", "));
         }
         let _ = writeln!(s, "  G = [{}]", texts(&reg.g, &reg.symbols).join(", "));
+        for (origin, why) in &reg.implied_left_out {
+            let _ = writeln!(s, "  implied {origin}: not added ({why})");
+        }
         let rv = &reg.verification;
         let _ = writeln!(
             s,
@@ -214,7 +215,83 @@ pub fn design_text(d: &Design, full: bool) -> String {
             }
         );
     }
+    reconstruction_text(d, &mut s);
     s
+}
+
+/// The table of how each state is delivered, and a warning line per state that is not.
+fn reconstruction_text(d: &Design, s: &mut String) {
+    let m = &d.model;
+    let reg = &d.regression;
+    let rc = &d.reconstruction;
+    let _ = writeln!(
+        s,
+        "\nReconstruction of the states (z_k stands for its estimate xi_k - Phi_k theta_hat)"
+    );
+    let width = m
+        .states
+        .iter()
+        .map(|x| m.name_of(*x).len())
+        .max()
+        .unwrap_or(1);
+    for (i, st) in rc.states.iter().enumerate() {
+        let name = m.name_of(m.states[i]);
+        let value = st
+            .expr
+            .as_ref()
+            .map_or("-".to_string(), |e| e.to_text(&reg.symbols));
+        let _ = writeln!(s, "  {name:<width$}  {:<10}  {value}", st.via.as_str());
+        let mut note = st.note.clone();
+        if let Some(a) = &st.angle_factor {
+            let period = if a.as_constant().is_some_and(|c| c.is_one()) {
+                "2*pi".to_string()
+            } else {
+                let t = a.to_text(&m.symbols);
+                if t.chars()
+                    .all(|c| c.is_alphanumeric() || c == '_' || c == '.')
+                {
+                    format!("2*pi/{t}")
+                } else {
+                    format!("2*pi/({t})")
+                }
+            };
+            note.push_str(&format!(
+                "; kept continuous in time, determined modulo {period}"
+            ));
+        }
+        let _ = writeln!(s, "  {:<width$}  {:<10}  ({note})", "", "");
+    }
+    for i in rc.not_delivered() {
+        let _ = writeln!(
+            s,
+            "warning: the observer does not deliver {}: {}",
+            m.name_of(m.states[i]),
+            rc.states[i].note
+        );
+    }
+}
+
+/// The reconstruction as JSON: one object per state.
+fn reconstruction_json(d: &Design) -> Value {
+    let m = &d.model;
+    let reg = &d.regression;
+    let rc = &d.reconstruction;
+    Value::Array(
+        rc.states
+            .iter()
+            .enumerate()
+            .map(|(i, st)| {
+                json!({
+                    "state": m.name_of(m.states[i]),
+                    "via": st.via.as_str(),
+                    "expression": st.expr.as_ref().map(|e| e.to_text(&reg.symbols)),
+                    "angle_factor": st.angle_factor.as_ref().map(|e| e.to_text(&m.symbols)),
+                    "note": if st.via == crate::observer::Via::None { Value::Null } else { Value::String(st.note.clone()) },
+                    "reason": if st.via == crate::observer::Via::None { Value::String(st.note.clone()) } else { Value::Null },
+                })
+            })
+            .collect(),
+    )
 }
 
 fn d_matrix(n: usize, nz: usize) -> Vec<Vec<u8>> {
@@ -272,16 +349,20 @@ pub fn design_json(d: &Design, full: bool) -> Value {
             "D": d_matrix(im.n, im.nz()),
             "x": texts(&reg.state_in_theta, &reg.symbols),
             "constant_phi_rows": st.constant_rows,
-            "phi_rows_for_state": st.rows_for_state,
+            "phi_rows_for_state": d.reconstruction.rows,
             "phi_rows_for_regression": reg.rows_for_regression,
             "varying_phi_entries": st.varying_entries(),
             "phi_zero": st.phi_zero,
             "phi_one": st.phi_one,
-            "theta_for_state": st.theta_for_state,
+            "theta_for_state": d.reconstruction.theta_needed,
+            "estimated_coordinates": d.reconstruction.estimated_coordinates,
         },
+        "reconstruction": reconstruction_json(d),
         "regression": {
             "kind": reg.kind.as_str(),
             "sources": reg.equations.iter().map(|e| e.source.clone()).collect::<Vec<_>>(),
+            "z_form": reg.equations.iter().map(|e| e.z_form.to_text(&reg.symbols)).collect::<Vec<_>>(),
+            "implied_left_out": reg.implied_left_out.iter().map(|(o, w)| json!({"relation": o, "reason": w})).collect::<Vec<_>>(),
             "Y": reg.equations.iter().map(|e| e.y.to_text(&reg.symbols)).collect::<Vec<_>>(),
             "psi": reg.equations.iter().map(|e| texts(&e.psi, &reg.symbols)).collect::<Vec<_>>(),
             "G": texts(&reg.g, &reg.symbols),
@@ -299,6 +380,7 @@ pub fn design_json(d: &Design, full: bool) -> Value {
         if let Some(o) = out.as_object_mut() {
             o.remove("gpebo");
             o.remove("regression");
+            o.remove("reconstruction");
             o.insert("verified".into(), Value::Bool(v.verified));
         }
     }

@@ -175,7 +175,7 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
             }
         }
     };
-    let names = super::columns(&sc.design.model, sc.design.immersion.nz());
+    let names = super::columns(&sc.design);
     let limits: Vec<(usize, f64, f64)> = sc
         .limits
         .iter()

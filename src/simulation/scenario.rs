@@ -64,6 +64,9 @@ pub struct RawDesign {
     pub max_degree: Option<u32>,
     /// Use the structure of Φ in the regression (default true).
     pub structured_regression: Option<bool>,
+    /// Add the relations the coordinates imply by themselves (default true).
+    #[serde(default)]
+    pub auto_relations: Option<bool>,
 }
 
 /// `[plant]`.

@@ -61,6 +61,9 @@ pub struct Scenario {
     pub t_sym: SymId,
     /// `x1_hat`, ...
     pub xhat_syms: Vec<SymId>,
+    /// Estimates of the extra coordinates: `(index k in z, symbol)`, `phi1_hat` and a
+    /// readable alias (`sin_x1_hat`) per coordinate.
+    pub zhat_syms: Vec<(usize, SymId)>,
     /// Parameter values of the plant, by symbol (model values unless overridden).
     pub plant_values: Vec<f64>,
     /// Parameter values the observer and controller use (the model's), by symbol.
@@ -210,6 +213,7 @@ impl Scenario {
                 .max_degree
                 .unwrap_or(Options::default().max_degree),
             structured_regression: raw.design.structured_regression.unwrap_or(true),
+            implied_relations: raw.design.auto_relations.unwrap_or(true),
             ..Options::default()
         };
         let design = design(&model, &opts).map_err(SetupError::Design)?;
@@ -232,6 +236,18 @@ impl Scenario {
                 id
             })
             .collect();
+        let mut zhat_syms = Vec::new();
+        for k in super::estimated_phi(&design).map(|k| k - n) {
+            let c = &design.immersion.phi[k];
+            let id = symbols.add_fresh(&format!("phi{}_hat", k + 1), SymbolKind::Signal(0));
+            symbols.set_latex(id, format!("\\hat{{\\phi}}_{{{}}}", k + 1));
+            zhat_syms.push((n + k, id));
+            if let Some(alias) = coordinate_alias(&c.monomial.to_expr().to_text(&model.symbols)) {
+                if let Some(id) = symbols.try_add(&alias, SymbolKind::Signal(0)) {
+                    zhat_syms.push((n + k, id));
+                }
+            }
+        }
 
         // Plant parameters.
         let model_values_base = model.parameter_values();
@@ -418,7 +434,7 @@ impl Scenario {
                 .into());
         }
         let samples = (t_end / sample).ceil() + 1.0;
-        let columns = 1 + 3 * n + 2 * nz + model.outputs.len() + model.inputs.len();
+        let columns = super::columns(&design).len();
         if samples * columns as f64 > MAX_RECORDED_VALUES as f64 {
             return Err(file
                 .at(sim.sample.span(), format!("t_end/sample × columns = {:.0} values, more than the limit of {MAX_RECORDED_VALUES}", samples * columns as f64))
@@ -516,7 +532,7 @@ impl Scenario {
         let mut limits = Vec::new();
         for (k, v) in &raw.limits {
             let name = k.get_ref().clone();
-            let allowed: Vec<String> = super::columns(&model, nz).into_iter().collect();
+            let allowed: Vec<String> = super::columns(&design).into_iter().collect();
             if !allowed.contains(&name) {
                 return Err(file
                     .at(k.span(), format!("`{name}` is not a recorded signal"))
@@ -538,6 +554,7 @@ impl Scenario {
             symbols,
             t_sym,
             xhat_syms,
+            zhat_syms,
             plant_values,
             model_values,
             x0,
@@ -573,6 +590,24 @@ impl Scenario {
             EstimatorSpec::KreisselmeierDrem(c) => Box::new(KreisselmeierDrem::new(p, c.clone())),
         }
     }
+}
+
+/// A readable identifier for the estimate of a coordinate: `sin(x1)` → `sin_x1_hat`,
+/// `x5^2` → `x5_pow2_hat`, `x1*x2` → `x1_x2_hat`; `None` when the text does not make a short
+/// identifier.
+pub fn coordinate_alias(monomial: &str) -> Option<String> {
+    let mut s = String::new();
+    for c in monomial.chars() {
+        match c {
+            'a'..='z' | 'A'..='Z' | '0'..='9' | '_' => s.push(c),
+            '^' => s.push_str("_pow"),
+            '*' | '(' | ',' => s.push('_'),
+            ')' | ' ' => {}
+            _ => return None,
+        }
+    }
+    let s = format!("{}_hat", s.trim_end_matches('_'));
+    (s.len() <= 40 && s.starts_with(|c: char| c.is_ascii_alphabetic())).then_some(s)
 }
 
 fn names(m: &Model, syms: &[SymId]) -> String {

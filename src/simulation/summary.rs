@@ -1,9 +1,25 @@
-//! The summary of a run: how fast ‖θ̃‖ and ‖x̃‖ fall under 1 % and 0.1 % of their initial
-//! values and stay there, final errors, effort.
+//! The summary of a run: how fast ‖θ̃‖ and ‖x̃‖ fall under 1 % and 0.1 % of their reference
+//! values and stay there, per state too, final errors, effort. Only the states the design
+//! delivers are counted in ‖x̃‖; the others are named, with the reason.
 
 use super::run::{Recorder, RunError, RunStats};
 use super::setup::{Method, Scenario};
 use serde::Serialize;
+
+/// An error below `ROUND_OFF × scale` counts as zero (round-off of the arithmetic).
+pub const ROUND_OFF: f64 = 1e-12;
+
+/// What the 1 % and 0.1 % thresholds are relative to.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Reference {
+    /// The error at t = 0.
+    Initial,
+    /// The initial error was zero (round-off): the first error that is not.
+    FirstNonZero,
+    /// The error is round-off all along: the scale of the quantity itself.
+    Scale,
+}
 
 /// Convergence of one error norm.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -12,20 +28,41 @@ pub struct Convergence {
     pub initial: f64,
     /// Norm at the end.
     pub last: f64,
-    /// First time after which the norm stays below 1 % of its initial value (None: never).
+    /// The value the thresholds are relative to.
+    pub reference: f64,
+    /// Where the reference comes from.
+    pub reference_kind: Reference,
+    /// First time after which the norm stays below 1 % of the reference (None: never).
     pub t_1pct: Option<f64>,
     /// The same for 0.1 %.
     pub t_01pct: Option<f64>,
 }
 
 impl Convergence {
-    /// From a norm sampled at times `t`.
-    pub fn of(t: &[f64], e: &[f64]) -> Self {
+    /// From a norm sampled at times `t`, for a quantity of magnitude `scale` (the largest
+    /// norm of the true values over the run). The reference is the initial error; when that
+    /// is zero (below [`ROUND_OFF`] × scale), the first error that is not; when there is none,
+    /// the scale itself, so that an error at round-off all along has converged at t = 0.
+    pub fn of(t: &[f64], e: &[f64], scale: f64) -> Self {
         let initial = e.first().copied().unwrap_or(0.0);
         let last = e.last().copied().unwrap_or(0.0);
+        let scale = if scale.is_finite() && scale > 0.0 {
+            scale
+        } else {
+            1.0
+        };
+        let zero = ROUND_OFF * scale;
+        let (reference, reference_kind) = if initial > zero {
+            (initial, Reference::Initial)
+        } else if let Some(v) = e.iter().find(|v| **v > zero) {
+            (*v, Reference::FirstNonZero)
+        } else {
+            (scale, Reference::Scale)
+        };
         let settle = |frac: f64| -> Option<f64> {
-            let thr = frac * initial;
-            match e.iter().rposition(|v| *v > thr) {
+            let thr = (frac * reference).max(zero);
+            // A NaN error counts as above the threshold.
+            match e.iter().rposition(|v| v.is_nan() || *v > thr) {
                 None => Some(t.first().copied().unwrap_or(0.0)),
                 Some(i) if i + 1 < e.len() => Some(t[i + 1]),
                 Some(_) => None,
@@ -34,10 +71,26 @@ impl Convergence {
         Convergence {
             initial,
             last,
+            reference,
+            reference_kind,
             t_1pct: settle(0.01),
             t_01pct: settle(0.001),
         }
     }
+}
+
+/// How one state fared.
+#[derive(Clone, Debug, Serialize)]
+pub struct StateSummary {
+    /// The state's name.
+    pub name: String,
+    /// How the design delivers it (`measured`, `theta`, `coordinate`, `none`).
+    pub via: String,
+    /// Its error |x̂ − x| (modulo the period for an angle); `None` for a state not
+    /// delivered.
+    pub error: Option<Convergence>,
+    /// Why it is not delivered.
+    pub reason: Option<String>,
 }
 
 /// Everything a user wants to know about a run.
@@ -66,13 +119,25 @@ pub struct Summary {
     /// θ̂ at the end.
     pub theta_hat: Vec<f64>,
     /// Entries of θ the regression estimates (0-based).
+    #[serde(skip)]
     pub estimated_theta: Vec<usize>,
-    /// States whose x̂ is reconstructed from estimated θ entries only (0-based).
+    /// The same, named (`theta2`, ...).
+    #[serde(rename = "estimated_theta")]
+    pub estimated_theta_names: Vec<String>,
+    /// States the design delivers (0-based).
+    #[serde(skip)]
     pub reconstructed_states: Vec<usize>,
+    /// The same, named.
+    #[serde(rename = "reconstructed_states")]
+    pub reconstructed_names: Vec<String>,
+    /// States the observer does not deliver, named (left out of ‖x̃‖).
+    pub not_reconstructed: Vec<String>,
     /// ‖θ̃‖ over the estimated entries.
     pub theta_error: Convergence,
-    /// ‖x̃‖ over the reconstructed states.
+    /// ‖x̃‖ over the delivered states.
     pub state_error: Convergence,
+    /// Each state: its route and its error.
+    pub states: Vec<StateSummary>,
     /// The controller reads true states: such a loop is not realisable.
     pub uses_true_state: bool,
     /// Effort.
@@ -98,9 +163,8 @@ impl Summary {
             .filter(|(_, g)| g.is_some())
             .map(|(j, _)| j)
             .collect();
-        let reconstructed: Vec<usize> = (0..n)
-            .filter(|&i| (0..nz).all(|j| d.structure.phi_zero[i][j] || estimated.contains(&j)))
-            .collect();
+        let rc = &d.reconstruction;
+        let reconstructed: Vec<usize> = rc.delivered();
         let t = rec.column(0);
         let norm = |cols: Vec<usize>| -> Vec<f64> {
             rec.data
@@ -111,14 +175,36 @@ impl Summary {
         let x_err_col = 1 + 2 * n;
         let th_hat_col = 1 + 3 * n;
         let th_err_col = th_hat_col + nz;
+        let max = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
+        let theta_scale = estimated
+            .iter()
+            .map(|&j| sc.theta[j] * sc.theta[j])
+            .sum::<f64>()
+            .sqrt();
         let theta_error = Convergence::of(
             &t,
             &norm(estimated.iter().map(|j| th_err_col + j).collect()),
+            theta_scale,
         );
         let state_error = Convergence::of(
             &t,
             &norm(reconstructed.iter().map(|i| x_err_col + i).collect()),
+            max(norm(reconstructed.iter().map(|i| 1 + i).collect())),
         );
+        let name = |i: usize| d.model.name_of(d.model.states[i]).to_string();
+        let states: Vec<StateSummary> = rc
+            .states
+            .iter()
+            .enumerate()
+            .map(|(i, m)| StateSummary {
+                name: name(i),
+                via: m.via.as_str().to_string(),
+                error: (m.via != crate::observer::Via::None).then(|| {
+                    Convergence::of(&t, &norm(vec![x_err_col + i]), max(norm(vec![1 + i])))
+                }),
+                reason: (m.via == crate::observer::Via::None).then(|| m.note.clone()),
+            })
+            .collect();
         let last = rec.data.chunks(rec.width.max(1)).last();
         let theta_hat = last.map_or_else(Vec::new, |r| r[th_hat_col..th_hat_col + nz].to_vec());
         let method = match &sc.method {
@@ -153,10 +239,17 @@ impl Summary {
             failure_time,
             theta: sc.theta.clone(),
             theta_hat,
+            estimated_theta_names: estimated
+                .iter()
+                .map(|j| format!("theta{}", j + 1))
+                .collect(),
             estimated_theta: estimated,
+            reconstructed_names: reconstructed.iter().map(|&i| name(i)).collect(),
             reconstructed_states: reconstructed,
+            not_reconstructed: rc.not_delivered().into_iter().map(name).collect(),
             theta_error,
             state_error,
+            states,
             uses_true_state: sc.uses_true_state,
             stats,
         }
@@ -177,14 +270,50 @@ impl Summary {
         if self.uses_true_state {
             s.push_str("note: the controller reads true states; this loop is a study, not a realisable design\n");
         }
-        for (name, c) in [("|theta~|", &self.theta_error), ("|x~|", &self.state_error)] {
-            s.push_str(&format!(
-                "{name:<9} initial {:.4e}, final {:.4e}; below 1%: {}, below 0.1%: {}\n",
+        let line = |name: &str, c: &Convergence| {
+            let of = match c.reference_kind {
+                Reference::Initial => String::new(),
+                Reference::FirstNonZero => {
+                    format!(" (of the first non-zero error {:.3e})", c.reference)
+                }
+                Reference::Scale => format!(
+                    " (of the scale {:.3e}: the error is round-off)",
+                    c.reference
+                ),
+            };
+            format!(
+                "{name:<9} initial {:.4e}, final {:.4e}; below 1%: {}, below 0.1%: {}{of}\n",
                 c.initial,
                 c.last,
                 fmt_t(c.t_1pct),
                 fmt_t(c.t_01pct)
+            )
+        };
+        s.push_str(&line("|theta~|", &self.theta_error));
+        if self.reconstructed_names.is_empty() {
+            s.push_str("|x~|      no state is delivered by this observer\n");
+        } else {
+            s.push_str(&line("|x~|", &self.state_error));
+            s.push_str(&format!(
+                "          over {}\n",
+                self.reconstructed_names.join(", ")
             ));
+        }
+        for st in &self.states {
+            match (&st.error, &st.reason) {
+                (Some(c), _) => s.push_str(&format!(
+                    "  {:<8} {:<10} final error {:.3e}; below 1%: {}\n",
+                    st.name,
+                    st.via,
+                    c.last,
+                    fmt_t(c.t_1pct)
+                )),
+                (None, Some(r)) => s.push_str(&format!(
+                    "  {:<8} NOT DELIVERED, left out of |x~|: {r}\n",
+                    st.name
+                )),
+                _ => {}
+            }
         }
         if self.estimated_theta.len() < self.theta.len() {
             s.push_str(&format!(

@@ -8,6 +8,7 @@ use crate::compile::Tape;
 use crate::estimation::Estimator;
 use crate::expr::{Expr, SymId};
 use crate::integrators::OdeSystem;
+use crate::observer::Via;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -62,6 +63,28 @@ pub struct ClosedLoop {
     xi_syms: Vec<usize>,
     phi_syms: Vec<usize>,
     xhat_syms: Vec<usize>,
+    /// `ẑ = ξ − Φθ̂`, all rows (rows nobody reads are NaN).
+    zhat: Vec<f64>,
+    /// Symbols of the coordinates `z_k` the reconstruction maps read (standing for `ẑ_k`).
+    z_syms: Vec<usize>,
+    /// Rows of z recorded as `phi…_hat` columns.
+    zhat_cols: Vec<usize>,
+    /// Estimates of the extra coordinates visible to the controller: (row of z, symbol).
+    zhat_syms: Vec<(usize, usize)>,
+    /// How each state is delivered, in evaluation order.
+    routes: Vec<Route>,
+}
+
+/// The runtime form of one state's reconstruction map.
+struct Route {
+    state: usize,
+    /// `None`: `x̂_i = ẑ_i` (the theta route, and the observer's value of a state it does not
+    /// deliver); otherwise a one-output tape.
+    tape: Option<Tape>,
+    /// Period of an angle from `atan2`, kept continuous across evaluations.
+    period: Option<f64>,
+    /// The last value of the angle, the reference for unwrapping.
+    last: f64,
 }
 
 fn idx(v: &[SymId]) -> Vec<usize> {
@@ -91,10 +114,24 @@ impl ClosedLoop {
         // Φ layout from the structure: only the varying entries of the rows that x̂ or the
         // regression need (with their dependencies through W) are integrated. Rows nobody
         // reads are NaN, so a use of one would show at once.
+        let rc = &d.reconstruction;
+        let self_rows: Vec<usize> = rc
+            .not_delivered()
+            .into_iter()
+            .chain(
+                rc.states
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, m)| m.via == Via::Theta)
+                    .map(|(i, _)| i),
+            )
+            .chain(super::estimated_phi(d))
+            .collect();
         let needed: Vec<usize> = d
             .structure
-            .rows_for_state
+            .rows_to_integrate(&self_rows)
             .iter()
+            .chain(&rc.rows)
             .chain(&reg.rows_for_regression)
             .copied()
             .collect();
@@ -152,8 +189,37 @@ impl ClosedLoop {
             obs_exprs.extend(e.psi.iter().cloned());
         }
         let obs_tape = Tape::compile(&obs_exprs, nsym, &model_consts);
+        // Reconstruction maps: other states in a map stand for their estimates.
+        let xhat_of = |e: &Expr| {
+            e.substitute(&mut |s| {
+                m_.states
+                    .iter()
+                    .position(|x| *x == s)
+                    .map(|j| Expr::sym(sc.xhat_syms[j]))
+            })
+            .unwrap_or_else(|_| e.clone())
+        };
+        let mut routes = Vec::new();
+        for &i in rc.order.iter().chain(&rc.not_delivered()) {
+            let map = &rc.states[i];
+            let tape = match (&map.via, &map.expr) {
+                (Via::Theta | Via::None, _) | (_, None) => None,
+                (_, Some(e)) => Some(Tape::compile(&[xhat_of(e)], nsym, &model_consts)),
+            };
+            let period = map
+                .angle_factor
+                .as_ref()
+                .map(|a| 2.0 * std::f64::consts::PI / a.eval(&sc.model_values).abs());
+            routes.push(Route {
+                state: i,
+                tape,
+                period,
+                last: sc.xi0[i],
+            });
+        }
         let scratch_len = [&h_tape, &f_tape, &ctrl_tape, &obs_tape]
-            .iter()
+            .into_iter()
+            .chain(routes.iter().filter_map(|r| r.tape.as_ref()))
             .map(|t| t.scratch_len())
             .max()
             .unwrap_or(0);
@@ -228,6 +294,11 @@ impl ClosedLoop {
                 .flat_map(|r| r.iter().map(|s| s.index()))
                 .collect(),
             xhat_syms: idx(&sc.xhat_syms),
+            zhat: vec![0.0; nz],
+            zhat_cols: super::estimated_phi(d).collect(),
+            z_syms: idx(&reg.z),
+            zhat_syms: sc.zhat_syms.iter().map(|(k, s)| (*k, s.index())).collect(),
+            routes,
         }
     }
 
@@ -300,13 +371,36 @@ impl ClosedLoop {
             self.theta_hat[j] = g.map_or(0.0, |g| self.eta[g]);
         }
         let nz = self.nz;
-        for i in 0..self.n {
-            let mut x = s[self.off_xi + i];
+        for k in 0..nz {
+            let mut z = s[self.off_xi + k];
             for j in 0..nz {
-                x -= self.phi_now[i * nz + j] * self.theta_hat[j];
+                z -= self.phi_now[k * nz + j] * self.theta_hat[j];
             }
-            self.xhat[i] = x;
-            v[self.xhat_syms[i]] = x;
+            self.zhat[k] = z;
+            v[self.z_syms[k]] = z;
+        }
+        for &(k, sym) in &self.zhat_syms {
+            v[sym] = self.zhat[k];
+        }
+        for r in &mut self.routes {
+            let mut x = match &r.tape {
+                None => self.zhat[r.state],
+                Some(tape) => {
+                    let mut out = [0.0];
+                    tape.eval(v, &mut self.scratch, &mut out);
+                    out[0]
+                }
+            };
+            // An angle from atan2 jumps by a period where the true angle winds past ±π/α:
+            // take the branch nearest the last value, so x̂ is continuous in time.
+            if let Some(p) = r.period {
+                if x.is_finite() && r.last.is_finite() {
+                    x += p * ((r.last - x) / p).round();
+                }
+                r.last = x;
+            }
+            self.xhat[r.state] = x;
+            v[self.xhat_syms[r.state]] = x;
         }
         self.ctrl_tape.eval(v, &mut self.scratch, &mut self.u);
         for (j, &sym) in self.u_syms.iter().enumerate() {
@@ -322,10 +416,18 @@ impl ClosedLoop {
         row.extend_from_slice(&s[..self.n]);
         row.extend_from_slice(&self.xhat);
         row.extend(self.xhat.iter().zip(&s[..self.n]).map(|(a, b)| a - b));
+        // An angle is delivered modulo its period: its error is too.
+        for r in &self.routes {
+            if let Some(p) = r.period {
+                let e = &mut row[1 + 2 * self.n + r.state];
+                *e -= p * (*e / p).round();
+            }
+        }
         row.extend_from_slice(&self.theta_hat);
         row.extend(self.theta_hat.iter().zip(theta).map(|(a, b)| a - b));
         row.extend(self.y_syms.iter().map(|&sym| self.values[sym]));
         row.extend_from_slice(&self.u);
+        row.extend(self.zhat_cols.iter().map(|&k| self.zhat[k]));
     }
 
     /// The current regression `Y`, `ψ` at `(t, s)` (for excitation analysis).
