@@ -32,7 +32,7 @@ impl Design {
 /// Runs the design stage.
 pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
-    let structure = Structure::from_w(immersion.n, &immersion.w);
+    let structure = Structure::from_w(immersion.n, &immersion.w).with_l(&immersion.l);
     let regression = regression::derive(model, &immersion, &structure, opts)?;
     let reconstruction = reconstruction::reconstruct(model, &immersion, &structure, &regression)?;
     Ok(Design {

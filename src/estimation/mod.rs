@@ -21,17 +21,20 @@
 //! * Constructors validate every gain and return an
 //!   [`EstimatorConfigError`] carrying the offending value.
 //!
-//! Members: [`Gradient`], [`LeastSquares`] ("ls"), [`Drem`] ("ls+drem") and
-//! [`KreisselmeierDrem`] ("kreisselmeier+drem"). The eigen-solver behind the
+//! Members: [`Gradient`], [`LeastSquares`] ("ls"), [`Drem`] ("ls+drem"),
+//! [`KreisselmeierDrem`] ("kreisselmeier+drem") and [`FiniteTime`] ("finite-time", least
+//! squares over the growing window). The eigen-solver behind the
 //! spectral norm and the division-free adjugates is [`JacobiEigen`].
 
 mod drem;
+mod finite_time;
 mod gradient;
 mod jacobi;
 mod kreisselmeier;
 mod least_squares;
 
 pub use drem::{Drem, DremConfig};
+pub use finite_time::{FiniteTime, FiniteTimeConfig};
 pub use gradient::Gradient;
 pub use jacobi::{
     adjugate_apply, adjugate_from_eigen, eigen_cofactors, pack_upper, packed_index, packed_len,

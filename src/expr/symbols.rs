@@ -33,6 +33,11 @@ pub enum SymbolKind {
     Theta(usize),
     /// Coordinate `z_i` of the immersion, as a variable (equations written in `z`).
     Coord(usize),
+    /// The initial value `ξ_i(0)` of the observer, a constant of a run.
+    XiInitial(usize),
+    /// The unknown initial value `z_i(0) = ξ_i(0) − θ_i` of a homogeneous row, used in place
+    /// of `θ_i` where that removes columns of `ψ` that are equal along every trajectory.
+    InitialZ(usize),
     /// A run-time signal (estimate `x̂_i`, time, a controller constant, ...).
     Signal(usize),
 }
@@ -42,7 +47,10 @@ impl SymbolKind {
     pub fn is_measured(self) -> bool {
         !matches!(
             self,
-            SymbolKind::State(_) | SymbolKind::Theta(_) | SymbolKind::Coord(_)
+            SymbolKind::State(_)
+                | SymbolKind::Theta(_)
+                | SymbolKind::Coord(_)
+                | SymbolKind::InitialZ(_)
         )
     }
 

@@ -40,6 +40,9 @@ pub struct Structure {
     pub theta_for_state: Vec<usize>,
     /// Pairs `(a, b)`, `a < b`, whose block of `Φ` is a rotation `[[C, S], [−S, C]]`.
     pub rotations: Vec<(usize, usize)>,
+    /// Homogeneous rows `S`: `L_S ≡ 0` and rows `S` of `W` only reach `S`, so
+    /// `ξ_S(t) = Φ_SS(t) ξ_S(0)` exactly. Set by [`Structure::with_l`].
+    pub homogeneous: Vec<usize>,
 }
 
 impl Structure {
@@ -79,6 +82,7 @@ impl Structure {
             rows_for_state: Vec::new(),
             theta_for_state: Vec::new(),
             rotations: rotation_blocks(w),
+            homogeneous: Vec::new(),
         };
         s.rows_for_state = s.rows_to_integrate(&(0..n).collect::<Vec<_>>());
         s.theta_for_state = (0..nz)
@@ -113,6 +117,23 @@ impl Structure {
         } else {
             None
         }
+    }
+
+    /// Adds what `L` tells: the homogeneous rows (`L_S ≡ 0`, closed under `W`), where
+    /// `ξ_S = Φ_SS ξ_S(0)` for all time.
+    pub fn with_l(mut self, l: &[Expr]) -> Self {
+        let mut s: Vec<bool> = l.iter().map(Expr::is_zero).collect();
+        loop {
+            let next: Vec<bool> = (0..self.nz)
+                .map(|i| s[i] && (0..self.nz).all(|j| !self.w_nonzero[i][j] || s[j]))
+                .collect();
+            if next == s {
+                break;
+            }
+            s = next;
+        }
+        self.homogeneous = (0..self.nz).filter(|&i| s[i]).collect();
+        self
     }
 
     /// `Some((a, b))` when row `i` belongs to a rotation block.

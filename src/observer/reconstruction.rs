@@ -114,7 +114,7 @@ pub fn reconstruct(
     let nz = im.nz();
     let syms = &reg.symbols;
     let kinds = Kinds::new(syms);
-    let estimated: Vec<bool> = reg.theta_in_g.iter().map(Option::is_some).collect();
+    let estimated: Vec<bool> = reg.theta_estimated();
     let row_known = |k: usize| (0..nz).all(|j| structure.phi_zero[k][j] || estimated[j]);
     let estimated_coordinates: Vec<usize> = (0..nz).filter(|&k| row_known(k)).collect();
     let text = |e: &Expr| e.to_text(syms);
@@ -415,7 +415,7 @@ fn why_not(
         );
     }
     let missing: Vec<String> = (0..structure.nz)
-        .filter(|&j| !structure.phi_zero[i][j] && reg.theta_in_g[j].is_none())
+        .filter(|&j| !structure.phi_zero[i][j] && !reg.theta_estimated()[j])
         .map(|j| format!("theta{}", j + 1))
         .collect();
     format!(

@@ -76,6 +76,17 @@ pub struct Rejected {
     pub equation: Expr,
 }
 
+/// How an entry `θ_j` that is not itself an entry of `G` follows from those that are: each
+/// listed entry `G_m = θ_j q_m + r_m`, with `q_m`, `r_m` in entries of `θ` that are in `G`,
+/// so `θ_j = Σ q_m (G_m − r_m) / Σ q_m²` (least squares over the listed entries).
+#[derive(Clone, Debug)]
+pub struct Recovery {
+    /// `j`.
+    pub theta: usize,
+    /// `(m, q_m, r_m)`.
+    pub entries: Vec<(usize, Expr, Expr)>,
+}
+
 /// Numeric check of `Y = ψ G(θ)`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RegressionVerification {
@@ -106,6 +117,15 @@ pub struct Regression {
     pub theta: Vec<SymId>,
     /// `z_i` symbols (equations written in the coordinates of `z`).
     pub z: Vec<SymId>,
+    /// `ξ_i(0)` symbols: constants of a run (homogeneous rows of nonlinear equations).
+    pub xi0: Vec<SymId>,
+    /// Entries of `θ` that are not an entry of `G` but follow from entries that are.
+    pub recovery: Vec<Recovery>,
+    /// For a homogeneous row `k` written in its initial value: the symbol `z_k(0)`, which
+    /// stands for `ξ_k(0) − θ_k`.
+    pub initial: Vec<Option<SymId>>,
+    /// The entry of `G` that is exactly `z_k(0)`, if any.
+    pub initial_in_g: Vec<Option<usize>>,
     /// The relations the coordinates imply by themselves (used unless turned off).
     pub implied: Vec<ImpliedRelation>,
     /// Implied relations not added, with the reason (a model relation says the same, or
@@ -162,6 +182,33 @@ pub fn derive(
     let z: Vec<SymId> = (0..nz)
         .map(|i| symbols.add_fresh(&format!("z{}", i + 1), SymbolKind::Coord(i)))
         .collect();
+    let xi0: Vec<SymId> = (0..nz)
+        .map(|i| {
+            let id = symbols.add_fresh(&format!("xi{}_0", i + 1), SymbolKind::XiInitial(i));
+            symbols.set_latex(id, format!("\\xi_{{{}}}(0)", i + 1));
+            id
+        })
+        .collect();
+    // Homogeneous rows of Φ: where a nonlinear equation involves them, every equation is
+    // written in their initial values z_k(0) = ξ_k(0) − θ_k (one unknown each) instead of
+    // ξ_k − Φθ, so that ξ(0) and θ cannot enter as two columns of ψ equal along every
+    // trajectory.
+    let c_mode = opts.structured_regression
+        && !structure.homogeneous.is_empty()
+        && model
+            .output_maps
+            .iter()
+            .chain(model.relations.iter().map(|r| &r.expr))
+            .any(|e| !e.terms().iter().all(|t| t.mono.degree() <= 1) || e.depth() > 1);
+    let initial: Vec<Option<SymId>> = (0..nz)
+        .map(|k| {
+            (c_mode && structure.homogeneous.contains(&k)).then(|| {
+                let id = symbols.add_fresh(&format!("z{}_0", k + 1), SymbolKind::InitialZ(k));
+                symbols.set_latex(id, format!("z_{{{}}}(0)", k + 1));
+                id
+            })
+        })
+        .collect();
     let kinds = Kinds::new(&symbols);
     let cx = Cx {
         symbols: &symbols,
@@ -170,6 +217,8 @@ pub fn derive(
         phi: &phi,
         theta: &theta,
         z: &z,
+        xi0: &xi0,
+        initial: &initial,
     };
 
     // Every equation is written in the coordinates of z first, so that an output polynomial
@@ -319,6 +368,11 @@ pub fn derive(
         .iter()
         .map(|t| g.iter().position(|e| e.as_symbol() == Some(*t)))
         .collect();
+    let initial_in_g: Vec<Option<usize>> = initial
+        .iter()
+        .map(|c| c.and_then(|c| g.iter().position(|e| e.as_symbol() == Some(c))))
+        .collect();
+    let recovery = recover_theta(&g, &theta, &theta_in_g, &initial, &initial_in_g)?;
     let mut used_rows = Vec::new();
     for e in &equations {
         for x in std::iter::once(&e.y).chain(&e.psi) {
@@ -342,6 +396,10 @@ pub fn derive(
         phi,
         theta,
         z,
+        xi0,
+        recovery,
+        initial,
+        initial_in_g,
         implied,
         implied_left_out,
         equations,
@@ -373,28 +431,72 @@ struct Cx<'a> {
     phi: &'a [Vec<SymId>],
     theta: &'a [SymId],
     z: &'a [SymId],
+    xi0: &'a [SymId],
+    initial: &'a [Option<SymId>],
 }
 
 impl Cx<'_> {
+    /// The unknowns: `θ_j` and `z_k(0)`.
     fn is_theta(&self, s: SymId) -> bool {
-        matches!(self.symbols.kind(s), SymbolKind::Theta(_))
+        matches!(
+            self.symbols.kind(s),
+            SymbolKind::Theta(_) | SymbolKind::InitialZ(_)
+        )
     }
 
     /// `x_i = ξ_i − Σ_j Φ_ij θ_j`, with structurally constant entries of `Φ` substituted.
-    /// In a rotation block `(a, b)`, `Φ_bb = Φ_aa` and `Φ_ba = −Φ_ab`.
-    fn state_value(&self, i: usize, structure: Option<&Structure>) -> Expr {
-        let mut e = Expr::sym(self.xi[i]);
+    /// `Φ_ij` with what the structure knows: `None` when it is identically 0, a constant, or
+    /// in a rotation block `(a, b)`, `Φ_bb = Φ_aa` and `Φ_ba = −Φ_ab`.
+    fn phi_entry(&self, i: usize, j: usize, structure: Option<&Structure>) -> Option<Expr> {
         let rotation = structure.and_then(|s| s.rotation_of(i));
-        for j in 0..self.xi.len() {
-            let phi_ij = match (structure.and_then(|s| s.phi_constant(i, j)), rotation) {
-                (Some(0.0), _) => continue,
+        Some(
+            match (structure.and_then(|s| s.phi_constant(i, j)), rotation) {
+                (Some(c), _) if c == 0.0 => return None,
                 (Some(_), _) => Expr::one(),
                 (None, Some((a, b))) if i == b && j == b => Expr::sym(self.phi[a][a]),
                 (None, Some((a, b))) if i == b && j == a => Expr::sym(self.phi[a][b]).neg(),
                 (None, _) => Expr::sym(self.phi[i][j]),
+            },
+        )
+    }
+
+    /// `z_i = ξ_i − Σ_j Φ_ij θ_j`, with what the structure knows of `Φ` substituted. A
+    /// homogeneous row written in its initial value has `ξ_k − Φ_kθ = Σ_l Φ_kl z_l(0)`, and
+    /// elsewhere `θ_k = ξ_k(0) − z_k(0)`.
+    fn state_value(&self, i: usize, structure: Option<&Structure>) -> Expr {
+        let unknown = |j: usize| Monomial::atom(Atom::Sym(self.theta[j]), 1);
+        let known_xi0 = |k: usize| Monomial::atom(Atom::Sym(self.xi0[k]), 1);
+        let structure_used = structure.is_some();
+        let c = |k: usize| {
+            if structure_used {
+                self.initial[k]
+            } else {
+                None
+            }
+        };
+        if let Some(ck) = c(i) {
+            let _ = ck;
+            let mut e = Expr::zero();
+            for j in 0..self.xi.len() {
+                if let (Some(p), Some(cj)) = (self.phi_entry(i, j, structure), c(j)) {
+                    e = e.add(&p.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
+                }
+            }
+            return e;
+        }
+        let mut e = Expr::sym(self.xi[i]);
+        for j in 0..self.xi.len() {
+            let Some(phi_ij) = self.phi_entry(i, j, structure) else {
+                continue;
             };
-            let term = Monomial::from_factors(vec![(Atom::Sym(self.theta[j]), 1)]);
-            e = e.sub(&phi_ij.mul_term(&Rat::one(), &term));
+            match c(j) {
+                // −Φ_ij θ_j = −Φ_ij ξ_j(0) + Φ_ij z_j(0)
+                Some(cj) => {
+                    e = e.sub(&phi_ij.mul_term(&Rat::one(), &known_xi0(j)));
+                    e = e.add(&phi_ij.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
+                }
+                None => e = e.sub(&phi_ij.mul_term(&Rat::one(), &unknown(j))),
+            }
         }
         e
     }
@@ -486,7 +588,7 @@ impl Cx<'_> {
         let mut idx = Vec::new();
         for (a, p) in m.factors() {
             if let Atom::Sym(s) = a {
-                if let SymbolKind::Theta(j) = self.symbols.kind(*s) {
+                if let SymbolKind::Theta(j) | SymbolKind::InitialZ(j) = self.symbols.kind(*s) {
                     for _ in 0..*p {
                         idx.push(j);
                     }
@@ -495,6 +597,105 @@ impl Cx<'_> {
         }
         (m.degree(), m.factors().len(), idx)
     }
+}
+
+/// Entries of `θ` that are not entries of `G` but enter an entry of degree 1 with the
+/// other `θ`s in it estimated directly (SMIB: `θ3` only in `θ3θ4`, `θ3θ5`).
+fn recover_theta(
+    g: &[Expr],
+    theta: &[SymId],
+    theta_in_g: &[Option<usize>],
+    initial: &[Option<SymId>],
+    initial_in_g: &[Option<usize>],
+) -> Result<Vec<Recovery>, SymError> {
+    let direct = |s: SymId| {
+        theta
+            .iter()
+            .position(|t| *t == s)
+            .is_some_and(|j| theta_in_g[j].is_some())
+            || initial
+                .iter()
+                .position(|c| *c == Some(s))
+                .is_some_and(|k| initial_in_g[k].is_some())
+    };
+    let unknown = |s: &SymId| theta.contains(s) || initial.contains(&Some(*s));
+    let mut out = Vec::new();
+    for (j, &tj) in theta.iter().enumerate() {
+        if theta_in_g[j].is_some() || initial[j].is_some() {
+            continue;
+        }
+        let mut entries = Vec::new();
+        'entries: for (m, gm) in g.iter().enumerate() {
+            let (mut q, mut r) = (Expr::zero(), Expr::zero());
+            for t in gm.terms() {
+                let mut power = 0;
+                for (a, p) in t.mono.factors() {
+                    match a {
+                        Atom::Sym(s) if *s == tj => power = *p,
+                        Atom::Sym(s) if unknown(s) && !direct(*s) => continue 'entries,
+                        _ => {}
+                    }
+                }
+                match power {
+                    0 => r = r.add(&Expr::term(t.coeff.clone(), t.mono.clone())),
+                    1 => {
+                        let rest = t
+                            .mono
+                            .divide(&Monomial::atom(Atom::Sym(tj), 1))
+                            .unwrap_or_else(Monomial::one);
+                        q = q.add(&Expr::term(t.coeff.clone(), rest));
+                    }
+                    _ => continue 'entries,
+                }
+            }
+            if !q.is_zero() {
+                entries.push((m, q, r));
+            }
+        }
+        if !entries.is_empty() {
+            out.push(Recovery { theta: j, entries });
+        }
+    }
+    Ok(out)
+}
+
+impl Regression {
+    /// Entries of `θ` the regression determines: entries of `G`, or recovered from them.
+    pub fn theta_estimated(&self) -> Vec<bool> {
+        (0..self.theta.len())
+            .map(|j| {
+                self.theta_in_g[j].is_some()
+                    || self.initial_in_g[j].is_some()
+                    || self.recovery.iter().any(|r| r.theta == j)
+            })
+            .collect()
+    }
+}
+
+/// Solves `a x = b` by Gaussian elimination with partial pivoting; `None` when singular.
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    for c in 0..n {
+        let p = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[p][c].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(c, p);
+        b.swap(c, p);
+        for r in c + 1..n {
+            let f = a[r][c] / a[c][c];
+            for k in c..n {
+                a[r][k] -= f * a[c][k];
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for r in (0..n).rev() {
+        let s: f64 = (r + 1..n).map(|k| a[r][k] * x[k]).sum();
+        x[r] = (b[r] - s) / a[r][r];
+    }
+    Some(x)
 }
 
 /// Reduces `S² → 1 − C²` for every rotation block `(C, S)` of `Φ`, until no term holds `S`
@@ -685,13 +886,31 @@ fn verify(
             phi[b][a] = -angle.sin();
             phi[b][b] = angle.cos();
         }
+        let mut xi = vec![0.0; nz];
         for i in 0..nz {
-            let mut xi = z[i];
+            xi[i] = z[i];
             for j in 0..nz {
                 values[reg.phi[i][j].index()] = phi[i][j];
-                xi += phi[i][j] * theta[j];
+                xi[i] += phi[i][j] * theta[j];
             }
-            values[reg.xi[i].index()] = xi;
+            values[reg.xi[i].index()] = xi[i];
+        }
+        // Homogeneous rows: ξ_S = Φ_SS ξ_S(0) along every trajectory.
+        let hs = &structure.homogeneous;
+        if !hs.is_empty() {
+            let a = hs
+                .iter()
+                .map(|&i| hs.iter().map(|&k| phi[i][k]).collect())
+                .collect();
+            let Some(x0) = solve(a, hs.iter().map(|&i| xi[i]).collect()) else {
+                continue;
+            };
+            for (&k, v) in hs.iter().zip(x0) {
+                values[reg.xi0[k].index()] = v;
+                if let Some(c) = reg.initial[k] {
+                    values[c.index()] = v - theta[k];
+                }
+            }
         }
         for r in &model.relations {
             let v = r.expr.eval(&values);

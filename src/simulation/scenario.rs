@@ -92,7 +92,7 @@ pub struct RawObserver {
 #[derive(Deserialize, Debug)]
 #[serde(deny_unknown_fields)]
 pub struct RawEstimator {
-    /// `gradient`, `ls`, `drem` / `ls+drem`, `kreisselmeier+drem`.
+    /// `gradient`, `ls`, `drem` / `ls+drem`, `kreisselmeier+drem`, `finite-time`.
     pub kind: Spanned<String>,
     /// Gain γ (LS, gradient).
     pub gamma: Option<Spanned<toml::Value>>,
@@ -110,6 +110,8 @@ pub struct RawEstimator {
     pub gamma_i: Option<SpannedValue>,
     /// Kreisselmeier filter pole a.
     pub a: Option<Spanned<f64>>,
+    /// finite-time: relative eigenvalue threshold of an excited direction.
+    pub delta: Option<Spanned<f64>>,
 }
 
 /// `[simulation]`.

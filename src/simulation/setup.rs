@@ -5,13 +5,16 @@ use super::scenario::{ScenarioFile, SpannedValue, MAX_FIXED_STEPS, MAX_RECORDED_
 use crate::design::{design, Design};
 use crate::diagnostics::InputError;
 use crate::estimation::{
-    Drem, DremConfig, Estimator, Gain, Gradient, KreisselmeierDrem, KreisselmeierDremConfig,
-    LeastSquares, LeastSquaresConfig, MatrixNorm,
+    Drem, DremConfig, Estimator, FiniteTime, FiniteTimeConfig, Gain, Gradient, KreisselmeierDrem,
+    KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig, MatrixNorm,
 };
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
 use crate::immersion::{ImmersionError, Options};
 use crate::model::Model;
 use serde_spanned::Spanned;
+
+/// Default relative eigenvalue threshold of the finite-time estimator.
+pub const FINITE_TIME_DELTA: f64 = 1e-10;
 
 /// How to integrate.
 #[derive(Clone, Debug, PartialEq)]
@@ -46,6 +49,8 @@ pub enum EstimatorSpec {
     LsDrem(LeastSquaresConfig, DremConfig),
     /// Kreisselmeier regressor extension + DREM.
     KreisselmeierDrem(KreisselmeierDremConfig),
+    /// Least squares over the growing window.
+    FiniteTime(FiniteTimeConfig),
 }
 
 /// A scenario resolved against its design.
@@ -423,6 +428,11 @@ impl Scenario {
             model_values[s.index()] = *v;
             plant_values[s.index()] = *v;
         }
+        // ξ(0) is a constant of the run (homogeneous rows of nonlinear equations use it).
+        for (s, v) in design.regression.xi0.iter().zip(&xi0) {
+            model_values[s.index()] = *v;
+            plant_values[s.index()] = *v;
+        }
 
         // Simulation.
         let sim = raw.simulation.get_ref();
@@ -588,6 +598,10 @@ impl Scenario {
             EstimatorSpec::LeastSquares(c) => Box::new(LeastSquares::new(p, c.clone())),
             EstimatorSpec::LsDrem(c, d) => Box::new(Drem::new(p, c.clone(), d.clone())),
             EstimatorSpec::KreisselmeierDrem(c) => Box::new(KreisselmeierDrem::new(p, c.clone())),
+            EstimatorSpec::FiniteTime(c) => Box::new(
+                FiniteTime::try_new(p, c.clone())
+                    .expect("validated when the scenario was resolved"),
+            ),
         }
     }
 }
@@ -665,7 +679,18 @@ fn estimator_spec(
             Gain::PerEntry(g)
         })
     };
-    let indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
+    // DREM estimates the entries of G that are θ entries, the initial values of homogeneous
+    // rows, and the entries θ entries are recovered from.
+    let mut indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
+    for m in reg.initial_in_g.iter().flatten().copied().chain(
+        reg.recovery
+            .iter()
+            .flat_map(|r| r.entries.iter().map(|e| e.0)),
+    ) {
+        if !indices.contains(&m) {
+            indices.push(m);
+        }
+    }
     let ls = || -> Result<LeastSquaresConfig, InputError> {
         let gamma = match gamma_value("gamma")? {
             Gain::Scalar(g) => g,
@@ -755,10 +780,25 @@ fn estimator_spec(
                     .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
                 EstimatorSpec::KreisselmeierDrem(c)
             }
+            "finite-time" => {
+                let delta = e
+                    .delta
+                    .as_ref()
+                    .map(|v| finite(file, v, "delta", true))
+                    .transpose()?
+                    .unwrap_or(FINITE_TIME_DELTA);
+                let c = FiniteTimeConfig {
+                    delta,
+                    eta0: eta0.clone(),
+                };
+                FiniteTime::try_new(reg.equations.len(), c.clone())
+                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+                EstimatorSpec::FiniteTime(c)
+            }
             other => return Err(file
                 .at(e.kind.span(), format!("unknown estimator `{other}`"))
                 .with_help(
-                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\") or \"kreisselmeier+drem\"",
+                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\"), \"kreisselmeier+drem\" or \"finite-time\"",
                 )),
         };
     Ok(spec)

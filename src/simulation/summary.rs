@@ -157,10 +157,10 @@ impl Summary {
         let nz = d.immersion.nz();
         let estimated: Vec<usize> = d
             .regression
-            .theta_in_g
-            .iter()
+            .theta_estimated()
+            .into_iter()
             .enumerate()
-            .filter(|(_, g)| g.is_some())
+            .filter(|(_, e)| *e)
             .map(|(j, _)| j)
             .collect();
         let rc = &d.reconstruction;
@@ -229,6 +229,7 @@ impl Summary {
                 super::setup::EstimatorSpec::LeastSquares(_) => "ls",
                 super::setup::EstimatorSpec::LsDrem(..) => "ls+drem",
                 super::setup::EstimatorSpec::KreisselmeierDrem(_) => "kreisselmeier+drem",
+                super::setup::EstimatorSpec::FiniteTime(_) => "finite-time",
             }
             .to_string(),
             method,

@@ -73,6 +73,15 @@ pub struct ClosedLoop {
     zhat_syms: Vec<(usize, usize)>,
     /// How each state is delivered, in evaluation order.
     routes: Vec<Route>,
+    /// θ entries recovered from products: `(j, [(m, output index of q_m)])`; the tape
+    /// gives `q_m, r_m` in pairs.
+    recovery: Vec<(usize, Vec<(usize, usize)>)>,
+    recovery_tape: Tape,
+    recovery_out: Vec<f64>,
+    theta_syms: Vec<usize>,
+    /// Homogeneous rows estimated through their initial value: `(k, entry of G, symbol of
+    /// z_k(0), ξ_k(0))`, so `θ̂_k = ξ_k(0) − ẑ_k(0)`.
+    initial: Vec<(usize, usize, usize, f64)>,
 }
 
 /// The runtime form of one state's reconstruction map.
@@ -217,7 +226,19 @@ impl ClosedLoop {
                 last: sc.xi0[i],
             });
         }
-        let scratch_len = [&h_tape, &f_tape, &ctrl_tape, &obs_tape]
+        let mut recovery = Vec::new();
+        let mut rec_exprs = Vec::new();
+        for r in &reg.recovery {
+            let mut entries = Vec::new();
+            for (m, q, rr) in &r.entries {
+                entries.push((*m, rec_exprs.len()));
+                rec_exprs.push(q.clone());
+                rec_exprs.push(rr.clone());
+            }
+            recovery.push((r.theta, entries));
+        }
+        let recovery_tape = Tape::compile(&rec_exprs, nsym, &model_consts);
+        let scratch_len = [&h_tape, &f_tape, &ctrl_tape, &obs_tape, &recovery_tape]
             .into_iter()
             .chain(routes.iter().filter_map(|r| r.tape.as_ref()))
             .map(|t| t.scratch_len())
@@ -299,6 +320,17 @@ impl ClosedLoop {
             z_syms: idx(&reg.z),
             zhat_syms: sc.zhat_syms.iter().map(|(k, s)| (*k, s.index())).collect(),
             routes,
+            recovery,
+            recovery_out: vec![0.0; recovery_tape.n_outputs()],
+            recovery_tape,
+            theta_syms: idx(&reg.theta),
+            initial: (0..nz)
+                .filter_map(|k| {
+                    let c = reg.initial[k]?;
+                    let g = reg.initial_in_g[k]?;
+                    Some((k, g, c.index(), sc.xi0[k]))
+                })
+                .collect(),
         }
     }
 
@@ -369,6 +401,26 @@ impl ClosedLoop {
         self.estimator.estimate(&s[self.off_est..], &mut self.eta);
         for (j, g) in self.theta_in_g.iter().enumerate() {
             self.theta_hat[j] = g.map_or(0.0, |g| self.eta[g]);
+            v[self.theta_syms[j]] = self.theta_hat[j];
+        }
+        for &(k, g, c, xi0) in &self.initial {
+            v[c] = self.eta[g];
+            self.theta_hat[k] = xi0 - self.eta[g];
+            v[self.theta_syms[k]] = self.theta_hat[k];
+        }
+        // θ entries that only enter products: least squares over their entries of G.
+        if !self.recovery.is_empty() {
+            self.recovery_tape
+                .eval(v, &mut self.scratch, &mut self.recovery_out);
+            for (j, entries) in &self.recovery {
+                let (mut num, mut den) = (0.0, 0.0);
+                for &(m, o) in entries {
+                    let (q, r) = (self.recovery_out[o], self.recovery_out[o + 1]);
+                    num += q * (self.eta[m] - r);
+                    den += q * q;
+                }
+                self.theta_hat[*j] = if den > 0.0 { num / den } else { 0.0 };
+            }
         }
         let nz = self.nz;
         for k in 0..nz {
