@@ -153,8 +153,13 @@ fn excitation_reports_ie_and_rank() {
         ])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(0));
+    // The printed maglev scenario diverges: the analysis of the part that ran is written, and
+    // the command fails.
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr)
+        .contains("the simulation inside the excitation analysis failed"));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["simulation_failure"].is_string());
     // The paper's 14-entry regressor can never be interval exciting (NOTES erratum 8).
     assert!(v["rank"].as_u64().unwrap() < 14);
     assert!(v["ie_time"].is_null());

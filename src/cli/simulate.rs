@@ -148,9 +148,23 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
             if let Err(e) = &result {
                 s.push_str(&format!("note: the simulation stopped early: {e}\n"));
             }
+            let rc = &sc.design.reconstruction;
+            let m = &sc.design.model;
+            for i in rc.not_delivered() {
+                s.push_str(&format!(
+                    "note: {} is not delivered by this observer, whatever the excitation: {}\n",
+                    m.name_of(m.states[i]),
+                    rc.states[i].note
+                ));
+            }
             s.push_str(&wrote(&written));
             out.print(&s);
         }
+    }
+    // The analysis of the part that ran is written, but a run that stopped is a failure.
+    if let Err(e) = &result {
+        eprintln!("error: the simulation inside the excitation analysis failed: {e}");
+        return EXIT_FAILED;
     }
     EXIT_OK
 }

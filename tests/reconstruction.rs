@@ -1,0 +1,334 @@
+//! Every state delivered, or named with the reason: the reconstruction maps chosen by the
+//! design, checked in closed-loop simulation against the true plant.
+
+use gpebo::design::design;
+use gpebo::immersion::Options;
+use gpebo::model::parse_model;
+use gpebo::observer::Via;
+use gpebo::regression::Kind;
+use gpebo::simulation::{run, Recorder, Scenario, ScenarioFile, Summary};
+use proptest::prelude::*;
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+const PENDULUM: &str = r#"
+name = "Pendulum measured in velocity"
+states = ["x1", "x2"]
+inputs = ["u"]
+outputs = ["y"]
+[parameters]
+g = 9.81
+l = 1.0
+b = 0.1
+[dynamics]
+x1 = 'x2'
+x2 = '-(g/l)*sin(x1) - b*x2 + u'
+[output]
+y = 'x2'
+"#;
+
+/// Single machine, flux-decay model, measuring speed and electrical power.
+const SMIB: &str = r#"
+name = "SMIB flux decay"
+states = ["delta", "omega", "Eq"]
+inputs = ["Pm", "Ef"]
+outputs = ["y1", "y2"]
+[parameters]
+D = 1.0
+M = 0.1
+Td = 5.0
+xd = 1.8
+xdp = 0.3
+V = 1.0
+[dynamics]
+delta = 'omega'
+omega = '(Pm - D*omega - Eq*V*sin(delta)/xdp)/M'
+Eq = '(-(xd/xdp)*Eq + ((xd-xdp)/xdp)*V*cos(delta) + Ef)/Td'
+[output]
+y1 = 'omega'
+y2 = 'Eq*V*sin(delta)/xdp'
+"#;
+
+/// SIR epidemic measuring the infected: R never feeds back.
+const SIR: &str = r#"
+name = "SIR measuring I"
+states = ["S", "I", "R"]
+outputs = ["y"]
+[parameters]
+beta = 0.5
+gamma = 0.1
+[dynamics]
+S = '-beta*S*I'
+I = 'beta*S*I - gamma*I'
+R = 'gamma*I'
+[output]
+y = 'I'
+"#;
+
+fn model(text: &str) -> gpebo::model::Model {
+    parse_model("<test>", Arc::new(text.to_string())).unwrap()
+}
+
+/// Writes model and scenario into a temporary folder and simulates.
+fn simulate(model: &str, scenario: &str) -> (Summary, Recorder, Vec<String>) {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.toml"), model).unwrap();
+    let path = dir.path().join("s.toml");
+    std::fs::write(&path, format!("model = 'm.toml'\n{scenario}")).unwrap();
+    let sc =
+        Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap_or_else(|e| panic!("{e}"));
+    let mut rec = Recorder::default();
+    let (stats, result) = run(&sc, &mut [&mut rec]);
+    let cols = gpebo::simulation::columns(&sc.design);
+    (Summary::new(&sc, &rec, stats, &result), rec, cols)
+}
+
+fn column(rec: &Recorder, cols: &[String], name: &str) -> Vec<f64> {
+    let c = cols
+        .iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {cols:?}"));
+    rec.column(c)
+}
+
+fn wrap(a: f64) -> f64 {
+    a - 2.0 * PI * (a / (2.0 * PI)).round()
+}
+
+#[test]
+fn pendulum_angle_is_reconstructed_from_sine_and_cosine() {
+    let d = design(&model(PENDULUM), &Options::default()).unwrap();
+    let rc = &d.reconstruction;
+    assert_eq!(rc.states[0].via, Via::Coordinate);
+    assert_eq!(rc.states[1].via, Via::Measured);
+    let x1 = rc.states[0]
+        .expr
+        .as_ref()
+        .unwrap()
+        .to_text(&d.regression.symbols);
+    assert_eq!(x1, "atan2(z3, z4)");
+    assert!(rc.states[0].angle_factor.is_some());
+    // θ1 is still not in the regression: the angle does not come from it.
+    assert!(d.regression.theta_in_g[0].is_none());
+}
+
+/// From an initial offset of 1 rad, x̂1 converges to the angle modulo 2π and stays continuous
+/// while the pendulum winds over the top several times.
+#[test]
+fn pendulum_angle_converges_and_is_continuous_while_winding() {
+    for kind in ["finite-time", "ls+drem"] {
+        let estimator = if kind == "finite-time" {
+            "kind = 'finite-time'\n".to_string()
+        } else {
+            "kind = 'ls+drem'\ngamma = 10.0\nchi0 = 1.0\nf0 = 1.0\neta0 = 0.0\ngamma_i = 100.0\n"
+                .to_string()
+        };
+        let (s, rec, cols) = simulate(
+            PENDULUM,
+            &format!(
+                "[plant]\nx0 = [0.5, 6.0]\n[observer]\nxi0 = [1.5, 0.0, 0.3, 0.9]\n[estimator]\n{estimator}\
+                 [controller]\nu = '2*sin(t) + 1.5*cos(0.7*t)'\n[simulation]\nt_end = 20.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n"
+            ),
+        );
+        assert!(s.success, "{kind}: {:?}", s.failure);
+        assert_eq!(s.reconstructed_names, ["x1", "x2"]);
+        assert!(s.not_reconstructed.is_empty());
+        let (x, xh) = (column(&rec, &cols, "x1"), column(&rec, &cols, "x1_hat"));
+        // The angle winds past ±π several times.
+        let turns = (x.iter().fold(f64::MIN, |a, b| a.max(*b)) - x[0]) / (2.0 * PI);
+        assert!(turns > 2.0, "{kind}: only {turns} turns");
+        let last = x.len() - 1;
+        assert!(
+            wrap(xh[last] - x[last]).abs() < 1e-6,
+            "{kind}: {}",
+            xh[last] - x[last]
+        );
+        // Continuous: no sample-to-sample jump larger than the true angle's (+ margin) once
+        // the estimate has settled.
+        let settled = x.len() / 4;
+        for k in settled..last {
+            let (dx, dxh) = (x[k + 1] - x[k], xh[k + 1] - xh[k]);
+            assert!(
+                (dxh - dx).abs() < 1e-3,
+                "{kind}: jump at sample {k}: {dxh} vs {dx}"
+            );
+        }
+        // The per-state error is below 1 % of the initial 1 rad error.
+        let e = s.states[0].error.as_ref().unwrap();
+        assert!(e.t_1pct.is_some(), "{kind}: {e:?}");
+    }
+}
+
+#[test]
+fn pendulum_without_auto_relations_keeps_todays_regression() {
+    let m = model(PENDULUM);
+    let off = Options {
+        implied_relations: false,
+        ..Options::default()
+    };
+    let d = design(&m, &off).unwrap();
+    let r = &d.regression;
+    assert_eq!(r.kind, Kind::Linear);
+    let g: Vec<String> = r.g.iter().map(|e| e.to_text(&r.symbols)).collect();
+    assert_eq!(g, ["theta2", "theta3", "theta4"]);
+    assert_eq!(r.equations.len(), 1);
+    assert!(r.implied_left_out.is_empty());
+    // The default finds sin² + cos² = 1 and says why it is not needed here.
+    let d = design(&m, &Options::default()).unwrap();
+    assert_eq!(d.regression.implied.len(), 1);
+    assert!(d.regression.implied[0]
+        .origin
+        .contains("sin(x1)^2 + cos(x1)^2 = 1"));
+    assert_eq!(d.regression.g.len(), 3);
+}
+
+#[test]
+fn smib_uses_both_outputs_and_delivers_every_state() {
+    let d = design(&model(SMIB), &Options::default()).unwrap();
+    let r = &d.regression;
+    assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+    assert_eq!(r.equations.len(), 2);
+    assert_eq!(
+        r.equations[1].z_form.to_text(&r.symbols),
+        "-y2 + V*z3*z5/xdp"
+    );
+    assert!(d.verified());
+    let via: Vec<Via> = d.reconstruction.states.iter().map(|s| s.via).collect();
+    assert_eq!(via, [Via::Coordinate, Via::Measured, Via::Theta]);
+    let (s, _, _) = simulate(
+        SMIB,
+        "[plant]\nx0 = [0.6, 0.0, 1.0]\n[observer]\nxi0 = [0.0, 0.0, 0.5, 1.0, 0.0]\n[estimator]\nkind = 'finite-time'\n\
+         [controller]\nPm = '0.8 + 0.3*sin(2*t)'\nEf = '1.5 + 0.5*sin(1.3*t)'\n[simulation]\nt_end = 10.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    assert_eq!(s.reconstructed_names, ["delta", "omega", "Eq"]);
+    assert!(s.state_error.last < 1e-8, "{:?}", s.state_error);
+    for st in &s.states {
+        let e = st.error.as_ref().unwrap();
+        assert!(e.last < 1e-8, "{}: {e:?}", st.name);
+        assert!(e.t_01pct.is_some(), "{}: {e:?}", st.name);
+    }
+}
+
+#[test]
+fn sir_recovered_is_not_observable_and_left_out_by_name() {
+    let d = design(&model(SIR), &Options::default()).unwrap();
+    let r = &d.reconstruction.states[2];
+    assert_eq!(r.via, Via::None);
+    assert!(r.note.contains("R is not observable"), "{}", r.note);
+    let text = gpebo::report::design_text(&d, true);
+    assert!(
+        text.contains("warning: the observer does not deliver R"),
+        "{text}"
+    );
+    let (s, _, _) = simulate(
+        SIR,
+        "[plant]\nx0 = [0.9, 0.1, 0.0]\n[observer]\nxi0 = [0.5, 0.0, 0.2]\n[estimator]\nkind = 'finite-time'\n\
+         [simulation]\nt_end = 10.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    assert_eq!(s.not_reconstructed, ["R"]);
+    assert!(!s.reconstructed_names.contains(&"R".to_string()));
+    assert!(s.states[2].error.is_none());
+    assert!(s.text().contains("R        NOT DELIVERED"), "{}", s.text());
+    // S and I are delivered and converge.
+    assert!(s.state_error.last < 1e-6, "{:?}", s.state_error);
+}
+
+/// A measured state is shown from the sensor: its estimate is the measurement itself.
+#[test]
+fn measured_state_is_the_measurement() {
+    let (s, rec, cols) = simulate(
+        PENDULUM,
+        "[plant]\nx0 = [0.5, 1.0]\n[observer]\nxi0 = [0.0, -0.2, 0.0, 1.0]\n[estimator]\nkind = 'finite-time'\n\
+         [controller]\nu = 'sin(t)'\n[simulation]\nt_end = 1.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success);
+    assert_eq!(column(&rec, &cols, "x2_hat"), column(&rec, &cols, "y"));
+}
+
+/// The controller reads the estimate of a coordinate (`phi1_hat` and its alias), and the
+/// CSV records it.
+#[test]
+fn controller_reads_coordinate_estimates() {
+    let (s, rec, cols) = simulate(
+        PENDULUM,
+        "[plant]\nx0 = [0.5, 1.0]\n[observer]\nxi0 = [0.0, 0.0, 0.0, 1.0]\n[estimator]\nkind = 'finite-time'\n\
+         [controller]\nu = 'sin(t) - 0.1*sin_x1_hat - 0.1*phi2_hat'\n[simulation]\nt_end = 2.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    let (x1, phi1) = (column(&rec, &cols, "x1"), column(&rec, &cols, "phi1_hat"));
+    let last = x1.len() - 1;
+    assert!((phi1[last] - x1[last].sin()).abs() < 1e-8);
+}
+
+/// An error that is zero from the start has converged at t = 0, and says so.
+#[test]
+fn zero_initial_error_counts_as_converged() {
+    use gpebo::simulation::summary::{Convergence, Reference};
+    let t = [0.0, 1.0, 2.0];
+    let c = Convergence::of(&t, &[0.0, 4e-14, 1e-15], 1.0);
+    assert_eq!(c.t_1pct, Some(0.0));
+    assert_eq!(c.reference_kind, Reference::Scale);
+    let c = Convergence::of(&t, &[0.0, 0.5, 1e-4], 1.0);
+    assert_eq!(c.reference_kind, Reference::FirstNonZero);
+    assert_eq!(c.t_1pct, Some(2.0));
+    let c = Convergence::of(&t, &[1.0, 0.5, 0.2], 1.0);
+    assert_eq!(c.t_1pct, None);
+}
+
+/// Random pendulum-like models (a state entering through sin and cos, measured in velocity
+/// or position): every state the design calls delivered is delivered in simulation, from a
+/// random initial error.
+#[test]
+fn delivered_states_are_delivered_in_simulation() {
+    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig {
+        cases: 12,
+        ..ProptestConfig::default()
+    });
+    let strategy = (
+        0.5f64..4.0,
+        -2.0f64..2.0,
+        0.0f64..0.5,
+        any::<bool>(),
+        -1.5f64..1.5,
+        -1.0f64..1.0,
+    );
+    runner
+        .run(&strategy, |(a, b, c, velocity, e1, e2)| {
+            let model = format!(
+                "name='p'\nstates=['x1','x2']\ninputs=['u']\noutputs=['y']\n[dynamics]\nx1='x2'\n\
+                 x2='-{a}*sin(x1) + {b}*cos(x1) - {c}*x2 + u'\n[output]\ny='{}'\n",
+                if velocity { "x2" } else { "x1" }
+            );
+            let d = design(&model_text(&model), &Options::default()).unwrap();
+            let delivered = d.reconstruction.delivered();
+            let x0 = [0.3, 0.5];
+            let nz = d.immersion.nz();
+            let mut xi0 = vec![0.0; nz];
+            xi0[0] = x0[0] + e1;
+            xi0[1] = x0[1] + e2;
+            if nz > 3 {
+                xi0[3] = 1.0;
+            }
+            let (s, _, _) = simulate(
+                &model,
+                &format!(
+                    "[plant]\nx0 = [{}, {}]\n[observer]\nxi0 = {xi0:?}\n[estimator]\nkind = 'finite-time'\n\
+                     [controller]\nu = '2*sin(1.3*t) + cos(0.4*t)'\n[simulation]\nt_end = 10.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+                    x0[0], x0[1]
+                ),
+            );
+            prop_assert!(s.success, "{:?}", s.failure);
+            for &i in &delivered {
+                let e = s.states[i].error.as_ref().unwrap();
+                prop_assert!(e.last < 1e-6, "{model}: state {i}: {e:?}");
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+fn model_text(text: &str) -> gpebo::model::Model {
+    model(text)
+}
