@@ -4,6 +4,7 @@ use crate::immersion::{self, Immersion, ImmersionError, Options};
 use crate::model::Model;
 use crate::observer::Structure;
 use crate::regression::{self, Regression};
+use crate::verify::{verify_identity, IdentityVerification};
 
 /// A complete, verified design.
 #[derive(Clone, Debug)]
@@ -16,13 +17,17 @@ pub struct Design {
     pub structure: Structure,
     /// The regression equation.
     pub regression: Regression,
+    /// The independent check of the regression identity (direct evaluation, integrated
+    /// `Φ`); it agrees with the regression's own verification or [`design`] fails.
+    pub independent: IdentityVerification,
 }
 
 impl Design {
     /// True when the immersion and the regression passed verification.
     pub fn verified(&self) -> bool {
         self.immersion.verification.verified
-            && (self.regression.verification.verified
+            && self.immersion.independent.verified
+            && ((self.regression.verification.verified && self.independent.verified)
                 || self.regression.kind == regression::Kind::NonSeparable)
     }
 }
@@ -32,10 +37,29 @@ pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
     let structure = Structure::from_w(immersion.n, &immersion.w);
     let regression = regression::derive(model, &immersion, &structure, opts)?;
+    let independent = verify_identity(model, &immersion, &regression, opts.points, opts.seed);
+    if regression.kind != regression::Kind::NonSeparable
+        && regression.verification.verified != independent.verified
+    {
+        let symbolic = if regression.verification.verified {
+            "the expanded form yes".to_string()
+        } else {
+            format!(
+                "the expanded form NO (max relative residual {:.1e})",
+                regression.verification.relative_residual
+            )
+        };
+        return Err(ImmersionError::VerifiersDisagree {
+            what: "regression",
+            symbolic,
+            independent: independent.summary(),
+        });
+    }
     Ok(Design {
         model: model.clone(),
         immersion,
         structure,
         regression,
+        independent,
     })
 }

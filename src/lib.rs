@@ -24,3 +24,4 @@ pub mod plot;
 pub mod regression;
 pub mod report;
 pub mod simulation;
+pub mod verify;

@@ -6,6 +6,7 @@ use super::verify::{verify_immersion, Verification};
 use super::{Coordinate, Immersion, Origin};
 use crate::expr::{Atom, Expr, Monomial, SymError};
 use crate::model::Model;
+use crate::verify::{verify_along_flow, FlowVerification};
 use std::collections::BTreeMap;
 
 /// Bounds of the search.
@@ -59,6 +60,18 @@ pub enum ImmersionError {
     /// The symbolic core hit a limit.
     #[error("{0}")]
     Symbolic(#[from] SymError),
+    /// The symbolic verification and the independent check along the flow disagree: one
+    /// of them (or the code they share with the search) is wrong, and the result is not
+    /// trusted either way.
+    #[error("the two verifications of the {what} disagree: {symbolic}; independently: {independent}")]
+    VerifiersDisagree {
+        /// What was verified (`immersion`, `regression`).
+        what: &'static str,
+        /// The symbolic verdict, in words.
+        symbolic: String,
+        /// The independent verdict, in words (with the worst row).
+        independent: String,
+    },
     /// The `[proposed]` coordinates are unusable.
     #[error("proposed coordinate phi{index}: {message}")]
     BadProposed {
@@ -131,6 +144,8 @@ pub fn immerse(model: &Model, opts: &Options) -> Result<Immersion, ImmersionErro
     let mut z: Vec<Expr> = model.states.iter().map(|x| Expr::sym(*x)).collect();
     z.extend(s.coords.iter().map(|c| c.expr.clone()));
     let verification: Verification = verify_immersion(model, &z, &w, &s.l, opts.points, opts.seed)?;
+    let independent = verify_along_flow(model, &z, &w, &s.l, opts.points, opts.seed);
+    agree(model, &z, &verification, &independent)?;
     Ok(Immersion {
         n,
         phi: s.coords,
@@ -139,6 +154,35 @@ pub fn immerse(model: &Model, opts: &Options) -> Result<Immersion, ImmersionErro
         z,
         rewriter,
         verification,
+        independent,
+    })
+}
+
+/// Fails when the symbolic and the independent verdicts differ.
+pub fn agree(
+    model: &Model,
+    z: &[Expr],
+    symbolic: &Verification,
+    independent: &FlowVerification,
+) -> Result<(), ImmersionError> {
+    if symbolic.verified == independent.verified {
+        return Ok(());
+    }
+    let names = |r: usize| z.get(r).map_or_else(String::new, |e| e.to_text(&model.symbols));
+    Err(ImmersionError::VerifiersDisagree {
+        what: "immersion",
+        symbolic: if symbolic.verified {
+            format!(
+                "symbolic yes (max relative residual {:.1e})",
+                symbolic.relative_residual
+            )
+        } else {
+            format!(
+                "symbolic NO (failed rows {:?})",
+                symbolic.failed_rows.iter().map(|r| r + 1).collect::<Vec<_>>()
+            )
+        },
+        independent: independent.summary(&names),
     })
 }
 

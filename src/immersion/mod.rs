@@ -61,6 +61,9 @@ pub struct Immersion {
     pub rewriter: rewrite::Rewriter,
     /// The verdict of the verification.
     pub verification: Verification,
+    /// The verdict of the independent check along the flow (finite differences, no
+    /// symbolic derivative); it agrees with `verification` or [`immerse`] fails.
+    pub independent: crate::verify::FlowVerification,
 }
 
 impl Immersion {

@@ -123,6 +123,12 @@ pub fn design_text(d: &Design, full: bool) -> String {
     if !v.failed_rows.is_empty() {
         let _ = writeln!(s, "  FAILED rows: {}", list(&v.failed_rows));
     }
+    let _ = writeln!(
+        s,
+        "  verified independently: {}",
+        im.independent
+            .summary(&|r| im.z.get(r).map_or_else(String::new, |e| e.to_text(syms)))
+    );
     if !full {
         return s;
     }
@@ -213,6 +219,7 @@ pub fn design_text(d: &Design, full: bool) -> String {
                 )
             }
         );
+        let _ = writeln!(s, "  verified independently: {}", d.independent.summary());
     }
     s
 }
@@ -266,6 +273,7 @@ pub fn design_json(d: &Design, full: bool) -> Value {
             "symbolic_rows": v.symbolic_rows,
             "numeric_points": v.points,
             "failed_rows": v.failed_rows,
+            "independent": im.independent,
         },
         "gpebo": {
             "xi_dot": xi_dot,
@@ -293,6 +301,7 @@ pub fn design_json(d: &Design, full: bool) -> Value {
             "residual": num(reg.verification.residual),
             "relative_residual": num(reg.verification.relative_residual),
             "false_relations": reg.verification.false_relations,
+            "independent": d.independent,
         },
     });
     if !full {
@@ -333,6 +342,13 @@ pub fn design_latex(d: &Design) -> String {
     let _ = writeln!(s, "W(y,u) &= {} \\\\", matrix_latex(&im.w, syms));
     let _ = writeln!(s, "L(y,u) &= {}", column_latex(&im.l, syms));
     let _ = writeln!(s, "\\end{{align*}}");
+    let _ = writeln!(
+        s,
+        "% verified: symbolic {}; independently {}",
+        if im.verification.verified { "yes" } else { "NO" },
+        im.independent
+            .summary(&|r| im.z.get(r).map_or_else(String::new, |e| e.to_text(syms)))
+    );
     let _ = writeln!(s, "\\begin{{align*}}");
     let xs: Vec<String> = reg
         .state_in_theta
