@@ -1,0 +1,205 @@
+//! The independent verifiers (`gpebo::verify`): they must say "no" to a wrong result that the
+//! symbolic verification, sharing code with the search, would accept; and "yes" to every
+//! bundled design.
+
+mod common;
+use common::model;
+use gpebo::design::design;
+use gpebo::expr::Expr;
+use gpebo::immersion::closure::agree;
+use gpebo::immersion::verify::verify_immersion;
+use gpebo::immersion::{immerse, ImmersionError, Options};
+use gpebo::model::{parse_model, Model};
+use gpebo::observer::Structure;
+use gpebo::regression;
+use gpebo::verify::{verify_along_flow, verify_identity};
+use std::sync::Arc;
+
+const PENDULUM: &str = r#"
+name = "pendulum"
+states = ["x1", "x2"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = '-sin(x1)'
+[output]
+y = 'x2'
+"#;
+
+fn pendulum() -> Model {
+    parse_model("pendulum.toml", Arc::new(PENDULUM.to_string())).unwrap()
+}
+
+fn cos_row(m: &Model, z: &[Expr]) -> usize {
+    let c = m.parse_expr("cos(x1)").unwrap();
+    z.iter().position(|e| *e == c).expect("cos(x1) is a coordinate")
+}
+
+/// The audit's mutation, built by hand: the row of `cos x1` with the sign of its derivative
+/// flipped (`d cos x1/dt = +y sin x1`). The check along the flow says no and names the row.
+#[test]
+fn flipped_cos_row_is_rejected_with_the_row_named() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    assert!(im.verification.verified && im.independent.verified);
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, 7);
+    assert!(!v.verified);
+    assert_eq!(v.failed_rows, vec![r]);
+    assert_eq!(v.failures[0].row, r);
+    // The two sides have opposite signs: the wrong row's prediction is the negative.
+    let f = &v.failures[0];
+    assert!((f.along_flow + f.affine).abs() < 1e-6 * f.along_flow.abs().max(1.0));
+    let names = |k: usize| im.z[k].to_text(&m.symbols);
+    let line = v.summary(&names);
+    assert!(
+        line.starts_with(&format!("NO (row {} (cos(x1))", r + 1)),
+        "{line}"
+    );
+}
+
+/// When the symbolic verdict says yes for the wrong row (as it did with the mutated
+/// derivative of cos, because it differentiates with the same code), the design fails with
+/// both verdicts in the message.
+#[test]
+fn disagreeing_verdicts_are_an_error() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let symbolic_yes = verify_immersion(&m, &im.z, &im.w, &im.l, 8, 1).unwrap();
+    let flow_no = verify_along_flow(&m, &im.z, &w, &im.l, 8, 1);
+    let err = agree(&m, &im.z, &symbolic_yes, &flow_no).unwrap_err();
+    assert!(matches!(
+        err,
+        ImmersionError::VerifiersDisagree {
+            what: "immersion",
+            ..
+        }
+    ));
+    let text = err.to_string();
+    assert!(text.contains("symbolic yes"), "{text}");
+    assert!(text.contains("cos(x1)"), "{text}");
+    // Both "no" is not a disagreement (the design is reported as failing verification).
+    let symbolic_no = verify_immersion(&m, &im.z, &w, &im.l, 8, 1).unwrap();
+    assert!(!symbolic_no.verified);
+    assert!(agree(&m, &im.z, &symbolic_no, &flow_no).is_ok());
+}
+
+/// A wrong entry anywhere (W or L, any row) of any bundled immersion is rejected along
+/// the flow: a sign flip of each non-zero entry in turn.
+#[test]
+fn every_sign_flip_of_w_and_l_is_rejected() {
+    for name in ["maglev", "pmsm", "remark4", "prismatic_robot", "robotic_leg"] {
+        let m = model(name);
+        let im = immerse(&m, &Options::default()).unwrap();
+        for r in 0..im.nz() {
+            for c in 0..=im.nz() {
+                let (mut w, mut l) = (im.w.clone(), im.l.clone());
+                let e = if c < im.nz() { &mut w[r][c] } else { &mut l[r] };
+                if e.is_zero() {
+                    continue;
+                }
+                *e = e.neg();
+                let v = verify_along_flow(&m, &im.z, &w, &l, 8, 3);
+                assert!(!v.verified, "{name}: flipped entry ({r}, {c}) accepted");
+                assert_eq!(v.failed_rows, vec![r], "{name} ({r}, {c})");
+            }
+        }
+    }
+}
+
+/// Every bundled design passes both independent checks (and the design stage would
+/// otherwise have failed with a disagreement).
+#[test]
+fn bundled_designs_pass_both_independent_checks() {
+    for name in gpebo::cli::bundled::MODELS.iter().map(|(n, _)| *n) {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        assert!(d.immersion.independent.verified, "{name}");
+        assert!(d.immersion.independent.points >= 32, "{name}");
+        assert!(d.independent.verified, "{name}: {}", d.independent.summary());
+        assert!(d.verified(), "{name}");
+    }
+}
+
+/// A wrong sign in one entry of ψ, or in Y, is rejected by the direct evaluation and the
+/// failure names the equation's source.
+#[test]
+fn a_wrong_regression_entry_is_rejected() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for (k, eq) in d.regression.equations.iter().enumerate() {
+            for col in 0..=eq.psi.len() {
+                let mut reg = d.regression.clone();
+                let e = if col < eq.psi.len() {
+                    &mut reg.equations[k].psi[col]
+                } else {
+                    &mut reg.equations[k].y
+                };
+                if e.is_zero() {
+                    continue;
+                }
+                *e = e.neg();
+                let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+                assert!(!v.verified, "{name}: equation {k} entry {col} accepted");
+                assert_eq!(v.failures[0].source, eq.source, "{name}");
+            }
+        }
+    }
+}
+
+/// The structure of Φ declared wrong (an entry that the flow of W does reach declared
+/// identically zero) gives a regression that the old check, which draws Φ with the same
+/// zeros, accepts; the direct check with an integrated Φ rejects it.
+#[test]
+fn a_wrong_structure_of_phi_is_rejected() {
+    let mut caught = 0;
+    for name in ["maglev", "pmsm", "prismatic_robot", "remark4"] {
+        let m = model(name);
+        let opts = Options::default();
+        let im = immerse(&m, &opts).unwrap();
+        let good = Structure::from_w(im.n, &im.w);
+        let reg0 = regression::derive(&m, &im, &good, &opts).unwrap();
+        assert!(verify_identity(&m, &im, &reg0, 16, 9).verified);
+        for i in 0..im.nz() {
+            for j in 0..im.nz() {
+                if good.phi_zero[i][j] || i == j {
+                    continue;
+                }
+                let mut bad = good.clone();
+                bad.phi_zero[i][j] = true;
+                let reg = regression::derive(&m, &im, &bad, &opts).unwrap();
+                let texts = |r: &regression::Regression| {
+                    let mut v: Vec<String> = r
+                        .state_in_theta
+                        .iter()
+                        .chain(r.equations.iter().flat_map(|e| e.psi.iter()))
+                        .map(|e| e.to_text(&r.symbols))
+                        .collect();
+                    v.extend(r.g.iter().map(|e| e.to_text(&r.symbols)));
+                    v
+                };
+                if texts(&reg) == texts(&reg0) {
+                    continue; // the entry is used neither by x nor by the regression
+                }
+                assert!(
+                    reg.verification.verified,
+                    "the old check shares the structure"
+                );
+                let v = verify_identity(&m, &im, &reg, 16, 9);
+                assert!(!v.verified, "{name}: Phi{}_{} declared zero accepted", i + 1, j + 1);
+                caught += 1;
+            }
+        }
+    }
+    assert!(caught >= 5, "only {caught} structure mutations exercised");
+}
