@@ -32,7 +32,9 @@ fn pendulum() -> Model {
 
 fn cos_row(m: &Model, z: &[Expr]) -> usize {
     let c = m.parse_expr("cos(x1)").unwrap();
-    z.iter().position(|e| *e == c).expect("cos(x1) is a coordinate")
+    z.iter()
+        .position(|e| *e == c)
+        .expect("cos(x1) is a coordinate")
 }
 
 /// The audit's mutation, built by hand: the row of `cos x1` with the sign of its derivative
@@ -97,7 +99,13 @@ fn disagreeing_verdicts_are_an_error() {
 /// the flow: a sign flip of each non-zero entry in turn.
 #[test]
 fn every_sign_flip_of_w_and_l_is_rejected() {
-    for name in ["maglev", "pmsm", "remark4", "prismatic_robot", "robotic_leg"] {
+    for name in [
+        "maglev",
+        "pmsm",
+        "remark4",
+        "prismatic_robot",
+        "robotic_leg",
+    ] {
         let m = model(name);
         let im = immerse(&m, &Options::default()).unwrap();
         for r in 0..im.nz() {
@@ -125,7 +133,11 @@ fn bundled_designs_pass_both_independent_checks() {
         let d = design(&m, &Options::default()).unwrap();
         assert!(d.immersion.independent.verified, "{name}");
         assert!(d.immersion.independent.points >= 32, "{name}");
-        assert!(d.independent.verified, "{name}: {}", d.independent.summary());
+        assert!(
+            d.independent.verified,
+            "{name}: {}",
+            d.independent.summary()
+        );
         assert!(d.verified(), "{name}");
     }
 }
@@ -196,7 +208,12 @@ fn a_wrong_structure_of_phi_is_rejected() {
                     "the old check shares the structure"
                 );
                 let v = verify_identity(&m, &im, &reg, 16, 9);
-                assert!(!v.verified, "{name}: Phi{}_{} declared zero accepted", i + 1, j + 1);
+                assert!(
+                    !v.verified,
+                    "{name}: Phi{}_{} declared zero accepted",
+                    i + 1,
+                    j + 1
+                );
                 caught += 1;
             }
         }

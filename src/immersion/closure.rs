@@ -63,7 +63,9 @@ pub enum ImmersionError {
     /// The symbolic verification and the independent check along the flow disagree: one
     /// of them (or the code they share with the search) is wrong, and the result is not
     /// trusted either way.
-    #[error("the two verifications of the {what} disagree: {symbolic}; independently: {independent}")]
+    #[error(
+        "the two verifications of the {what} disagree: {symbolic}; independently: {independent}"
+    )]
     VerifiersDisagree {
         /// What was verified (`immersion`, `regression`).
         what: &'static str,
@@ -168,7 +170,10 @@ pub fn agree(
     if symbolic.verified == independent.verified {
         return Ok(());
     }
-    let names = |r: usize| z.get(r).map_or_else(String::new, |e| e.to_text(&model.symbols));
+    let names = |r: usize| {
+        z.get(r)
+            .map_or_else(String::new, |e| e.to_text(&model.symbols))
+    };
     Err(ImmersionError::VerifiersDisagree {
         what: "immersion",
         symbolic: if symbolic.verified {
@@ -179,7 +184,11 @@ pub fn agree(
         } else {
             format!(
                 "symbolic NO (failed rows {:?})",
-                symbolic.failed_rows.iter().map(|r| r + 1).collect::<Vec<_>>()
+                symbolic
+                    .failed_rows
+                    .iter()
+                    .map(|r| r + 1)
+                    .collect::<Vec<_>>()
             )
         },
         independent: independent.summary(&names),

@@ -345,7 +345,11 @@ pub fn design_latex(d: &Design) -> String {
     let _ = writeln!(
         s,
         "% verified: symbolic {}; independently {}",
-        if im.verification.verified { "yes" } else { "NO" },
+        if im.verification.verified {
+            "yes"
+        } else {
+            "NO"
+        },
         im.independent
             .summary(&|r| im.z.get(r).map_or_else(String::new, |e| e.to_text(syms)))
     );

@@ -194,7 +194,10 @@ pub fn verify_along_flow(
         shifted.resize(base.len(), f64::NAN);
         let v: Vec<f64> = model.dynamics.iter().map(|f| f.eval(&base)).collect();
         let zv: Vec<f64> = z.iter().map(|e| e.eval(&base)).collect();
-        if v.iter().chain(&zv).any(|a| !a.is_finite() || a.abs() > 1e12) {
+        if v.iter()
+            .chain(&zv)
+            .any(|a| !a.is_finite() || a.abs() > 1e12)
+        {
             continue;
         }
         let speed = v.iter().fold(0.0f64, |m, a| m.max(a.abs()));
@@ -289,7 +292,10 @@ mod tests {
             let (p, m) = tabulate(|s| g(x + s), 0.05);
             let (est, err) = ridders(0.05, &p, &m);
             let truth = d(x);
-            assert!((est - truth).abs() < 1e-10 * truth.abs().max(1.0), "{est} vs {truth}");
+            assert!(
+                (est - truth).abs() < 1e-10 * truth.abs().max(1.0),
+                "{est} vs {truth}"
+            );
             assert!((est - truth).abs() <= ERROR_FACTOR * err + 1e-12, "{err}");
         }
     }

@@ -49,6 +49,8 @@ pub struct IdentityVerification {
     pub state_residual: f64,
     /// Equations that fail, with their worst point.
     pub failures: Vec<EquationResidual>,
+    /// Relations that do not hold at some point with `y = h(x,u)` (evaluated directly).
+    pub false_relations: Vec<String>,
     /// Why the check could not run, if it could not.
     pub error: Option<String>,
     /// The verdict.
@@ -70,6 +72,12 @@ impl IdentityVerification {
                 self.relative_residual, self.points
             );
         }
+        if !self.false_relations.is_empty() {
+            return format!(
+                "NO (relations that do not hold where y = h(x,u): {})",
+                self.false_relations.join(", ")
+            );
+        }
         if let Some(f) = self.failures.first() {
             return format!(
                 "NO (from {}: Y - psi G = {:.6e} but the equation itself gives {:.6e})",
@@ -87,7 +95,10 @@ impl IdentityVerification {
 /// `None` when the source is not one of the model's outputs or relations.
 fn direct_equation<'a>(model: &'a Model, source: &str) -> Option<Box<dyn Fn(&[f64]) -> f64 + 'a>> {
     if let Some(name) = source.strip_prefix("output ") {
-        let j = model.outputs.iter().position(|y| model.name_of(*y) == name)?;
+        let j = model
+            .outputs
+            .iter()
+            .position(|y| model.name_of(*y) == name)?;
         let (y, h) = (model.outputs[j], &model.output_maps[j]);
         return Some(Box::new(move |v: &[f64]| h.eval(v) - v[y.index()]));
     }
@@ -99,7 +110,11 @@ fn direct_equation<'a>(model: &'a Model, source: &str) -> Option<Box<dyn Fn(&[f6
 }
 
 /// `Φ(T)` of `Φ̇ = W(y(t), u(t)) Φ`, `Φ(0) = I`, by RK4 with `W` drawn afresh at each step.
-fn integrate_phi(w: &[Vec<Expr>], sampler: &mut Sampler, values: &mut Vec<f64>) -> Option<Vec<Vec<f64>>> {
+fn integrate_phi(
+    w: &[Vec<Expr>],
+    sampler: &mut Sampler,
+    values: &mut Vec<f64>,
+) -> Option<Vec<Vec<f64>>> {
     let nz = w.len();
     let mut phi: Vec<Vec<f64>> = (0..nz)
         .map(|i| (0..nz).map(|j| f64::from(u8::from(i == j))).collect())
@@ -117,7 +132,11 @@ fn integrate_phi(w: &[Vec<Expr>], sampler: &mut Sampler, values: &mut Vec<f64>) 
         sampler.draw(values);
         let a: Vec<Vec<f64>> = w
             .iter()
-            .map(|row| row.iter().map(|e| if e.is_zero() { 0.0 } else { e.eval(values) }).collect())
+            .map(|row| {
+                row.iter()
+                    .map(|e| if e.is_zero() { 0.0 } else { e.eval(values) })
+                    .collect()
+            })
             .collect();
         let norm = a
             .iter()
@@ -128,7 +147,10 @@ fn integrate_phi(w: &[Vec<Expr>], sampler: &mut Sampler, values: &mut Vec<f64>) 
         }
         let h = 0.5 / norm.max(1.0);
         // Φ ← (I + hA + (hA)²/2 + (hA)³/6 + (hA)⁴/24) Φ: one RK4 step of the linear system.
-        let ha: Vec<Vec<f64>> = a.iter().map(|r| r.iter().map(|x| h * x).collect()).collect();
+        let ha: Vec<Vec<f64>> = a
+            .iter()
+            .map(|r| r.iter().map(|x| h * x).collect())
+            .collect();
         let mut term = phi.clone();
         let mut next = phi.clone();
         for k in 1..=4 {
@@ -158,6 +180,7 @@ pub fn verify_identity(
         relative_residual: 0.0,
         state_residual: 0.0,
         failures: Vec::new(),
+        false_relations: Vec::new(),
         error: None,
         verified: false,
     };
@@ -170,11 +193,10 @@ pub fn verify_identity(
         let g = reparse_all(&reg.g, syms)?;
         let x = reparse_all(&reg.state_in_theta, syms)?;
         let z = reparse_all(&im.z, &model.symbols)?;
-        let w = im
-            .w
-            .iter()
-            .map(|r| reparse_all(r, &model.symbols))
-            .collect::<Result<Vec<_>, _>>()?;
+        let w =
+            im.w.iter()
+                .map(|r| reparse_all(r, &model.symbols))
+                .collect::<Result<Vec<_>, _>>()?;
         Ok((eqs, g, x, z, w))
     };
     let (eqs, g, x_of_theta, z, w) = match read() {
@@ -229,7 +251,17 @@ pub fn verify_identity(
             let v = e.eval(&values);
             let truth = at_x[model.states[i].index()];
             let err = (v - truth).abs() / (1.0 + truth.abs());
-            out.state_residual = out.state_residual.max(if err.is_nan() { f64::INFINITY } else { err });
+            out.state_residual =
+                out.state_residual
+                    .max(if err.is_nan() { f64::INFINITY } else { err });
+        }
+        // On the manifold y = h(x,u) every relation must hold.
+        for r in &model.relations {
+            let v = r.expr.eval(&at_x);
+            let size = 1.0 + zv.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+            if v.is_finite() && v.abs() > 1e-8 * size && !out.false_relations.contains(&r.name) {
+                out.false_relations.push(r.name.clone());
+            }
         }
         // Every other point is off the manifold y = h(x,u): the identity holds for any y.
         let off = out.points % 2 == 1;
@@ -266,9 +298,15 @@ pub fn verify_identity(
     }
     for (k, s) in samples.iter().enumerate() {
         // The constant that clears denominators, by least squares over the points.
-        let (num, den) = s.iter().fold((0.0, 0.0), |(a, b), (l, e, _)| (a + l * e, b + e * e));
+        let (num, den) = s
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (l, e, _)| (a + l * e, b + e * e));
         let e_max = s.iter().map(|t| t.1.abs()).fold(0.0, f64::max);
-        let c = if den > 0.0 && e_max > 1e-12 { num / den } else { 0.0 };
+        let c = if den > 0.0 && e_max > 1e-12 {
+            num / den
+        } else {
+            0.0
+        };
         let mut worst: Option<EquationResidual> = None;
         for &(lhs, e, scale) in s {
             let d = c * e;
@@ -297,6 +335,7 @@ pub fn verify_identity(
     }
     out.verified = out.points > 0
         && out.failures.is_empty()
+        && out.false_relations.is_empty()
         && out.state_residual <= IDENTITY_TOLERANCE;
     out
 }

@@ -17,7 +17,12 @@ pub fn reparse(e: &Expr, symbols: &SymbolTable) -> Result<Expr, String> {
             help: None,
         })
     })
-    .map_err(|err| format!("the printed expression `{text}` does not parse: {}", err.message))
+    .map_err(|err| {
+        format!(
+            "the printed expression `{text}` does not parse: {}",
+            err.message
+        )
+    })
 }
 
 /// Every entry of `es` read back, or the first that fails.
