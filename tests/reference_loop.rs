@@ -1,0 +1,576 @@
+//! A slow, obviously-correct reference of the closed loop, and the fast runtime compared
+//! with it.
+//!
+//! The reference uses none of the runtime's tricks: `Φ` dense (all `n_z²` entries
+//! integrated, whatever the structure says), `W`, `L`, `Y`, `ψ`, `h`, `f` and the controller
+//! evaluated by walking the expression trees ([`Expr::eval`]), every estimator written as its
+//! textbook formula on full matrices, `nalgebra` for the eigenvalues (`‖F‖₂`), determinants
+//! and adjugates (as `Σ_j Π_{k≠j} λ_k v_j v_jᵀ` of a fresh symmetric eigendecomposition, no
+//! warm start), and its own RK4 taking the same steps as the runtime's. It is the independent
+//! evidence for "Sec. 5 reproduced" and for the structure of `Φ`, the skipped rows, the
+//! tapes, the packed triangles and the warm-started Jacobi solver.
+//!
+//! The runtime must match it to 1e-9, relative to each signal's peak over the run.
+
+use gpebo::estimation::{Gain, LeastSquaresConfig, MatrixNorm};
+use gpebo::simulation::setup::{EstimatorSpec, Method};
+use gpebo::simulation::{run, Recorder, Scenario, ScenarioFile};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use std::path::Path;
+
+/// The estimator's state, in full matrices.
+#[derive(Clone)]
+enum EstState {
+    Gradient {
+        eta: DVector<f64>,
+    },
+    Ls {
+        eta: DVector<f64>,
+        f: DMatrix<f64>,
+        z: f64,
+        /// DREM's θ for the indices (empty for LS alone).
+        theta: DVector<f64>,
+    },
+    Kreisselmeier {
+        omega: DMatrix<f64>,
+        q: DVector<f64>,
+        theta: DVector<f64>,
+    },
+}
+
+/// The whole closed-loop state.
+#[derive(Clone)]
+struct State {
+    x: DVector<f64>,
+    xi: DVector<f64>,
+    phi: DMatrix<f64>,
+    est: EstState,
+}
+
+impl State {
+    fn axpy(&self, h: f64, d: &State) -> State {
+        let est = match (&self.est, &d.est) {
+            (EstState::Gradient { eta }, EstState::Gradient { eta: de }) => {
+                EstState::Gradient { eta: eta + de * h }
+            }
+            (
+                EstState::Ls { eta, f, z, theta },
+                EstState::Ls {
+                    eta: de,
+                    f: df,
+                    z: dz,
+                    theta: dt,
+                },
+            ) => EstState::Ls {
+                eta: eta + de * h,
+                f: f + df * h,
+                z: z + dz * h,
+                theta: theta + dt * h,
+            },
+            (
+                EstState::Kreisselmeier { omega, q, theta },
+                EstState::Kreisselmeier {
+                    omega: dom,
+                    q: dq,
+                    theta: dt,
+                },
+            ) => EstState::Kreisselmeier {
+                omega: omega + dom * h,
+                q: q + dq * h,
+                theta: theta + dt * h,
+            },
+            _ => unreachable!(),
+        };
+        State {
+            x: &self.x + &d.x * h,
+            xi: &self.xi + &d.xi * h,
+            phi: &self.phi + &d.phi * h,
+            est: est,
+        }
+    }
+}
+
+/// `det A` and `adj A` of a symmetric matrix from its eigendecomposition.
+fn det_adj(a: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
+    let m = a.nrows();
+    let e = SymmetricEigen::new(a.clone());
+    let det: f64 = e.eigenvalues.iter().product();
+    let mut adj = DMatrix::zeros(m, m);
+    for j in 0..m {
+        let c: f64 = (0..m)
+            .filter(|&k| k != j)
+            .map(|k| e.eigenvalues[k])
+            .product();
+        let v = e.eigenvectors.column(j);
+        adj += v * v.transpose() * c;
+    }
+    (det, adj)
+}
+
+/// What the controller and the output need at one instant.
+struct Signals {
+    theta_hat: DVector<f64>,
+    xhat: DVector<f64>,
+    y: Vec<f64>,
+    u: Vec<f64>,
+}
+
+struct Reference<'a> {
+    sc: &'a Scenario,
+    nz: usize,
+    m: usize,
+}
+
+impl<'a> Reference<'a> {
+    fn new(sc: &'a Scenario) -> Self {
+        assert!(
+            sc.noise.0.iter().all(|s| *s == 0.0),
+            "the reference has no noise"
+        );
+        Reference {
+            sc,
+            nz: sc.design.immersion.nz(),
+            m: sc.design.regression.g.len(),
+        }
+    }
+
+    fn initial(&self) -> State {
+        let (nz, m) = (self.nz, self.m);
+        let est = match &self.sc.estimator {
+            EstimatorSpec::Gradient { eta0, .. } => EstState::Gradient {
+                eta: DVector::from_column_slice(eta0),
+            },
+            EstimatorSpec::LeastSquares(c) => EstState::Ls {
+                eta: DVector::from_column_slice(&c.eta0),
+                f: DMatrix::identity(m, m) / c.f0,
+                z: 1.0,
+                theta: DVector::zeros(0),
+            },
+            EstimatorSpec::LsDrem(c, d) => {
+                let idx = indices(&d.indices, m);
+                EstState::Ls {
+                    eta: DVector::from_column_slice(&c.eta0),
+                    f: DMatrix::identity(m, m) / c.f0,
+                    z: 1.0,
+                    theta: DVector::from_iterator(idx.len(), idx.iter().map(|&i| c.eta0[i])),
+                }
+            }
+            EstimatorSpec::KreisselmeierDrem(c) => {
+                let idx = indices(&c.indices, m);
+                EstState::Kreisselmeier {
+                    omega: DMatrix::zeros(m, m),
+                    q: DVector::zeros(m),
+                    theta: DVector::from_iterator(idx.len(), idx.iter().map(|&i| c.eta0[i])),
+                }
+            }
+        };
+        State {
+            x: DVector::from_column_slice(&self.sc.x0),
+            xi: DVector::from_column_slice(&self.sc.xi0),
+            phi: DMatrix::identity(nz, nz),
+            est,
+        }
+    }
+
+    /// The estimate of η, by the estimator's own definition.
+    fn eta(&self, s: &State) -> DVector<f64> {
+        let m = self.m;
+        match (&s.est, &self.sc.estimator) {
+            (EstState::Gradient { eta }, _) => eta.clone(),
+            (EstState::Ls { eta, .. }, EstimatorSpec::LeastSquares(_)) => eta.clone(),
+            (EstState::Ls { eta, theta, .. }, EstimatorSpec::LsDrem(_, d)) => {
+                let mut e = eta.clone();
+                for (k, &i) in indices(&d.indices, m).iter().enumerate() {
+                    e[i] = theta[k];
+                }
+                e
+            }
+            (EstState::Kreisselmeier { theta, .. }, EstimatorSpec::KreisselmeierDrem(c)) => {
+                let mut e = DVector::from_column_slice(&c.eta0);
+                for (k, &i) in indices(&c.indices, m).iter().enumerate() {
+                    e[i] = theta[k];
+                }
+                e
+            }
+            _ => unreachable!(),
+        }
+    }
+
+    /// Sets every signal into `values` (by the scenario's symbols) and returns them.
+    fn signals(&self, t: f64, s: &State, values: &mut Vec<f64>) -> Signals {
+        let sc = self.sc;
+        let d = &sc.design;
+        let model = &d.model;
+        let reg = &d.regression;
+        let nz = self.nz;
+        // The plant's outputs, with the plant's parameters.
+        let mut plant = sc.plant_values.clone();
+        plant.resize(sc.symbols.len(), f64::NAN);
+        for (i, x) in model.states.iter().enumerate() {
+            plant[x.index()] = s.x[i];
+        }
+        let y: Vec<f64> = model.output_maps.iter().map(|h| h.eval(&plant)).collect();
+        values.clear();
+        values.extend_from_slice(&sc.model_values);
+        values.resize(sc.symbols.len(), f64::NAN);
+        values[sc.t_sym.index()] = t;
+        for (j, s_) in model.outputs.iter().enumerate() {
+            values[s_.index()] = y[j];
+        }
+        for i in 0..nz {
+            values[reg.xi[i].index()] = s.xi[i];
+            for j in 0..nz {
+                values[reg.phi[i][j].index()] = s.phi[(i, j)];
+            }
+        }
+        let eta = self.eta(s);
+        let theta_hat =
+            DVector::from_iterator(nz, reg.theta_in_g.iter().map(|g| g.map_or(0.0, |g| eta[g])));
+        // x̂ = D(ξ − Φθ̂), dense.
+        let zhat = &s.xi - &s.phi * &theta_hat;
+        let xhat = DVector::from_iterator(model.n(), zhat.iter().take(model.n()).copied());
+        for (i, sym) in sc.xhat_syms.iter().enumerate() {
+            values[sym.index()] = xhat[i];
+        }
+        let u: Vec<f64> = sc.controller.iter().map(|e| e.eval(values)).collect();
+        for (j, sym) in model.inputs.iter().enumerate() {
+            values[sym.index()] = u[j];
+        }
+        Signals {
+            theta_hat,
+            xhat,
+            y,
+            u,
+        }
+    }
+
+    fn rhs(&self, t: f64, s: &State, values: &mut Vec<f64>) -> State {
+        let sc = self.sc;
+        let d = &sc.design;
+        let model = &d.model;
+        let reg = &d.regression;
+        let (nz, m) = (self.nz, self.m);
+        let sig = self.signals(t, s, values);
+        // Plant: f(x, u) with y = h(x, u), the plant's parameters.
+        let mut plant = sc.plant_values.clone();
+        plant.resize(sc.symbols.len(), f64::NAN);
+        for (i, x) in model.states.iter().enumerate() {
+            plant[x.index()] = s.x[i];
+        }
+        for (j, y) in model.outputs.iter().enumerate() {
+            plant[y.index()] = sig.y[j];
+        }
+        for (j, u) in model.inputs.iter().enumerate() {
+            plant[u.index()] = sig.u[j];
+        }
+        let dx = DVector::from_iterator(model.n(), model.dynamics.iter().map(|f| f.eval(&plant)));
+        // Observer: ξ̇ = Wξ + L, Φ̇ = WΦ, all entries.
+        let w = DMatrix::from_fn(nz, nz, |i, j| d.immersion.w[i][j].eval(values));
+        let l = DVector::from_iterator(nz, d.immersion.l.iter().map(|e| e.eval(values)));
+        let dxi = &w * &s.xi + l;
+        let dphi = &w * &s.phi;
+        // Regression.
+        let p = reg.equations.len();
+        let yv = DVector::from_iterator(p, reg.equations.iter().map(|e| e.y.eval(values)));
+        let psi = DMatrix::from_fn(p, m, |r, c| reg.equations[r].psi[c].eval(values));
+        let est = match (&s.est, &sc.estimator) {
+            (EstState::Gradient { eta }, EstimatorSpec::Gradient { gamma, .. }) => {
+                let g = DMatrix::from_diagonal(&DVector::from_vec(expand(gamma, m)));
+                EstState::Gradient {
+                    eta: g * psi.transpose() * (&yv - &psi * eta),
+                }
+            }
+            (EstState::Ls { eta, f, z, theta }, EstimatorSpec::LeastSquares(c)) => {
+                let (de, df, dz) = ls_rhs(c, &psi, &yv, eta, f, *z);
+                EstState::Ls {
+                    eta: de,
+                    f: df,
+                    z: dz,
+                    theta: DVector::zeros(theta.len()),
+                }
+            }
+            (EstState::Ls { eta, f, z, theta }, EstimatorSpec::LsDrem(c, dc)) => {
+                let (de, df, dz) = ls_rhs(c, &psi, &yv, eta, f, *z);
+                // Δ = det(I − z f0 F), 𝒴 = adj(I − z f0 F)(η̂ − z f0 F η0).
+                let zf0 = z * c.f0;
+                let a = DMatrix::identity(m, m) - f * zf0;
+                let (delta, adj) = det_adj(&a);
+                let eta0 = DVector::from_column_slice(&c.eta0);
+                let ycal = adj * (eta - f * &eta0 * zf0);
+                let idx = indices(&dc.indices, m);
+                let gam = expand(&dc.gamma, idx.len());
+                let dt = DVector::from_iterator(
+                    idx.len(),
+                    idx.iter()
+                        .enumerate()
+                        .map(|(k, &i)| gam[k] * delta * (ycal[i] - delta * theta[k])),
+                );
+                EstState::Ls {
+                    eta: de,
+                    f: df,
+                    z: dz,
+                    theta: dt,
+                }
+            }
+            (EstState::Kreisselmeier { omega, q, theta }, EstimatorSpec::KreisselmeierDrem(c)) => {
+                let dom = -omega * c.a + psi.transpose() * &psi;
+                let dq = -q * c.a + psi.transpose() * &yv;
+                let (delta, adj) = det_adj(omega);
+                let ycal = adj * q;
+                let idx = indices(&c.indices, m);
+                let gam = expand(&c.gamma, idx.len());
+                let dt = DVector::from_iterator(
+                    idx.len(),
+                    idx.iter()
+                        .enumerate()
+                        .map(|(k, &i)| gam[k] * delta * (ycal[i] - delta * theta[k])),
+                );
+                EstState::Kreisselmeier {
+                    omega: dom,
+                    q: dq,
+                    theta: dt,
+                }
+            }
+            _ => unreachable!(),
+        };
+        State {
+            x: dx,
+            xi: dxi,
+            phi: dphi,
+            est,
+        }
+    }
+
+    /// Classical RK4 from `t0` to `t1` with the runtime's step rule (steps of `dt`, a
+    /// remainder below `1e-9 dt` merged into the last step).
+    fn advance(&self, s: &mut State, t0: f64, t1: f64, dt: f64, values: &mut Vec<f64>) {
+        let span = t1 - t0;
+        let mut steps = (span / dt).ceil().max(1.0) as u64;
+        if steps > 1 && span - (steps - 1) as f64 * dt <= 1e-9 * dt {
+            steps -= 1;
+        }
+        for k in 0..steps {
+            let ta = t0 + k as f64 * dt;
+            let tb = if k + 1 == steps {
+                t1
+            } else {
+                t0 + (k + 1) as f64 * dt
+            };
+            let h = tb - ta;
+            let k1 = self.rhs(ta, s, values);
+            let k2 = self.rhs(ta + h / 2.0, &s.axpy(h / 2.0, &k1), values);
+            let k3 = self.rhs(ta + h / 2.0, &s.axpy(h / 2.0, &k2), values);
+            let k4 = self.rhs(ta + h, &s.axpy(h, &k3), values);
+            *s = s
+                .axpy(h / 6.0, &k1)
+                .axpy(h / 3.0, &k2)
+                .axpy(h / 3.0, &k3)
+                .axpy(h / 6.0, &k4);
+        }
+    }
+}
+
+fn ls_rhs(
+    c: &LeastSquaresConfig,
+    psi: &DMatrix<f64>,
+    yv: &DVector<f64>,
+    eta: &DVector<f64>,
+    f: &DMatrix<f64>,
+    z: f64,
+) -> (DVector<f64>, DMatrix<f64>, f64) {
+    let m = eta.len();
+    // χ = χ0 (1 − ‖F‖/k), with the norm and the default k = ‖I/f0‖.
+    let (norm, k0) = match c.norm {
+        MatrixNorm::Spectral => (
+            SymmetricEigen::new(f.clone())
+                .eigenvalues
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max),
+            1.0 / c.f0,
+        ),
+        MatrixNorm::Frobenius => (f.norm(), (m as f64).sqrt() / c.f0),
+    };
+    let chi = c.chi0 * (1.0 - norm / c.k.unwrap_or(k0));
+    let de = f * psi.transpose() * (yv - psi * eta) * c.gamma;
+    let df = -(f * psi.transpose() * psi * f) * c.gamma + f * chi;
+    // F is symmetric by definition; keep its derivative so in floating point too.
+    let df = (&df + df.transpose()) * 0.5;
+    (de, df, -chi * z)
+}
+
+fn indices(idx: &Option<Vec<usize>>, m: usize) -> Vec<usize> {
+    idx.clone().unwrap_or_else(|| (0..m).collect())
+}
+
+fn expand(g: &Gain, n: usize) -> Vec<f64> {
+    g.expand("gamma", n).unwrap()
+}
+
+/// States whose `x̂` the design reconstructs from `θ` (`x = D(ξ − Φθ)`), the only ones the
+/// reference forms; states measured or reconstructed from coordinates are left to their own
+/// tests. Today every state is reconstructed from `θ`.
+fn states_from_theta(sc: &Scenario) -> Vec<usize> {
+    (0..sc.design.model.n()).collect()
+}
+
+/// Largest deviation, relative to each signal's peak over the run.
+#[derive(Default, Debug)]
+struct Deviation {
+    x: f64,
+    theta: f64,
+    xhat: f64,
+}
+
+fn compare(path: &str, horizon: Option<f64>) -> Deviation {
+    compare_with_last(path, horizon).0
+}
+
+/// The deviation over the run, and at its last sample (each relative to the run's peak).
+fn compare_with_last(path: &str, horizon: Option<f64>) -> (Deviation, Deviation) {
+    let file = ScenarioFile::read(Path::new(path)).unwrap();
+    let mut sc = Scenario::resolve(file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    if let Some(h) = horizon {
+        sc.t_end = sc.t_end.min(h);
+    }
+    let Method::Rk4 { dt } = sc.method else {
+        panic!("{path}: the reference integrates with RK4 only")
+    };
+    let mut rec = Recorder::default();
+    // A run that stops (maglev_paper's unstable loop) is compared up to where it stopped.
+    let (_, _result) = run(&sc, &mut [&mut rec]);
+    let (n, nz) = (sc.design.model.n(), sc.design.immersion.nz());
+    let rf = Reference::new(&sc);
+    let mut s = rf.initial();
+    let mut values = Vec::new();
+    let compared = states_from_theta(&sc);
+    let rows: Vec<&[f64]> = rec.data.chunks(rec.width).collect();
+    // (fast, reference) per sample, per group.
+    let mut xs = Vec::new();
+    let mut thetas = Vec::new();
+    let mut xhats = Vec::new();
+    let mut t = 0.0;
+    for (k, row) in rows.iter().enumerate() {
+        let t_row = row[0];
+        if k > 0 {
+            rf.advance(&mut s, t, t_row, dt, &mut values);
+            t = t_row;
+        }
+        let sig = rf.signals(t, &s, &mut values);
+        xs.push((row[1..1 + n].to_vec(), s.x.as_slice().to_vec()));
+        thetas.push((
+            row[1 + 3 * n..1 + 3 * n + nz].to_vec(),
+            sig.theta_hat.as_slice().to_vec(),
+        ));
+        xhats.push((
+            compared.iter().map(|&i| row[1 + n + i]).collect::<Vec<_>>(),
+            compared.iter().map(|&i| sig.xhat[i]).collect::<Vec<_>>(),
+        ));
+    }
+    let theta_size = sc.theta.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+    let last = |v: &[(Vec<f64>, Vec<f64>)], floor: f64| {
+        let peak = v
+            .iter()
+            .flat_map(|s| s.1.iter().map(|x| x.abs()))
+            .fold(floor, f64::max);
+        let (a, b) = v.last().unwrap();
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| (a - b).abs() / peak.max(1e-300))
+            .fold(0.0, f64::max)
+    };
+    (
+        Deviation {
+            x: deviation(&xs, 0.0),
+            theta: deviation(&thetas, theta_size),
+            xhat: deviation(&xhats, 0.0),
+        },
+        Deviation {
+            x: last(&xs, 0.0),
+            theta: last(&thetas, theta_size),
+            xhat: last(&xhats, 0.0),
+        },
+    )
+}
+
+/// `max |fast − ref|` over the run, relative to the peak of `|ref|` over the run and over
+/// the group's components, and at least `floor` (for θ̂: the size of the true θ, so that
+/// an estimate still at round-off level while DREM's Δ is tiny is measured against what it
+/// estimates, not against its own round-off).
+fn deviation(samples: &[(Vec<f64>, Vec<f64>)], floor: f64) -> f64 {
+    let peak = samples
+        .iter()
+        .flat_map(|s| s.1.iter().map(|v| v.abs()))
+        .fold(floor, f64::max)
+        .max(1e-300);
+    let mut worst = 0.0f64;
+    for (fast, reference) in samples {
+        for (a, b) in fast.iter().zip(reference) {
+            let d = (a - b).abs() / peak;
+            worst = worst.max(if d.is_nan() { f64::INFINITY } else { d });
+        }
+    }
+    worst
+}
+
+fn assert_matches(path: &str, horizon: Option<f64>) {
+    let d = compare(path, horizon);
+    eprintln!("{path}: {d:?}");
+    for (what, v) in [("x", d.x), ("theta_hat", d.theta), ("x_hat", d.xhat)] {
+        assert!(
+            v <= 1e-9,
+            "{path}: {what} deviates from the reference by {v:.3e}"
+        );
+    }
+}
+
+/// Every bundled scenario, its first second (maglev: see below).
+#[test]
+fn every_bundled_scenario_matches_the_reference_for_one_second() {
+    let mut paths: Vec<_> = std::fs::read_dir("scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    paths.sort();
+    assert!(paths.len() >= 10);
+    for p in paths {
+        let path = p.to_str().unwrap();
+        let horizon = if path.ends_with("/maglev.toml") {
+            MAGLEV_AGREEMENT
+        } else {
+            1.0
+        };
+        assert_matches(path, Some(horizon));
+    }
+}
+
+/// Sec. 5.2, the whole 40 s.
+#[test]
+fn prismatic_robot_matches_the_reference_over_the_whole_run() {
+    assert_matches("scenarios/prismatic_robot.toml", None);
+}
+
+/// Up to where the corrected maglev loop agrees with the reference to 1e-9.
+///
+/// After about 0.6 s (when DREM's Δ rises through 0.05 and `‖F‖` sits at its bound `k`),
+/// the runtime and the reference part by up to 1.4e-3 of the peak of `x` and 1.6e-2 of the
+/// peak of θ̂ before both converge again: computing `Δ`, `adj` from the eigenvalues of `F`
+/// (`1 − z f0 μ`) instead of those of `I − z f0 F` moves the reference by the same order,
+/// so this stretch of the run is ill-conditioned, not one side wrong; see docs/testing.md.
+const MAGLEV_AGREEMENT: f64 = 0.55;
+
+/// Sec. 5.1 (corrected), up to [`MAGLEV_AGREEMENT`].
+#[test]
+fn maglev_matches_the_reference_until_drem_takes_over() {
+    assert_matches("scenarios/maglev.toml", Some(MAGLEV_AGREEMENT));
+}
+
+/// The whole maglev run: the deviation stays within 1 % of the peaks (the ill-conditioned
+/// stretch, documented above), and the run ends with both sides converged to 1e-9.
+#[test]
+fn maglev_whole_run_agrees_at_the_end() {
+    let (d, last) = compare_with_last("scenarios/maglev.toml", None);
+    assert!(d.x < 1e-2 && d.xhat < 1e-2 && d.theta < 5e-2, "{d:?}");
+    assert!(last.theta < 1e-9, "{last:?}");
+}
