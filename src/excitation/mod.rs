@@ -176,9 +176,20 @@ impl Observer for Excitation {
     fn sample(&mut self, _t: f64, _row: &[f64]) {}
 
     fn state(&mut self, t: f64, s: &[f64], sys: &mut ClosedLoop) {
-        let (m, p) = (self.m, self.p);
         sys.regression(t, s, &mut self.y, &mut self.psi);
-        let phi = sys.phi();
+        let psi = std::mem::take(&mut self.psi);
+        self.push(t, &psi, sys.phi());
+        self.psi = psi;
+    }
+}
+
+impl Excitation {
+    /// Adds one sample: `ψ(t)` (`p × m`, row-major) and `Φ(t)` (`n_z × n_z`, row-major).
+    /// [`Observer::state`] calls it with the closed loop's values; tests call it with
+    /// synthetic regressors whose Gramians are known.
+    pub fn push(&mut self, t: f64, psi: &[f64], phi: &[f64]) {
+        let (m, p) = (self.m, self.p);
+        debug_assert_eq!(psi.len(), p * m);
         let nz = (phi.len() as f64).sqrt() as usize;
         self.rep.phi_max = if self.rep.phi_rows.is_empty() {
             phi.iter().fold(0.0, |a, v| a.max(v.abs()))
@@ -203,7 +214,7 @@ impl Observer for Excitation {
         contrib.clear();
         contrib.resize(m * m, 0.0);
         for e in 0..p {
-            let row = &self.psi[e * m..(e + 1) * m];
+            let row = &psi[e * m..(e + 1) * m];
             for i in 0..m {
                 for j in 0..m {
                     contrib[i * m + j] += row[i] * row[j] * self.dt;
