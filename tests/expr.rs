@@ -115,12 +115,21 @@ fn arb_expr() -> impl Strategy<Value = String> {
             inner.clone().prop_map(|x| format!("sin({x})")),
             inner.clone().prop_map(|x| format!("exp({x}/4)")),
             inner.clone().prop_map(|x| format!("1/(2 + ({x})^2)")),
+            // Every other differentiable function, inside its domain: the derivative
+            // property below checks each rule against finite differences.
+            inner.clone().prop_map(|x| format!("cos({x})")),
+            inner.clone().prop_map(|x| format!("tan(sin({x}))")),
+            inner.clone().prop_map(|x| format!("tanh({x})")),
+            inner.clone().prop_map(|x| format!("sqrt(1 + ({x})^2)")),
+            inner.clone().prop_map(|x| format!("atan({x})")),
+            inner.clone().prop_map(|x| format!("abs({x})")),
+            inner.clone().prop_map(|x| format!("ln(2 + ({x})^2)")),
         ]
     })
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(ProptestConfig::with_cases(512))]
 
     /// Expansion into the canonical form does not change the value.
     #[test]
