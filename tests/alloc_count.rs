@@ -153,3 +153,73 @@ fn derivatives_and_steps_do_not_allocate() {
         .unwrap(),
     );
 }
+
+/// An observer that counts the allocations made between its first and its last sample:
+/// everything the runner does per step and per sample (integrator, closed-loop right-hand
+/// side with tapes, estimator, Jacobi, output row), with this observer doing nothing.
+struct CountBetweenSamples {
+    samples: usize,
+    count_at_last: u64,
+}
+
+impl gpebo::simulation::Observer for CountBetweenSamples {
+    fn sample(&mut self, _t: f64, _row: &[f64]) {
+        self.samples += 1;
+        if self.samples == 2 {
+            // From here on: counting (the first sample may size buffers).
+            COUNT.with(|c| c.set(0));
+            ENABLED.with(|e| e.set(true));
+        }
+    }
+    fn finish(&mut self) {
+        ENABLED.with(|e| e.set(false));
+        self.count_at_last = COUNT.with(|c| c.get());
+    }
+}
+
+/// "The step loop allocates nothing": a whole closed-loop run with the runner, for every
+/// bundled scenario (its first 0.05 s) and both integrators, allocates nothing after the
+/// first sample (a run that fails is left out: its error message is built then).
+#[test]
+fn closed_loop_runs_do_not_allocate() {
+    use gpebo::simulation::setup::Method;
+    use gpebo::simulation::{run, Scenario, ScenarioFile};
+    let mut paths: Vec<_> = std::fs::read_dir("scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    let mut checked = 0;
+    for p in paths {
+        for dopri in [false, true] {
+            let mut sc = Scenario::resolve(ScenarioFile::read(&p).unwrap()).unwrap();
+            sc.t_end = sc.t_end.min(0.05).min(20.0 * sc.sample);
+            if dopri {
+                sc.method = Method::DormandPrince {
+                    rtol: 1e-8,
+                    atol: 1e-10,
+                };
+            }
+            let mut obs = CountBetweenSamples {
+                samples: 0,
+                count_at_last: 0,
+            };
+            let (stats, result) = run(&sc, &mut [&mut obs]);
+            if result.is_err() {
+                // maglev_paper fails at 0.28 ms; building the error message allocates.
+                continue;
+            }
+            checked += 1;
+            assert!(obs.samples >= 3, "{}: {} samples", p.display(), obs.samples);
+            assert!(stats.steps > 0);
+            assert_eq!(
+                obs.count_at_last,
+                0,
+                "{} ({}): allocations during the run",
+                p.display(),
+                if dopri { "dopri5" } else { "rk4" }
+            );
+        }
+    }
+    assert!(checked >= 18, "{checked}");
+}
