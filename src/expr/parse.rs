@@ -263,8 +263,10 @@ impl<'a> Parser<'a> {
         Ok(())
     }
 
+    // Depth counts nesting levels as a reader sees them: a parenthesis, a call, a prefix sign,
+    // an exponent. Each level costs a bounded number of stack frames, so MAX_DEPTH levels are
+    // safe; counting every parser frame allowed only 21 levels where 64 are documented.
     fn expr(&mut self) -> Result<Ast, ParseError> {
-        self.enter()?;
         let mut lhs = self.term()?;
         while let Tok::Op(c @ ('+' | '-')) = self.tok {
             let span = self.span.clone();
@@ -273,7 +275,6 @@ impl<'a> Parser<'a> {
             let op = if c == '+' { BinOp::Add } else { BinOp::Sub };
             lhs = Ast::Bin(op, Box::new(lhs), Box::new(rhs), span);
         }
-        self.depth -= 1;
         Ok(lhs)
     }
 
@@ -290,29 +291,34 @@ impl<'a> Parser<'a> {
     }
 
     fn unary(&mut self) -> Result<Ast, ParseError> {
-        self.enter()?;
-        let out = match self.tok {
+        match self.tok {
             Tok::Op('-') => {
                 let span = self.span.clone();
+                self.enter()?;
                 self.bump()?;
-                Ast::Neg(Box::new(self.unary()?), span)
+                let inner = self.unary()?;
+                self.depth -= 1;
+                Ok(Ast::Neg(Box::new(inner), span))
             }
             Tok::Op('+') => {
+                self.enter()?;
                 self.bump()?;
-                self.unary()?
+                let inner = self.unary()?;
+                self.depth -= 1;
+                Ok(inner)
             }
-            _ => self.power()?,
-        };
-        self.depth -= 1;
-        Ok(out)
+            _ => self.power(),
+        }
     }
 
     fn power(&mut self) -> Result<Ast, ParseError> {
         let base = self.primary()?;
         if self.tok == Tok::Op('^') {
             let span = self.span.clone();
+            self.enter()?;
             self.bump()?;
             let exp = self.unary()?;
+            self.depth -= 1;
             return Ok(Ast::Bin(BinOp::Pow, Box::new(base), Box::new(exp), span));
         }
         Ok(base)

@@ -85,10 +85,16 @@ impl Rat {
         }
     }
 
-    /// Size in bits of numerator plus denominator (an upper bound of 128 for small values).
+    /// Size in bits of numerator plus denominator.
+    ///
+    /// Exact for small values too: with a flat 128 every single-term power above 32 (`a^33`,
+    /// coefficient 1) was refused as "an exact constant needs 4096 bits".
     pub fn bits(&self) -> u64 {
         match self {
-            Rat::Small(..) => 128,
+            Rat::Small(n, d) => {
+                u64::from(64 - n.unsigned_abs().leading_zeros())
+                    + u64::from(64 - d.unsigned_abs().leading_zeros())
+            }
             Rat::Big(b) => b.numer().bits() + b.denom().bits(),
         }
     }
