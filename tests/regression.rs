@@ -146,6 +146,14 @@ fn levine_marino_lre() {
     let d = designed("levine_marino");
     assert_eq!(d.regression.kind, Kind::Linear);
     assert_eq!(d.regression.equations[0].y, parse(&d, "xi1 - y"));
+    // ψ = CΦ = the first row of Φ, whose diagonal entry stays 1 (row 1 is on no cycle of W).
+    assert_eq!(
+        d.regression.equations[0].psi,
+        ["1", "Phi1_2", "Phi1_3"].map(|t| parse(&d, t)).to_vec()
+    );
+    assert_eq!(g_texts(&d), ["theta1", "theta2", "theta3"]);
+    assert_eq!(d.regression.theta_in_g, vec![Some(0), Some(1), Some(2)]);
+    assert_eq!(d.structure.phi_constant(0, 0), Some(1.0));
 }
 
 #[test]

@@ -125,7 +125,16 @@ fn nan_reports_component_and_keeps_last_good_state() {
         }
         e => panic!("unexpected {e:?}"),
     }
-    assert!(x.iter().all(|v| v.is_finite()));
+    // The last good state is the RK4 solution at t = 0.5: five steps of the decay's
+    // amplification factor R(h) = 1 − h + h²/2 − h³/6 + h⁴/24, in every component (not only
+    // finite: not the half-updated state of the failed step, not x(0)).
+    let h: f64 = 0.1;
+    let r = 1.0 - h + h * h / 2.0 - h.powi(3) / 6.0 + h.powi(4) / 24.0;
+    let expected = r.powi(5);
+    for v in x {
+        assert!((v - expected).abs() < 1e-15, "{v} vs {expected}");
+        assert!((v - (-0.5f64).exp()).abs() < 1e-6);
+    }
 }
 
 #[test]
