@@ -74,17 +74,11 @@ fn check_shows_the_wrong_row_of_remark_4() {
                 .and(predicate::str::contains("correct W row: [0, 0, -3*y, 0]")),
         );
     // The verdict line itself, not the word inside "correct W row".
-    gpebo()
-        .args(["check", "maglev"])
-        .assert()
-        .success()
-        .stdout(
-            predicate::str::contains(
-                "correct: every row of dz/dt = W z + L holds (4 of 4 exactly",
-            )
+    gpebo().args(["check", "maglev"]).assert().success().stdout(
+        predicate::str::contains("correct: every row of dz/dt = W z + L holds (4 of 4 exactly")
             .and(predicate::str::contains("WRONG").not())
             .and(predicate::str::contains("correct W row").not()),
-        );
+    );
 }
 
 #[test]

@@ -220,3 +220,66 @@ fn a_wrong_structure_of_phi_is_rejected() {
     }
     assert!(caught >= 5, "only {caught} structure mutations exercised");
 }
+
+/// The structure of Φ against Φ integrated densely (all n_z² entries) over random
+/// `W(y(t), u(t))`: every entry declared 0 stays exactly 0, every diagonal entry declared 1
+/// stays exactly 1, and every entry declared varying does vary (the structure is exact, not
+/// merely safe).
+#[test]
+fn structure_of_phi_matches_an_integrated_dense_phi() {
+    use gpebo::immersion::verify::Sampler;
+    use nalgebra::DMatrix;
+    for (name, _) in gpebo::cli::bundled::MODELS {
+        let m = model(name);
+        let im = immerse(&m, &Options::default()).unwrap();
+        let st = Structure::from_w(im.n, &im.w);
+        let nz = im.nz();
+        let mut sampler = Sampler::new(&m, 42);
+        let mut values = Vec::new();
+        let mut phi = DMatrix::<f64>::identity(nz, nz);
+        for _ in 0..40 {
+            sampler.draw(&mut values);
+            let w = DMatrix::from_fn(nz, nz, |i, j| {
+                if im.w[i][j].is_zero() {
+                    0.0
+                } else {
+                    im.w[i][j].eval(&values)
+                }
+            });
+            let h = 0.3 / w.abs().row_sum().max().max(1.0);
+            // One RK4 step of the linear system Φ' = WΦ.
+            let k1 = &w * &phi;
+            let k2 = &w * (&phi + &k1 * (h / 2.0));
+            let k3 = &w * (&phi + &k2 * (h / 2.0));
+            let k4 = &w * (&phi + &k3 * h);
+            phi += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+        for i in 0..nz {
+            for j in 0..nz {
+                let v = phi[(i, j)];
+                match st.phi_constant(i, j) {
+                    Some(c) => assert_eq!(v, c, "{name}: Phi{}_{} declared {c}", i + 1, j + 1),
+                    None => {
+                        let identity = if i == j { 1.0 } else { 0.0 };
+                        assert!(
+                            (v - identity).abs() > 1e-12,
+                            "{name}: Phi{}_{} declared varying stays {identity}",
+                            i + 1,
+                            j + 1
+                        );
+                    }
+                }
+            }
+        }
+        // Rows that stay e_iᵀ are exactly the zero rows of W.
+        for i in 0..nz {
+            let stays = (0..nz).all(|j| phi[(i, j)] == if i == j { 1.0 } else { 0.0 });
+            assert_eq!(
+                stays,
+                st.constant_rows.contains(&i),
+                "{name}: row {}",
+                i + 1
+            );
+        }
+    }
+}
