@@ -85,7 +85,7 @@ impl State {
             x: &self.x + &d.x * h,
             xi: &self.xi + &d.xi * h,
             phi: &self.phi + &d.phi * h,
-            est: est,
+            est,
         }
     }
 }

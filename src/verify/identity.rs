@@ -91,20 +91,37 @@ impl IdentityVerification {
     }
 }
 
-/// `E(x, y, u)` for the equation named `source`, evaluated directly from the model, or
-/// `None` when the source is not one of the model's outputs or relations.
-fn direct_equation<'a>(model: &'a Model, source: &str) -> Option<Box<dyn Fn(&[f64]) -> f64 + 'a>> {
+/// The equation a regression row came from, as the model states it.
+enum Direct<'a> {
+    /// `h_j(x,u) − y_j`.
+    Output(crate::expr::SymId, &'a Expr),
+    /// `R(x, y, u)`.
+    Relation(&'a Expr),
+}
+
+impl Direct<'_> {
+    /// `E` evaluated directly.
+    fn eval(&self, v: &[f64]) -> f64 {
+        match self {
+            Direct::Output(y, h) => h.eval(v) - v[y.index()],
+            Direct::Relation(r) => r.eval(v),
+        }
+    }
+}
+
+/// `E(x, y, u)` for the equation named `source`, or `None` when the source is not one of
+/// the model's outputs or relations.
+fn direct_equation<'a>(model: &'a Model, source: &str) -> Option<Direct<'a>> {
     if let Some(name) = source.strip_prefix("output ") {
         let j = model
             .outputs
             .iter()
             .position(|y| model.name_of(*y) == name)?;
-        let (y, h) = (model.outputs[j], &model.output_maps[j]);
-        return Some(Box::new(move |v: &[f64]| h.eval(v) - v[y.index()]));
+        return Some(Direct::Output(model.outputs[j], &model.output_maps[j]));
     }
     if let Some(name) = source.strip_prefix("relation ") {
         let r = model.relations.iter().find(|r| r.name == name)?;
-        return Some(Box::new(move |v: &[f64]| r.expr.eval(v)));
+        return Some(Direct::Relation(&r.expr));
     }
     None
 }
@@ -282,7 +299,7 @@ pub fn verify_identity(
                 scale += t.abs();
             }
             let e = match &direct[k] {
-                Some(f) => f(&at_x),
+                Some(f) => f.eval(&at_x),
                 None if off => continue,
                 None => 0.0,
             };
