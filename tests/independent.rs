@@ -283,3 +283,34 @@ fn structure_of_phi_matches_an_integrated_dense_phi() {
         }
     }
 }
+
+const PENDULUM_PROPOSED: &str = r#"
+name = "pendulum"
+states = ["x1", "x2"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = '-sin(x1)'
+[output]
+y = 'x2'
+[proposed]
+phi = ['sin(x1)', 'cos(x1)']
+W = [['0','0','0','0'], ['0','0','-1','0'], ['0','0','0','y'], ['0','0','SIGN*y','0']]
+L = ['y', '0', '0', '0']
+"#;
+
+/// `gpebo check` answers each row with both verifiers: a correct print passes both, a wrong
+/// row (the sign of d cos x1/dt flipped in the print) fails both, and is reported as wrong
+/// rather than as a disagreement.
+#[test]
+fn check_of_a_printed_immersion_uses_both_verifiers() {
+    use gpebo::immersion::check::check_proposed;
+    let load = |sign: &str| {
+        parse_model("p.toml", Arc::new(PENDULUM_PROPOSED.replace("SIGN", sign))).unwrap()
+    };
+    let ok = check_proposed(&load("-1"), &Options::default()).unwrap();
+    assert!(ok.wrong.is_empty());
+    let bad = check_proposed(&load("1"), &Options::default()).unwrap();
+    assert_eq!(bad.wrong.len(), 1);
+    assert_eq!(bad.wrong[0].row, 3);
+}

@@ -85,6 +85,29 @@ pub fn check_proposed(model: &Model, opts: &Options) -> Result<CheckReport, Imme
         .collect::<Result<_, _>>()?;
     let rows = check_rows(model, &z, w, l, &lhs, opts.points, opts.seed)?;
     let nz = z.len();
+    // The same question answered without the derivative code: finite differences along
+    // the flow. A row on which the two disagree is not reported either way.
+    let flow = crate::verify::verify_along_flow(model, &z, w, l, opts.points, opts.seed);
+    for (r, rc) in rows.iter().enumerate() {
+        let symbolic_ok =
+            rc.symbolic_residual.is_zero() || rc.rel <= super::verify::RELATIVE_TOLERANCE;
+        let flow_ok = flow.error.is_none() && flow.points > 0 && !flow.failed_rows.contains(&r);
+        if symbolic_ok != flow_ok {
+            let names = |k: usize| {
+                z.get(k)
+                    .map_or_else(String::new, |e| e.to_text(&model.symbols))
+            };
+            return Err(ImmersionError::VerifiersDisagree {
+                what: "proposed immersion",
+                symbolic: format!(
+                    "row {} symbolically {}",
+                    r + 1,
+                    if symbolic_ok { "correct" } else { "WRONG" }
+                ),
+                independent: flow.summary(&names),
+            });
+        }
+    }
     // The derived immersion has the proposed coordinates first, so its rows line up with
     // the proposal's when it needed no extra coordinates.
     let same_coords = derived.as_ref().is_some_and(|d| d.nz() == nz);
