@@ -92,17 +92,21 @@ impl State {
 
 /// `det A` and `adj A` of a symmetric matrix from its eigendecomposition.
 fn det_adj(a: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
-    let m = a.nrows();
     let e = SymmetricEigen::new(a.clone());
-    let det: f64 = e.eigenvalues.iter().product();
+    let lambda: Vec<f64> = e.eigenvalues.iter().copied().collect();
+    det_adj_from(&lambda, &e.eigenvectors)
+}
+
+/// `Π λ_k` and `Σ_j (Π_{k≠j} λ_k) v_j v_jᵀ`: the determinant and the adjugate of
+/// `V diag(λ) Vᵀ`, with no division (the matrix may be singular: at t = 0 it is 0).
+fn det_adj_from(lambda: &[f64], v: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
+    let m = lambda.len();
+    let det: f64 = lambda.iter().product();
     let mut adj = DMatrix::zeros(m, m);
     for j in 0..m {
-        let c: f64 = (0..m)
-            .filter(|&k| k != j)
-            .map(|k| e.eigenvalues[k])
-            .product();
-        let v = e.eigenvectors.column(j);
-        adj += v * v.transpose() * c;
+        let c: f64 = (0..m).filter(|&k| k != j).map(|k| lambda[k]).product();
+        let vj = v.column(j);
+        adj += vj * vj.transpose() * c;
     }
     (det, adj)
 }
@@ -293,8 +297,12 @@ impl<'a> Reference<'a> {
                 let (de, df, dz) = ls_rhs(c, &psi, &yv, eta, f, *z);
                 // Δ = det(I − z f0 F), 𝒴 = adj(I − z f0 F)(η̂ − z f0 F η0).
                 let zf0 = z * c.f0;
-                let a = DMatrix::identity(m, m) - f * zf0;
-                let (delta, adj) = det_adj(&a);
+                // The eigenvectors of A are those of F and its eigenvalues 1 − z f0 μ: taken
+                // from F's decomposition. (Decomposing A itself loses the small z f0 μ to
+                // rounding next to 1: it moves θ̂ by up to 5e-5 of θ on Bernard 7.1.)
+                let e = SymmetricEigen::new(f.clone());
+                let lambda: Vec<f64> = e.eigenvalues.iter().map(|mu| 1.0 - zf0 * mu).collect();
+                let (delta, adj) = det_adj_from(&lambda, &e.eigenvectors);
                 let eta0 = DVector::from_column_slice(&c.eta0);
                 let ycal = adj * (eta - f * &eta0 * zf0);
                 let idx = indices(&dc.indices, m);
@@ -429,7 +437,12 @@ fn compare(path: &str, horizon: Option<f64>) -> Deviation {
 /// The deviation over the run, and at its last sample (each relative to the run's peak).
 fn compare_with_last(path: &str, horizon: Option<f64>) -> (Deviation, Deviation) {
     let file = ScenarioFile::read(Path::new(path)).unwrap();
-    let mut sc = Scenario::resolve(file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let sc = Scenario::resolve(file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    compare_scenario(path, sc, horizon)
+}
+
+/// As [`compare_with_last`], for a scenario already resolved (a variant of a bundled one).
+fn compare_scenario(path: &str, mut sc: Scenario, horizon: Option<f64>) -> (Deviation, Deviation) {
     if let Some(h) = horizon {
         sc.t_end = sc.t_end.min(h);
     }
@@ -524,9 +537,10 @@ fn assert_matches(path: &str, horizon: Option<f64>) {
     }
 }
 
-/// Every bundled scenario, its first second (maglev: see below).
+/// Every bundled scenario over its whole horizon (maglev: see below), Sec. 5.2's prismatic
+/// robot (40 s) among them.
 #[test]
-fn every_bundled_scenario_matches_the_reference_for_one_second() {
+fn every_bundled_scenario_matches_the_reference() {
     let mut paths: Vec<_> = std::fs::read_dir("scenarios")
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -536,28 +550,17 @@ fn every_bundled_scenario_matches_the_reference_for_one_second() {
     assert!(paths.len() >= 10);
     for p in paths {
         let path = p.to_str().unwrap();
-        let horizon = if path.ends_with("/maglev.toml") {
-            MAGLEV_AGREEMENT
-        } else {
-            1.0
-        };
-        assert_matches(path, Some(horizon));
+        let horizon = path.ends_with("/maglev.toml").then_some(MAGLEV_AGREEMENT);
+        assert_matches(path, horizon);
     }
-}
-
-/// Sec. 5.2, the whole 40 s.
-#[test]
-fn prismatic_robot_matches_the_reference_over_the_whole_run() {
-    assert_matches("scenarios/prismatic_robot.toml", None);
 }
 
 /// Up to where the corrected maglev loop agrees with the reference to 1e-9.
 ///
-/// After about 0.6 s (when DREM's Δ rises through 0.05 and `‖F‖` sits at its bound `k`),
-/// the runtime and the reference part by up to 1.4e-3 of the peak of `x` and 1.6e-2 of the
-/// peak of θ̂ before both converge again: computing `Δ`, `adj` from the eigenvalues of `F`
-/// (`1 − z f0 μ`) instead of those of `I − z f0 F` moves the reference by the same order,
-/// so this stretch of the run is ill-conditioned, not one side wrong; see docs/testing.md.
+/// From about 0.6 s (DREM's Δ rising through 0.05 while `‖F‖` sits at its bound `k = 1000`,
+/// with the eigenvalues of `F` spread from 1e3 to 2e-6) the runtime and the reference part by
+/// up to 4e-6 of the peak of `x` and 4e-5 of the peak of θ̂ before both converge again; see
+/// docs/testing.md.
 const MAGLEV_AGREEMENT: f64 = 0.55;
 
 /// Sec. 5.1 (corrected), up to [`MAGLEV_AGREEMENT`].
@@ -566,11 +569,71 @@ fn maglev_matches_the_reference_until_drem_takes_over() {
     assert_matches("scenarios/maglev.toml", Some(MAGLEV_AGREEMENT));
 }
 
-/// The whole maglev run: the deviation stays within 1 % of the peaks (the ill-conditioned
-/// stretch, documented above), and the run ends with both sides converged to 1e-9.
+/// The whole maglev run: the deviation stays within 1e-5 of the peak of `x` and 1e-4 of θ̂
+/// (the ill-conditioned stretch, documented above), and θ̂ agrees to 1e-9 at the end.
 #[test]
 fn maglev_whole_run_agrees_at_the_end() {
     let (d, last) = compare_with_last("scenarios/maglev.toml", None);
-    assert!(d.x < 1e-2 && d.xhat < 1e-2 && d.theta < 5e-2, "{d:?}");
+    assert!(d.x < 1e-5 && d.xhat < 1e-5 && d.theta < 1e-4, "{d:?}");
     assert!(last.theta < 1e-9, "{last:?}");
+}
+
+/// A bundled scenario with its `[estimator]` block replaced.
+fn with_estimator(base: &str, block: &str) -> Scenario {
+    let text = std::fs::read_to_string(format!("scenarios/{base}")).unwrap();
+    let start = text.find("[estimator]").unwrap();
+    let end = start + text[start + 1..].find("\n[").unwrap() + 1;
+    let text = format!("{}{}{}", &text[..start], block, &text[end..]);
+    let file = ScenarioFile::parse(
+        base,
+        std::sync::Arc::new(text),
+        Some(Path::new("scenarios")),
+    )
+    .unwrap();
+    Scenario::resolve(file).unwrap()
+}
+
+/// The estimators no bundled scenario uses, and the Frobenius norm: gradient (PMSM, 2 s),
+/// Kreisselmeier+DREM (Bernard 7.1, 6 s), LS+DREM with `norm = "frobenius"` (Remark 4, 8 s).
+#[test]
+fn other_estimators_match_the_reference() {
+    for (base, block, horizon) in [
+        ("pmsm.toml", "[estimator]\nkind = \"gradient\"\ngamma = 30.0\n", 2.0),
+        (
+            "bernard_7_1.toml",
+            "[estimator]\nkind = \"kreisselmeier+drem\"\na = 1.0\ngamma_i = 1e3\n",
+            // Until DREM has converged (≈ 6 s); later the two part by up to 3.6e-9 of θ at
+            // 8 s, as the conditioning of Ω (θ* = Ω⁻¹q, Ω graded) allows.
+            6.0,
+        ),
+        (
+            "remark4.toml",
+            "[estimator]\nkind = \"ls+drem\"\ngamma = 100.0\nchi0 = 5.0\nf0 = 10.0\nk = 100.0\nnorm = \"frobenius\"\neta0 = 0.0\ngamma_i = 100.0\n",
+            8.0,
+        ),
+    ] {
+        let sc = with_estimator(base, block);
+        let (d, _) = compare_scenario(base, sc, Some(horizon));
+        eprintln!("{base} ({}): {d:?}", block.lines().nth(1).unwrap());
+        for (what, v) in [("x", d.x), ("theta_hat", d.theta), ("x_hat", d.xhat)] {
+            assert!(v <= 1e-9, "{base}: {what} deviates from the reference by {v:.3e}");
+        }
+    }
+}
+
+/// Every bundled scenario over its whole horizon: prints the deviations (the figures of
+/// docs/testing.md); run by hand with `--ignored --nocapture`.
+#[test]
+#[ignore]
+fn every_bundled_scenario_whole_run_deviations() {
+    let mut paths: Vec<_> = std::fs::read_dir("scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    for p in paths {
+        let path = p.to_str().unwrap();
+        let (d, last) = compare_with_last(path, None);
+        eprintln!("{path}: whole run {d:?}, at the end {last:?}");
+    }
 }
