@@ -186,7 +186,6 @@ impl<'a> Reference<'a> {
                 omega: DMatrix::zeros(m, m),
                 b: DVector::zeros(m),
             },
-            _ => panic!("an estimator the reference does not know"),
         };
         State {
             x: DVector::from_column_slice(&self.sc.x0),
@@ -295,10 +294,10 @@ impl<'a> Reference<'a> {
         }
         let rc = &d.reconstruction;
         let mut xhat = DVector::from_iterator(model.n(), zhat.iter().take(model.n()).copied());
+        // In a map, another state stands for its estimate; the true states are not read.
         let mut route_values = values.clone();
-        for (j, x) in model.states.iter().enumerate() {
+        for x in &model.states {
             route_values[x.index()] = f64::NAN;
-            let _ = j;
         }
         let mut last = self.last.borrow_mut();
         for &i in &rc.order {

@@ -451,7 +451,7 @@ impl Cx<'_> {
         let rotation = structure.and_then(|s| s.rotation_of(i));
         Some(
             match (structure.and_then(|s| s.phi_constant(i, j)), rotation) {
-                (Some(c), _) if c == 0.0 => return None,
+                (Some(0.0), _) => return None,
                 (Some(_), _) => Expr::one(),
                 (None, Some((a, b))) if i == b && j == b => Expr::sym(self.phi[a][a]),
                 (None, Some((a, b))) if i == b && j == a => Expr::sym(self.phi[a][b]).neg(),
@@ -682,12 +682,14 @@ pub(crate) fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
         }
         a.swap(c, p);
         b.swap(c, p);
-        for r in c + 1..n {
-            let f = a[r][c] / a[c][c];
-            for k in c..n {
-                a[r][k] -= f * a[c][k];
+        let (top, bottom) = a.split_at_mut(c + 1);
+        let pivot = &top[c];
+        for (r, row) in bottom.iter_mut().enumerate() {
+            let f = row[c] / pivot[c];
+            for (x, p) in row[c..].iter_mut().zip(&pivot[c..]) {
+                *x -= f * p;
             }
-            b[r] -= f * b[c];
+            b[c + 1 + r] -= f * b[c];
         }
     }
     let mut x = vec![0.0; n];
