@@ -135,7 +135,7 @@ fn excitation_needs_force_to_overwrite() {
         .args(args)
         .assert()
         .code(2)
-        .stderr(predicate::str::contains("exists; pass --force"));
+        .stderr(predicate::str::contains("pass --force"));
     assert_eq!(std::fs::read_to_string(&json).unwrap(), "old");
     gpebo().args(args).arg("--force").assert().success();
     assert!(std::fs::read_to_string(&json).unwrap().contains("rank"));

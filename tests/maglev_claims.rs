@@ -30,7 +30,9 @@ const TRUE_STATE: (&str, &str) = (
     "u = 'R*y - Kp*((x1 - x1s)/alpha + (x2 - x2s)) - (alpha/m + Kp)*x3'",
 );
 
-/// "The paper exactly as printed": x1 becomes NaN at t = 0.000280 s.
+/// "The paper exactly as printed": the loop leaves any sensible range within 0.3 ms. The RK4
+/// resolution check stops it at 0.23 ms (an estimate jumps and two half steps disagree),
+/// before x1 becomes NaN at 0.28 ms.
 #[test]
 fn the_paper_as_printed_fails_at_0_28_ms() {
     let sc =
@@ -42,6 +44,7 @@ fn the_paper_as_printed_fails_at_0_28_ms() {
             assert_eq!(signal, "x1");
             assert!((t - 0.000280).abs() < 1e-6, "{t}");
         }
+        Err(RunError::Unresolved { t, .. }) => assert!(t < 0.3e-3, "{t}"),
         other => panic!("{other:?}"),
     }
 }
@@ -58,11 +61,13 @@ fn feed_forward_r_over_k_is_unstable_even_with_the_true_state() {
     );
     let (s, result) = simulate(&sc);
     assert!(s.uses_true_state);
+    // The ball reaches the magnet, or the loop leaves what RK4 resolves first.
     match result {
         Err(RunError::Limit { signal, t, .. }) => {
             assert_eq!(signal, "x2");
             assert!(t < 0.5e-3, "{t}");
         }
+        Err(RunError::Unresolved { t, .. }) => assert!(t < 0.5e-3, "{t}"),
         other => panic!("{other:?}"),
     }
     let sc = variant("maglev.toml", &[TRUE_STATE]);
