@@ -179,8 +179,14 @@ pub fn derive(
     let theta: Vec<SymId> = (0..nz)
         .map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j)))
         .collect();
+    // In LaTeX the coordinates appear only in the reconstruction maps, where they stand for
+    // their estimates.
     let z: Vec<SymId> = (0..nz)
-        .map(|i| symbols.add_fresh(&format!("z{}", i + 1), SymbolKind::Coord(i)))
+        .map(|i| {
+            let id = symbols.add_fresh(&format!("z{}", i + 1), SymbolKind::Coord(i));
+            symbols.set_latex(id, format!("\\hat{{z}}_{{{}}}", i + 1));
+            id
+        })
         .collect();
     let xi0: Vec<SymId> = (0..nz)
         .map(|i| {

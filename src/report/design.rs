@@ -444,6 +444,40 @@ pub fn design_latex(d: &Design) -> String {
         .collect();
     let _ = writeln!(s, "{}", xs.join(" \\\\\n"));
     let _ = writeln!(s, "\\end{{align*}}");
+    // How each state is delivered (ẑ_k = ξ_k − Φ_k θ̂).
+    let rc = &d.reconstruction;
+    // In a map, another state stands for its estimate.
+    let mut hats = rs.clone();
+    for x in &m.states {
+        hats.set_latex(*x, format!("\\hat{{{}}}", syms.latex(*x)));
+    }
+    let delivered: Vec<String> = rc
+        .states
+        .iter()
+        .enumerate()
+        .filter_map(|(i, st)| {
+            st.expr.as_ref().map(|e| {
+                format!(
+                    "\\hat{{{}}} &= {} && \\text{{({})}}",
+                    syms.latex(m.states[i]),
+                    e.to_latex(&hats),
+                    st.via.as_str()
+                )
+            })
+        })
+        .collect();
+    if !delivered.is_empty() {
+        let _ = writeln!(s, "\\begin{{align*}}");
+        let _ = writeln!(s, "{}", delivered.join(" \\\\\n"));
+        let _ = writeln!(s, "\\end{{align*}}");
+    }
+    for i in rc.not_delivered() {
+        let _ = writeln!(
+            s,
+            "% not delivered: {}",
+            crate::escape::latex_comment(&rc.states[i].note)
+        );
+    }
     if !reg.equations.is_empty() {
         let _ = writeln!(s, "\\begin{{align*}}");
         let ys: Vec<Expr> = reg.equations.iter().map(|e| e.y.clone()).collect();
