@@ -11,59 +11,10 @@ use proptest::prelude::*;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-const PENDULUM: &str = r#"
-name = "Pendulum measured in velocity"
-states = ["x1", "x2"]
-inputs = ["u"]
-outputs = ["y"]
-[parameters]
-g = 9.81
-l = 1.0
-b = 0.1
-[dynamics]
-x1 = 'x2'
-x2 = '-(g/l)*sin(x1) - b*x2 + u'
-[output]
-y = 'x2'
-"#;
-
-/// Single machine, flux-decay model, measuring speed and electrical power.
-const SMIB: &str = r#"
-name = "SMIB flux decay"
-states = ["delta", "omega", "Eq"]
-inputs = ["Pm", "Ef"]
-outputs = ["y1", "y2"]
-[parameters]
-D = 1.0
-M = 0.1
-Td = 5.0
-xd = 1.8
-xdp = 0.3
-V = 1.0
-[dynamics]
-delta = 'omega'
-omega = '(Pm - D*omega - Eq*V*sin(delta)/xdp)/M'
-Eq = '(-(xd/xdp)*Eq + ((xd-xdp)/xdp)*V*cos(delta) + Ef)/Td'
-[output]
-y1 = 'omega'
-y2 = 'Eq*V*sin(delta)/xdp'
-"#;
-
-/// SIR epidemic measuring the infected: R never feeds back.
-const SIR: &str = r#"
-name = "SIR measuring I"
-states = ["S", "I", "R"]
-outputs = ["y"]
-[parameters]
-beta = 0.5
-gamma = 0.1
-[dynamics]
-S = '-beta*S*I'
-I = 'beta*S*I - gamma*I'
-R = 'gamma*I'
-[output]
-y = 'I'
-"#;
+/// The bundled textbook models this issue was found on.
+fn bundled(name: &str) -> String {
+    std::fs::read_to_string(format!("models/{name}.toml")).unwrap()
+}
 
 fn model(text: &str) -> gpebo::model::Model {
     parse_model("<test>", Arc::new(text.to_string())).unwrap()
@@ -97,7 +48,7 @@ fn wrap(a: f64) -> f64 {
 
 #[test]
 fn pendulum_angle_is_reconstructed_from_sine_and_cosine() {
-    let d = design(&model(PENDULUM), &Options::default()).unwrap();
+    let d = design(&model(&bundled("pendulum_velocity")), &Options::default()).unwrap();
     let rc = &d.reconstruction;
     assert_eq!(rc.states[0].via, Via::Coordinate);
     assert_eq!(rc.states[1].via, Via::Measured);
@@ -124,15 +75,18 @@ fn pendulum_angle_converges_and_is_continuous_while_winding() {
                 .to_string()
         };
         let (s, rec, cols) = simulate(
-            PENDULUM,
+            &bundled("pendulum_velocity"),
             &format!(
-                "[plant]\nx0 = [0.5, 6.0]\n[observer]\nxi0 = [1.5, 0.0, 0.3, 0.9]\n[estimator]\n{estimator}\
+                "[plant]\nx0 = [0.5, 6.0]\n[observer]\nxi0 = [1.5, 0.0, 0.9975, 0.0707]\n[estimator]\n{estimator}\
                  [controller]\nu = '2*sin(t) + 1.5*cos(0.7*t)'\n[simulation]\nt_end = 20.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n"
             ),
         );
         assert!(s.success, "{kind}: {:?}", s.failure);
         assert_eq!(s.reconstructed_names, ["x1", "x2"]);
         assert!(s.not_reconstructed.is_empty());
+        // The observer's first guess of the angle, atan2(ẑ3, ẑ4), is 1 rad off.
+        let e0 = s.states[0].error.as_ref().unwrap().initial;
+        assert!((e0 - 1.0).abs() < 1e-3, "{kind}: {e0}");
         let (x, xh) = (column(&rec, &cols, "x1"), column(&rec, &cols, "x1_hat"));
         // The angle winds past ±π several times.
         let turns = (x.iter().fold(f64::MIN, |a, b| a.max(*b)) - x[0]) / (2.0 * PI);
@@ -161,7 +115,7 @@ fn pendulum_angle_converges_and_is_continuous_while_winding() {
 
 #[test]
 fn pendulum_without_auto_relations_keeps_todays_regression() {
-    let m = model(PENDULUM);
+    let m = model(&bundled("pendulum_velocity"));
     let off = Options {
         implied_relations: false,
         ..Options::default()
@@ -184,7 +138,7 @@ fn pendulum_without_auto_relations_keeps_todays_regression() {
 
 #[test]
 fn smib_uses_both_outputs_and_delivers_every_state() {
-    let d = design(&model(SMIB), &Options::default()).unwrap();
+    let d = design(&model(&bundled("smib_flux_decay")), &Options::default()).unwrap();
     let r = &d.regression;
     assert!(r.rejected.is_empty(), "{:?}", r.rejected);
     assert_eq!(r.equations.len(), 2);
@@ -196,7 +150,7 @@ fn smib_uses_both_outputs_and_delivers_every_state() {
     let via: Vec<Via> = d.reconstruction.states.iter().map(|s| s.via).collect();
     assert_eq!(via, [Via::Coordinate, Via::Measured, Via::Theta]);
     let (s, _, _) = simulate(
-        SMIB,
+        &bundled("smib_flux_decay"),
         "[plant]\nx0 = [0.6, 0.0, 1.0]\n[observer]\nxi0 = [0.0, 0.0, 0.5, 1.0, 0.0]\n[estimator]\nkind = 'finite-time'\n\
          [controller]\nPm = '0.8 + 0.3*sin(2*t)'\nEf = '1.5 + 0.5*sin(1.3*t)'\n[simulation]\nt_end = 10.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
     );
@@ -212,7 +166,7 @@ fn smib_uses_both_outputs_and_delivers_every_state() {
 
 #[test]
 fn sir_recovered_is_not_observable_and_left_out_by_name() {
-    let d = design(&model(SIR), &Options::default()).unwrap();
+    let d = design(&model(&bundled("sir")), &Options::default()).unwrap();
     let r = &d.reconstruction.states[2];
     assert_eq!(r.via, Via::None);
     assert!(r.note.contains("R is not observable"), "{}", r.note);
@@ -222,7 +176,7 @@ fn sir_recovered_is_not_observable_and_left_out_by_name() {
         "{text}"
     );
     let (s, _, _) = simulate(
-        SIR,
+        &bundled("sir"),
         "[plant]\nx0 = [0.9, 0.1, 0.0]\n[observer]\nxi0 = [0.5, 0.0, 0.2]\n[estimator]\nkind = 'finite-time'\n\
          [simulation]\nt_end = 10.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
     );
@@ -239,7 +193,7 @@ fn sir_recovered_is_not_observable_and_left_out_by_name() {
 #[test]
 fn measured_state_is_the_measurement() {
     let (s, rec, cols) = simulate(
-        PENDULUM,
+        &bundled("pendulum_velocity"),
         "[plant]\nx0 = [0.5, 1.0]\n[observer]\nxi0 = [0.0, -0.2, 0.0, 1.0]\n[estimator]\nkind = 'finite-time'\n\
          [controller]\nu = 'sin(t)'\n[simulation]\nt_end = 1.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
     );
@@ -252,7 +206,7 @@ fn measured_state_is_the_measurement() {
 #[test]
 fn controller_reads_coordinate_estimates() {
     let (s, rec, cols) = simulate(
-        PENDULUM,
+        &bundled("pendulum_velocity"),
         "[plant]\nx0 = [0.5, 1.0]\n[observer]\nxi0 = [0.0, 0.0, 0.0, 1.0]\n[estimator]\nkind = 'finite-time'\n\
          [controller]\nu = 'sin(t) - 0.1*sin_x1_hat - 0.1*phi2_hat'\n[simulation]\nt_end = 2.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
     );

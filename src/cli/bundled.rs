@@ -20,6 +20,15 @@ pub const MODELS: &[(&str, &str)] = &[
         include_str!("../../models/prismatic_robot_hamiltonian.toml"),
     ),
     ("robotic_leg", include_str!("../../models/robotic_leg.toml")),
+    (
+        "pendulum_velocity",
+        include_str!("../../models/pendulum_velocity.toml"),
+    ),
+    (
+        "smib_flux_decay",
+        include_str!("../../models/smib_flux_decay.toml"),
+    ),
+    ("sir", include_str!("../../models/sir.toml")),
 ];
 
 /// The bundled model text for a name (`maglev` or `maglev.toml`).

@@ -8,9 +8,11 @@ use super::{check_dim, check_finite_vec, check_positive, Estimator, EstimatorCon
 /// Settings of [`FiniteTime`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct FiniteTimeConfig {
-    /// Relative threshold: a direction of the information matrix `Ω(t) = ∫₀ᵗ ψᵀψ` counts as
-    /// excited once its eigenvalue exceeds `delta · λ_max(Ω)` (and is positive). Default
-    /// `1e-10`, well above the round-off of the eigen-solver.
+    /// Relative threshold: a direction of the equilibrated information matrix
+    /// `DΩD`, `Ω(t) = ∫₀ᵗ ψᵀψ`, `D = diag(Ω)^(-1/2)`, counts as excited once its eigenvalue
+    /// exceeds `delta · λ_max` (and is positive). The scenario default is `1e-10`: an estimate
+    /// in a direction is then exact to about `ε/δ` of its size when it switches in, and better
+    /// as data accumulate.
     pub delta: f64,
     /// The estimate in directions not yet excited (length m).
     pub eta0: Vec<f64>,
@@ -20,10 +22,13 @@ pub struct FiniteTimeConfig {
 ///
 /// ```text
 /// Ω' = ψᵀψ,  b' = ψᵀY,  Ω(0) = 0, b(0) = 0        (so Ω η = b for all t)
-/// η̂ = η0 + Σ_{λ_j > δ λmax} q_j (q_jᵀ (b − Ω η0)) / λ_j
+/// D = diag(Ω)^(-1/2),  D Ω D = Σ λ_j q_j q_jᵀ
+/// η̂ = η0 + D Σ_{λ_j > δ λmax} q_j (q_jᵀ D (b − Ω η0)) / λ_j
 /// ```
 ///
-/// with `Ω = Σ λ_j q_j q_jᵀ` from a warm-started [`JacobiEigen`]. This is the least-squares
+/// with the eigen-decomposition of the equilibrated `DΩD` from a warm-started
+/// [`JacobiEigen`] (the scaling makes the threshold independent of the units of the entries of
+/// `G`). This is the least-squares
 /// solution over `[0, t]`, i.e. "pure" least squares in its integral (batch) form (Ioannou and
 /// Sun, *Robust Adaptive Control*, ch. 4), restricted to the excited directions and keeping
 /// `η0` in the others, so it is defined before the regressor is interval exciting. With
@@ -39,6 +44,8 @@ pub struct FiniteTime {
     eta0: Vec<f64>,
     eig: JacobiEigen,
     resid: Vec<f64>,
+    scale: Vec<f64>,
+    scaled: Vec<f64>,
 }
 
 impl FiniteTime {
@@ -61,6 +68,8 @@ impl FiniteTime {
             eta0: cfg.eta0,
             eig: JacobiEigen::new(m),
             resid: vec![0.0; m],
+            scale: vec![0.0; m],
+            scaled: vec![0.0; packed_len(m)],
         })
     }
 }
@@ -95,15 +104,27 @@ impl Estimator for FiniteTime {
         let m = self.m;
         let (om, b) = s.split_at(packed_len(m));
         eta.copy_from_slice(&self.eta0);
-        // r = b − Ω η0
+        // Equilibrate, Ω' = D Ω D with D = diag(Ω)^(-1/2): the entries of G have different
+        // units (θ, θ²), and the scaled matrix's small eigenvalues are the ones the data
+        // determine; the threshold then does not depend on the units, and the solve loses
+        // only the scaled condition number.
+        for i in 0..m {
+            let d = om[packed_index(m, i, i)];
+            self.scale[i] = if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 };
+        }
         for i in 0..m {
             let mut acc = b[i];
             for j in 0..m {
                 acc -= om[packed_index(m, i.min(j), i.max(j))] * self.eta0[j];
             }
-            self.resid[i] = acc;
+            // r' = D (b − Ω η0)
+            self.resid[i] = self.scale[i] * acc;
+            for j in i..m {
+                self.scaled[packed_index(m, i, j)] =
+                    self.scale[i] * om[packed_index(m, i, j)] * self.scale[j];
+            }
         }
-        self.eig.decompose_packed(om);
+        self.eig.decompose_packed(&self.scaled);
         let lmax = self.eig.max_eigenvalue();
         if lmax.is_nan() || lmax <= 0.0 {
             return;
@@ -113,7 +134,7 @@ impl Estimator for FiniteTime {
             if l > self.delta * lmax && l > 0.0 {
                 let c: f64 = (0..m).map(|i| q[i * m + j] * self.resid[i]).sum::<f64>() / l;
                 for (i, e) in eta.iter_mut().enumerate() {
-                    *e += q[i * m + j] * c;
+                    *e += self.scale[i] * q[i * m + j] * c;
                 }
             }
         }
