@@ -63,8 +63,10 @@ pub struct ClosedLoop {
     xi_syms: Vec<usize>,
     phi_syms: Vec<usize>,
     xhat_syms: Vec<usize>,
-    /// `ẑ = ξ − Φθ̂`, all rows (rows nobody reads are NaN).
+    /// `ẑ = ξ − Φθ̂` (rows nobody reads are not computed).
     zhat: Vec<f64>,
+    /// The rows of `ẑ` that are read, each with its structurally non-zero columns of `Φ`.
+    zhat_rows: Vec<(usize, Vec<usize>)>,
     /// Symbols of the coordinates `z_k` the reconstruction maps read (standing for `ẑ_k`).
     z_syms: Vec<usize>,
     /// Rows of z recorded as `phi…_hat` columns.
@@ -315,7 +317,24 @@ impl ClosedLoop {
                 .flat_map(|r| r.iter().map(|s| s.index()))
                 .collect(),
             xhat_syms: idx(&sc.xhat_syms),
-            zhat: vec![0.0; nz],
+            zhat: vec![f64::NAN; nz],
+            zhat_rows: {
+                // Read by: the theta route and undelivered states (ẑ_i), the maps (z_k), the
+                // CSV and the controller (φ̂_k).
+                let mut rows: Vec<usize> = self_rows.clone();
+                rows.extend(rc.coordinates_read.iter().copied());
+                rows.extend(sc.zhat_syms.iter().map(|(k, _)| *k));
+                rows.sort_unstable();
+                rows.dedup();
+                rows.into_iter()
+                    .map(|k| {
+                        (
+                            k,
+                            (0..nz).filter(|&j| !d.structure.phi_zero[k][j]).collect(),
+                        )
+                    })
+                    .collect()
+            },
             zhat_cols: super::estimated_phi(d).collect(),
             z_syms: idx(&reg.z),
             zhat_syms: sc.zhat_syms.iter().map(|(k, s)| (*k, s.index())).collect(),
@@ -427,13 +446,15 @@ impl ClosedLoop {
             }
         }
         let nz = self.nz;
-        for k in 0..nz {
+        // ẑ_k = ξ_k − Σ_j Φ_kj θ̂_j, for the rows someone reads, over the entries of Φ that
+        // are not structurally zero.
+        for (k, cols) in &self.zhat_rows {
             let mut z = s[self.off_xi + k];
-            for j in 0..nz {
+            for &j in cols {
                 z -= self.phi_now[k * nz + j] * self.theta_hat[j];
             }
-            self.zhat[k] = z;
-            v[self.z_syms[k]] = z;
+            self.zhat[*k] = z;
+            v[self.z_syms[*k]] = z;
         }
         for &(k, sym) in &self.zhat_syms {
             v[sym] = self.zhat[k];
