@@ -271,8 +271,8 @@ impl Rewriter {
     }
 }
 
-/// `Some(a)` when `value == a · y` with `a` a constant (numbers and parameters).
-fn direct_scale(value: &Expr, y: SymId, kinds: &Kinds) -> Option<Expr> {
+/// `Some(a)` when `value == a · y` with `a` a non-zero constant (numbers and parameters).
+pub fn direct_scale(value: &Expr, y: SymId, kinds: &Kinds) -> Option<Expr> {
     let [t] = value.terms() else { return None };
     let (ys, rest) = t.mono.split(|a| *a == Atom::Sym(y));
     let constant_rest = rest

@@ -281,16 +281,6 @@ fn direct(
         })
 }
 
-/// `g = α·x` with `α` a constant (numbers and parameters): `α`.
-fn linear_factor(g: &Expr, x: SymId, kinds: &Kinds) -> Option<Expr> {
-    let [t] = g.terms() else { return None };
-    let (xs, rest) = t.mono.split(|a| *a == Atom::Sym(x));
-    let constant = rest
-        .factors()
-        .iter()
-        .all(|(a, _)| !kinds.atom_has_state(a) && !kinds.atom_has_signal(a));
-    (xs == Monomial::atom(Atom::Sym(x), 1) && constant).then(|| Expr::term(t.coeff.clone(), rest))
-}
 
 /// An algebraic route for state `x`: an angle from a sine and a cosine, a logarithm of an
 /// exponential, or a quotient of a known product by states already reconstructed.
@@ -309,7 +299,7 @@ fn algebraic(
     let func_of_x = |m: &Monomial, f: Func| -> Option<(Expr, Expr)> {
         match m.factors() {
             [(Atom::Func(g, args), 1)] if *g == f && args.len() == 1 => {
-                linear_factor(&args[0], x, kinds).map(|a| (args[0].clone(), a))
+                crate::immersion::rewrite::direct_scale(&args[0], x, kinds).map(|a| (args[0].clone(), a))
             }
             _ => None,
         }
