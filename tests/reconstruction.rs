@@ -286,3 +286,24 @@ fn delivered_states_are_delivered_in_simulation() {
 fn model_text(text: &str) -> gpebo::model::Model {
     model(text)
 }
+
+/// `gpebo design` on a model with a state it cannot deliver: exit 0 (the design is valid),
+/// the JSON's reconstruction object says `none` with the reason, and a warning names it.
+#[test]
+fn design_cli_names_the_state_it_does_not_deliver() {
+    let out = assert_cmd::Command::cargo_bin("gpebo")
+        .unwrap()
+        .args(["design", "sir", "--format", "json"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = &v["reconstruction"][2];
+    assert_eq!(r["state"], "R");
+    assert_eq!(r["via"], "none");
+    assert!(r["reason"].as_str().unwrap().contains("not observable"));
+    assert_eq!(v["reconstruction"][1]["via"], "measured");
+    assert_eq!(v["reconstruction"][0]["expression"], "z1");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("warning: the observer does not deliver R"), "{err}");
+}

@@ -395,6 +395,18 @@ fn print_design(out: &Output, d: &Design, full: bool) {
         Format::Json => out.json(&report::design_json(d, full)),
         Format::Latex => out.print(&report::design_latex(d)),
     }
+    // The text report carries its own warning lines; JSON and LaTeX go to files, so the
+    // warning goes to the terminal.
+    if full && out.format != Format::Text {
+        let m = &d.model;
+        for i in d.reconstruction.not_delivered() {
+            say!(
+                "warning: the observer does not deliver {}: {}",
+                m.name_of(m.states[i]),
+                d.reconstruction.states[i].note
+            );
+        }
+    }
 }
 
 pub(crate) fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
