@@ -314,3 +314,68 @@ fn check_of_a_printed_immersion_uses_both_verifiers() {
     assert_eq!(bad.wrong.len(), 1);
     assert_eq!(bad.wrong[0].row, 3);
 }
+
+/// Random small models (polynomial and transcendental terms, one or two outputs): the two
+/// verdicts never disagree on a correct derivation — no false alarm from the finite
+/// differences.
+#[test]
+fn random_models_never_make_the_verdicts_disagree() {
+    use rand::{Rng, SeedableRng};
+    let atoms = [
+        "x1",
+        "x2",
+        "x3",
+        "x1^2",
+        "x2*x3",
+        "sin(x1)",
+        "cos(x2)",
+        "exp(x3/3)",
+        "x1*x2",
+        "u",
+        "1/(2 + x1^2)",
+        "tanh(x2)",
+        "atan(x3)",
+        "sqrt(2 + x2^2)",
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut closed, mut total) = (0, 0);
+    for _ in 0..60 {
+        let term = |rng: &mut rand_chacha::ChaCha8Rng| {
+            let c = rng.random_range(-3i32..=3);
+            let a = atoms[rng.random_range(0..atoms.len())];
+            format!("{c}*{a}")
+        };
+        let f: Vec<String> = (0..3)
+            .map(|_| {
+                (0..rng.random_range(1..3))
+                    .map(|_| term(&mut rng))
+                    .collect::<Vec<_>>()
+                    .join(" + ")
+            })
+            .collect();
+        let outputs = if rng.random_bool(0.5) {
+            "outputs = ['y']\n[output]\ny = 'x1'\n".to_string()
+        } else {
+            "outputs = ['y1', 'y2']\n[output]\ny1 = 'x1'\ny2 = 'x2'\n".to_string()
+        };
+        let (head, tail) = outputs.split_once('\n').unwrap();
+        let text = format!(
+            "name = 'r'\nstates = ['x1', 'x2', 'x3']\ninputs = ['u']\n{head}\n[dynamics]\nx1 = '{}'\nx2 = '{}'\nx3 = '{}'\n{tail}",
+            f[0], f[1], f[2]
+        );
+        let m = parse_model("r.toml", Arc::new(text.clone())).unwrap();
+        total += 1;
+        match immerse(&m, &Options::default()) {
+            Ok(im) => {
+                closed += 1;
+                assert!(
+                    im.verification.verified && im.independent.verified,
+                    "{text}"
+                );
+            }
+            Err(ImmersionError::VerifiersDisagree { .. }) => panic!("false alarm on\n{text}"),
+            Err(_) => {}
+        }
+    }
+    assert!(closed >= 10, "only {closed} of {total} closed");
+}
