@@ -99,6 +99,28 @@ fn printers() {
     );
 }
 
+/// Every function's LaTeX form (the text form round-trips by the property test below).
+#[test]
+fn latex_of_every_function() {
+    let t = table();
+    for (src, latex) in [
+        ("abs(a)", "\\left|a\\right|"),
+        ("atan(a)", "\\arctan\\left(a\\right)"),
+        ("sqrt(a)", "\\sqrt{a}"),
+        ("sin(a)", "\\sin\\left(a\\right)"),
+        ("cos(a)", "\\cos\\left(a\\right)"),
+        ("tan(a)", "\\tan\\left(a\\right)"),
+        ("tanh(a)", "\\tanh\\left(a\\right)"),
+        ("exp(a)", "\\exp\\left(a\\right)"),
+        ("ln(a)", "\\ln\\left(a\\right)"),
+        ("clamp(a, b, c)", "\\operatorname{clamp}\\left(a, b, c\\right)"),
+        ("min(a, b)", "\\min\\left(a, b\\right)"),
+        ("max(a, b)", "\\max\\left(a, b\\right)"),
+    ] {
+        assert_eq!(p(&t, src).to_latex(&t), latex, "{src}");
+    }
+}
+
 fn arb_expr() -> impl Strategy<Value = String> {
     let leaf = prop_oneof![
         prop::sample::select(vec!["a", "b", "c", "k"]).prop_map(String::from),
