@@ -113,7 +113,10 @@ fn latex_of_every_function() {
         ("tanh(a)", "\\tanh\\left(a\\right)"),
         ("exp(a)", "\\exp\\left(a\\right)"),
         ("ln(a)", "\\ln\\left(a\\right)"),
-        ("clamp(a, b, c)", "\\operatorname{clamp}\\left(a, b, c\\right)"),
+        (
+            "clamp(a, b, c)",
+            "\\operatorname{clamp}\\left(a, b, c\\right)",
+        ),
         ("min(a, b)", "\\min\\left(a, b\\right)"),
         ("max(a, b)", "\\max\\left(a, b\\right)"),
     ] {

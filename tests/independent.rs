@@ -379,3 +379,21 @@ fn random_models_never_make_the_verdicts_disagree() {
     }
     assert!(closed >= 10, "only {closed} of {total} closed");
 }
+
+/// Where no sampled point gives finite values the immersion cannot be checked: both
+/// verdicts say no (never "yes at 0 points"), and the search for points ends.
+#[test]
+fn an_immersion_that_is_nowhere_finite_is_not_verified() {
+    let m = pendulum();
+    let mut z: Vec<Expr> = m.states.iter().map(|s| Expr::sym(*s)).collect();
+    z.push(m.parse_expr("ln(-1 - x1^2)").unwrap());
+    let w = vec![vec![Expr::zero(); 3]; 3];
+    let l = vec![Expr::zero(), Expr::zero(), Expr::zero()];
+    let v = verify_immersion(&m, &z, &w, &l, 8, 1).unwrap();
+    assert!(!v.verified);
+    assert!(v.failed_rows.contains(&2), "{:?}", v.failed_rows);
+    let f = verify_along_flow(&m, &z, &w, &l, 8, 1);
+    assert!(!f.verified);
+    assert_eq!(f.points, 0);
+    assert!(f.summary(&|_| String::new()).starts_with("NO (no point"));
+}
