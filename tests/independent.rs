@@ -381,13 +381,27 @@ fn random_models_never_make_the_verdicts_disagree() {
 }
 
 /// Where no sampled point gives finite values the immersion cannot be checked: both
-/// verdicts say no (never "yes at 0 points"), and the search for points ends.
+/// verdicts say no (never "yes at 0 points"), and the search for points ends. The
+/// oscillator `ẋ1 = x2, ẋ2 = −x1` with a third coordinate `sqrt(−1 − x1²)` (and its
+/// derivative) NaN everywhere; rows 1 and 2 are right.
 #[test]
 fn an_immersion_that_is_nowhere_finite_is_not_verified() {
-    let m = pendulum();
+    let m = parse_model(
+        "osc.toml",
+        Arc::new(
+            "name='osc'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\n[output]\ny='x1'\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
     let mut z: Vec<Expr> = m.states.iter().map(|s| Expr::sym(*s)).collect();
-    z.push(m.parse_expr("ln(-1 - x1^2)").unwrap());
-    let w = vec![vec![Expr::zero(); 3]; 3];
+    z.push(m.parse_expr("sqrt(-1 - x1^2)").unwrap());
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let w = vec![
+        vec![e("0"), e("1"), e("0")],
+        vec![e("-1"), e("0"), e("0")],
+        vec![e("0"), e("0"), e("0")],
+    ];
     let l = vec![Expr::zero(), Expr::zero(), Expr::zero()];
     let v = verify_immersion(&m, &z, &w, &l, 8, 1).unwrap();
     assert!(!v.verified);
@@ -396,4 +410,15 @@ fn an_immersion_that_is_nowhere_finite_is_not_verified() {
     assert!(!f.verified);
     assert_eq!(f.points, 0);
     assert!(f.summary(&|_| String::new()).starts_with("NO (no point"));
+    // Without the NaN coordinate both say yes.
+    let v = verify_immersion(
+        &m,
+        &z[..2],
+        &[w[0][..2].to_vec(), w[1][..2].to_vec()],
+        &l[..2],
+        8,
+        1,
+    )
+    .unwrap();
+    assert!(v.verified);
 }
