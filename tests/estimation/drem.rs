@@ -4,9 +4,13 @@ use super::common::{psi3, RegressionSim, ETA3};
 use gpebo::estimation::{Drem, DremConfig, Estimator, LeastSquaresConfig};
 
 fn drem(indices: Option<Vec<usize>>, eta0: Vec<f64>) -> Drem {
+    drem_f0(indices, eta0, 1.0)
+}
+
+fn drem_f0(indices: Option<Vec<usize>>, eta0: Vec<f64>, f0: f64) -> Drem {
     Drem::try_new(
         1,
-        LeastSquaresConfig::new(2.0, 0.5, 1.0, eta0),
+        LeastSquaresConfig::new(2.0, 0.5, f0, eta0),
         DremConfig {
             gamma: 20.0.into(),
             indices,
@@ -31,6 +35,16 @@ fn extended_regression_is_zero_at_start() {
 
 #[test]
 fn drem_identity_holds_along_the_run() {
+    drem_identity_with_f0(1.0);
+}
+
+/// With `f0 ≠ 1` (every bundled scenario has `f0 = 10`): `z·f0` and `z/f0` differ.
+#[test]
+fn drem_identity_holds_with_f0_not_one() {
+    drem_identity_with_f0(4.0);
+}
+
+fn drem_identity_with_f0(f0: f64) {
     // F⁻¹(η̂ − η) = z f0 (η0 − η) with one gain  ⇒  Δ η_i = 𝐘_i.
     //
     // Right after t = 0 every a_j = 1 − z f0 μ_j is tiny and is computed by
@@ -39,7 +53,7 @@ fn drem_identity_holds_along_the_run() {
     // conditioning of the (F, z) state, not a failure of the identity. So
     // the 1e-8 relative bound is asserted once min_j a_j ≥ 1e-5 (t ≳ 0.2
     // here), and before that the residual must stay within 1e3·ε/min_j a_j.
-    let est = drem(None, vec![0.3, -0.1, 2.0]);
+    let est = drem_f0(None, vec![0.3, -0.1, 2.0], f0);
     let mut sim = RegressionSim::new(est, &ETA3, 1, psi3);
     let mut worst: f64 = 0.0;
     let mut strict = 0;
