@@ -232,3 +232,16 @@ fn hamiltonian_prismatic_robot_has_the_corrected_entry() {
         m.parse_expr("-4*a*y2/(a*y2^2 + b)^2").unwrap()
     );
 }
+
+/// A `[proposed]` coordinate that is not a monomial is refused, named by its 1-based index.
+#[test]
+fn a_bad_proposed_coordinate_is_named_by_its_index() {
+    let text = "name='p'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\n[output]\ny='x1'\n[proposed]\nphi=['x2^2', 'x2 + x2^3']\n";
+    let m = gpebo::model::parse_model("p.toml", std::sync::Arc::new(text.to_string())).unwrap();
+    match immerse(&m, &Options::default()) {
+        Err(ImmersionError::BadProposed { index, message }) => {
+            assert_eq!(index, 2, "{message}");
+        }
+        other => panic!("{:?}", other.map(|im| im.nz())),
+    }
+}
