@@ -4,7 +4,7 @@
 //! (with the offending text underlined) on a terminal, and as `file:line:col: message` in JSON
 //! or logs.
 
-use miette::{NamedSource, SourceSpan};
+use miette::SourceSpan;
 use std::ops::Range;
 use std::sync::Arc;
 
@@ -127,14 +127,24 @@ impl InputError {
     }
 }
 
-/// A miette report with source code attached, for the terminal.
+/// Longest message shown (a message may quote a name from the file).
+const MAX_MESSAGE: usize = 400;
+/// Characters of each source line shown around the error.
+const WINDOW: usize = 160;
+/// Lines of a multi-line span shown.
+const MAX_SPAN_LINES: usize = 12;
+
+/// A miette report with source code attached, for the terminal: the excerpt is cut to a
+/// window around the error (a 1 MB line shows 160 characters) and made safe for a terminal
+/// ([`crate::escape`]); the header keeps the true line and column.
 pub fn to_report(e: &InputError) -> miette::Report {
+    use crate::escape::{shorten, terminal};
     #[derive(Debug, thiserror::Error, miette::Diagnostic)]
     #[error("{message}")]
     struct Located {
         message: String,
         #[source_code]
-        src: NamedSource<Arc<String>>,
+        src: Excerpt,
         #[label("{label}")]
         span: SourceSpan,
         label: String,
@@ -149,25 +159,131 @@ pub fn to_report(e: &InputError) -> miette::Report {
         #[help]
         help: Option<String>,
     }
+    let clean = |s: &str| terminal(&shorten(s, MAX_MESSAGE)).into_owned();
+    let help = e.help.as_deref().map(clean);
     match (&e.text, &e.span) {
-        (Some(src), Some(span)) => miette::Report::new(Located {
-            message: e.message.clone(),
-            src: NamedSource::new(&e.path, src.clone()),
-            span: SourceSpan::from(
-                span.start
-                    ..span.end.max(
-                        span.start + usize::from(span.end == span.start && span.start < src.len()),
-                    ),
-            ),
-            label: e.label.clone(),
-            help: e.help.clone(),
-        }),
+        (Some(src), Some(span)) => {
+            let (text, range) = excerpt(src, span.clone());
+            let len = (range.end - range.start)
+                .max(usize::from(range.end == range.start && range.start < text.len()));
+            miette::Report::new(Located {
+                message: clean(&e.message),
+                src: Excerpt {
+                    name: clean(&e.path),
+                    text,
+                    line: e.line.saturating_sub(1),
+                    column: e.column.saturating_sub(1),
+                },
+                span: SourceSpan::from(range.start..range.start + len),
+                label: clean(&e.label),
+                help,
+            })
+        }
         _ => miette::Report::new(Whole {
-            path: e.path.clone(),
-            message: e.message.clone(),
-            help: e.help.clone(),
+            path: clean(&e.path),
+            message: clean(&e.message),
+            help,
         }),
     }
+}
+
+/// Source text for miette: the lines around an error, each cut to a window and made safe
+/// for a terminal; earlier lines are kept as empty lines so the line numbers stay true.
+#[derive(Debug)]
+struct Excerpt {
+    name: String,
+    text: String,
+    /// 0-based line and column of the error in the real file.
+    line: usize,
+    column: usize,
+}
+
+impl miette::SourceCode for Excerpt {
+    fn read_span<'a>(
+        &'a self,
+        span: &SourceSpan,
+        before: usize,
+        after: usize,
+    ) -> Result<Box<dyn miette::SpanContents<'a> + 'a>, miette::MietteError> {
+        let c = self.text.as_str().read_span(span, before, after)?;
+        // miette asks for (span, 0, 0) for the `[file:line:col]` header: the true position.
+        let (line, column) = if before == 0 && after == 0 {
+            (self.line, self.column)
+        } else {
+            (c.line(), c.column())
+        };
+        Ok(Box::new(miette::MietteSpanContents::new_named(
+            self.name.clone(),
+            c.data(),
+            *c.span(),
+            line,
+            column,
+            c.line_count(),
+        )))
+    }
+}
+
+/// The excerpt text and the span in it (see [`Excerpt`]).
+fn excerpt(src: &str, span: Range<usize>) -> (String, Range<usize>) {
+    let start = floor_char_boundary(src, span.start.min(src.len()));
+    let mut end = floor_char_boundary(src, span.end.clamp(start, src.len()));
+    if src[start..end].matches('\n').count() > MAX_SPAN_LINES {
+        end = src[start..].find('\n').map_or(src.len(), |i| start + i);
+    }
+    let l0 = src[..start].matches('\n').count();
+    let l1 = l0 + src[start..end].matches('\n').count();
+    let col0 = src[..start].rsplit('\n').next().map_or(0, |l| l.chars().count());
+    // Long lines are shown from a little before the error's column.
+    let c0 = if col0 > WINDOW / 2 { col0 - WINDOW / 4 } else { 0 };
+    let mut text = String::new();
+    let (mut ns, mut ne) = (None, None);
+    let mut offset = 0;
+    for (k, line) in src.split_inclusive('\n').enumerate() {
+        if k > l1 + 1 {
+            break;
+        }
+        if k + 1 < l0 {
+            // Outside the context miette shows; kept as an empty line for the numbering.
+            text.push('\n');
+            offset += line.len();
+            continue;
+        }
+        let body = line.strip_suffix('\n').unwrap_or(line);
+        if c0 > 0 {
+            text.push('…');
+        }
+        let mut shown = 0;
+        for (ci, (p, ch)) in body.char_indices().enumerate() {
+            if ci < c0 {
+                continue;
+            }
+            if shown == WINDOW {
+                text.push('…');
+                break;
+            }
+            let at = offset + p;
+            if ns.is_none() && at >= start {
+                ns = Some(text.len());
+            }
+            if ne.is_none() && at >= end {
+                ne = Some(text.len());
+            }
+            text.push(if crate::escape::is_unsafe_char(ch) { '?' } else { ch });
+            shown += 1;
+        }
+        let at_end = offset + body.len();
+        if ns.is_none() && start <= at_end {
+            ns = Some(text.len());
+        }
+        if ne.is_none() && ns.is_some() && end <= at_end {
+            ne = Some(text.len());
+        }
+        text.push('\n');
+        offset += line.len();
+    }
+    let s = ns.unwrap_or(text.len());
+    let e = ne.unwrap_or(text.len()).max(s);
+    (text, s..e)
 }
 
 /// 1-based line and character column of a byte offset.
@@ -186,26 +302,16 @@ fn floor_char_boundary(s: &str, mut i: usize) -> usize {
     i
 }
 
-/// Reads a text file with a size limit, as an [`InputError`] on failure.
+/// Reads a text file with a size limit, as an [`InputError`] on failure (through the one
+/// bounded reader, [`crate::files::read_bounded`]).
 pub fn read_text(path: &std::path::Path, limit: u64) -> Result<Arc<String>, InputError> {
+    use crate::files::ReadError;
     let shown = path.display().to_string();
-    let meta = std::fs::metadata(path)
-        .map_err(|e| InputError::file(&shown, format!("cannot read: {e}")))?;
-    if meta.is_dir() {
-        return Err(InputError::file(&shown, "is a directory, not a file"));
-    }
-    if meta.len() > limit {
-        return Err(InputError::file(
-            &shown,
-            format!(
-                "file is {} bytes, larger than the limit of {limit}",
-                meta.len()
-            ),
-        )
-        .with_help("model and scenario files are small; is this the right file?"));
-    }
-    let bytes =
-        std::fs::read(path).map_err(|e| InputError::file(&shown, format!("cannot read: {e}")))?;
+    let bytes = crate::files::read_bounded(path, limit).map_err(|e| match e {
+        ReadError::TooLarge { .. } => InputError::file(&shown, format!("the file {e}"))
+            .with_help("model and scenario files are small; is this the right file?"),
+        _ => InputError::file(&shown, e.to_string()),
+    })?;
     String::from_utf8(bytes).map(Arc::new).map_err(|e| {
         InputError::file(
             &shown,

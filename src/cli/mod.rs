@@ -24,6 +24,17 @@ pub const EXIT_FAILED: u8 = 1;
 /// Bad input or usage.
 pub const EXIT_INPUT: u8 = 2;
 
+/// Writes one line to stderr, escaped for the terminal; a failing stderr is ignored (there
+/// is nowhere left to report it, and a panic would be worse).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let line = format!($($arg)*);
+        let _ = writeln!(std::io::stderr(), "{}", $crate::escape::terminal(&line));
+    }};
+}
+pub(crate) use say;
+
 /// gpebo: from a nonlinear model to a verified state-affine immersion, GPEBO observer and
 /// regression equation.
 #[derive(Parser, Debug)]
@@ -146,8 +157,8 @@ pub struct ModelArgs {
     /// Highest degree of a coordinate monomial.
     #[arg(long, default_value_t = 8)]
     pub max_degree: u32,
-    /// Most terms one expression may have while expanding.
-    #[arg(long, default_value_t = limits::DEFAULT_MAX_TERMS)]
+    /// Most terms one expression may have while expanding (at least 1).
+    #[arg(long, default_value_t = limits::DEFAULT_MAX_TERMS, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub max_terms: usize,
     /// Ignore the model's [proposed] phi and search for coordinates from scratch.
     #[arg(long)]
@@ -177,10 +188,20 @@ impl ModelArgs {
 }
 
 /// Loads a model from a path or a bundled name.
+///
+/// A path that exists is read (a read error says what the system said: "permission denied"
+/// is not "no such file"); otherwise a bundled name is looked up.
 pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
     let path = Path::new(arg);
-    if path.exists() {
-        return load_model(path);
+    match crate::files::exists(path) {
+        Ok(true) => return load_model(path),
+        Ok(false) => {}
+        Err(e) => {
+            return Err(InputError::file(
+                arg,
+                format!("cannot read: {}", crate::files::describe(&e)),
+            ))
+        }
     }
     if let Some((name, text)) = bundled::find(arg) {
         return parse_model(
@@ -197,10 +218,7 @@ pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
 
 /// Runs the CLI with parsed arguments.
 pub fn run(cli: Cli) -> ExitCode {
-    let out = Output {
-        format: cli.format,
-        quiet: cli.quiet,
-    };
+    let out = Output::new(cli.format, cli.quiet);
     let code = match &cli.command {
         Command::Models => models(&out),
         Command::Immerse(a) => with_model(&out, a, |m| run_design(&out, m, a, false)),
@@ -211,39 +229,103 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::New(a) => new_template(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
-            clap_complete::generate(*shell, &mut Cli::command(), "gpebo", &mut std::io::stdout());
+            let mut script = Vec::new();
+            clap_complete::generate(*shell, &mut Cli::command(), "gpebo", &mut script);
+            out.write_stdout(&script);
             EXIT_OK
         }
     };
-    ExitCode::from(code)
+    ExitCode::from(out.finish(code))
+}
+
+/// What happened to standard output.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Stdout {
+    Fine,
+    /// The reader went away (`| head -1`): stop writing, quietly, as ripgrep does.
+    Closed,
+    /// Writing failed (a full device): reported once, exit code 1.
+    Failed,
 }
 
 pub(crate) struct Output {
     pub(crate) format: Format,
     pub(crate) quiet: bool,
+    stdout: std::cell::Cell<Stdout>,
 }
 
 impl Output {
+    pub(crate) fn new(format: Format, quiet: bool) -> Output {
+        Output {
+            format,
+            quiet,
+            stdout: std::cell::Cell::new(Stdout::Fine),
+        }
+    }
+
+    /// The exit code, raised to [`EXIT_FAILED`] when the report could not be written.
+    fn finish(&self, code: u8) -> u8 {
+        use std::io::Write as _;
+        if self.stdout.get() == Stdout::Fine {
+            if let Err(e) = std::io::stdout().flush() {
+                self.stdout_error(&e);
+            }
+        }
+        match self.stdout.get() {
+            Stdout::Failed => code.max(EXIT_FAILED),
+            _ => code,
+        }
+    }
+
+    fn stdout_error(&self, e: &std::io::Error) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            self.stdout.set(Stdout::Closed);
+        } else {
+            self.stdout.set(Stdout::Failed);
+            say!(
+                "error: cannot write the report to standard output: {}",
+                crate::files::describe(e)
+            );
+        }
+    }
+
+    /// Every byte of the report goes through here: errors never panic.
+    pub(crate) fn write_stdout(&self, bytes: &[u8]) {
+        use std::io::Write as _;
+        if self.stdout.get() != Stdout::Fine {
+            return;
+        }
+        let mut lock = std::io::stdout().lock();
+        if let Err(e) = lock.write_all(bytes).and_then(|()| lock.flush()) {
+            drop(lock);
+            self.stdout_error(&e);
+        }
+    }
+
     pub(crate) fn print(&self, text: &str) {
         if !self.quiet {
-            print!("{text}");
-            if !text.ends_with('\n') {
-                println!();
+            let mut t = crate::escape::terminal(text).into_owned();
+            if !t.ends_with('\n') {
+                t.push('\n');
             }
+            self.write_stdout(t.as_bytes());
         }
     }
 
     pub(crate) fn json(&self, v: &serde_json::Value) {
         if !self.quiet {
-            println!("{}", serde_json::to_string_pretty(v).unwrap_or_default());
+            let mut t = serde_json::to_string_pretty(v).unwrap_or_default();
+            t.push('\n');
+            self.write_stdout(t.as_bytes());
         }
     }
 
     pub(crate) fn input_error(&self, e: &InputError) -> u8 {
+        use std::io::Write as _;
         if self.format == Format::Json && !self.quiet {
             self.json(&serde_json::json!({"error": e.message, "location": e.location(), "file": e.path, "line": e.line, "column": e.column, "help": e.help}));
         }
-        eprintln!("{:?}", to_report(e));
+        let _ = writeln!(std::io::stderr(), "{:?}", to_report(e));
         EXIT_INPUT
     }
 }
@@ -294,7 +376,7 @@ fn run_design(out: &Output, m: &Model, a: &ModelArgs, full: bool) -> u8 {
             if ok {
                 EXIT_OK
             } else {
-                eprintln!("error: the design did not pass verification (see the report)");
+                say!("error: the design did not pass verification (see the report)");
                 EXIT_FAILED
             }
         }
@@ -317,7 +399,9 @@ pub(crate) fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
                 Format::Json => out.json(&report::not_closed_json(m, &nc)),
                 _ => {
                     if !out.quiet {
-                        eprint!("{}", report::not_closed_text(m, &nc));
+                        use std::io::Write as _;
+                        let text = report::not_closed_text(m, &nc);
+                        let _ = write!(std::io::stderr(), "{}", crate::escape::terminal(&text));
                     }
                 }
             }
@@ -328,7 +412,7 @@ pub(crate) fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
             if out.format == Format::Json {
                 out.json(&serde_json::json!({"model": m.name, "file": m.path, "closed": false, "error": other.to_string()}));
             }
-            eprintln!("error: {msg}");
+            say!("error: {msg}");
             if matches!(other, ImmersionError::BadProposed { .. }) {
                 EXIT_INPUT
             } else {
@@ -367,7 +451,7 @@ fn new_template(out: &Output, a: &NewArgs) -> u8 {
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
     if !ok {
-        eprintln!(
+        say!(
             "error: `{}` is not a usable name: use letters, digits, `_` and `-` (at most 64)",
             a.name
         );
@@ -377,8 +461,8 @@ fn new_template(out: &Output, a: &NewArgs) -> u8 {
     let scenario = a.dir.join(format!("{}.scenario.toml", a.name));
     if !a.force {
         for p in [&model, &scenario] {
-            if p.exists() {
-                eprintln!(
+            if !matches!(crate::files::exists(p), Ok(false)) {
+                say!(
                     "error: {} exists; pass --force to overwrite it",
                     p.display()
                 );
@@ -387,15 +471,25 @@ fn new_template(out: &Output, a: &NewArgs) -> u8 {
         }
     }
     if let Err(e) = std::fs::create_dir_all(&a.dir) {
-        eprintln!("error: {}: {e}", a.dir.display());
+        say!("error: {}: {}", a.dir.display(), crate::files::describe(&e));
         return EXIT_FAILED;
     }
     let model_text = include_str!("templates/model.toml").replace("NAME", &a.name);
     let scenario_text = include_str!("templates/scenario.toml").replace("NAME", &a.name);
+    // Without --force the rename itself refuses an existing file (no check-then-write race).
+    let mode = if a.force {
+        crate::files::Overwrite::Replace
+    } else {
+        crate::files::Overwrite::Refuse
+    };
     for (p, text) in [(&model, model_text), (&scenario, scenario_text)] {
-        if let Err(e) = crate::simulation::output::write_atomic(p, text.as_bytes()) {
-            eprintln!("error: {e}");
-            return EXIT_FAILED;
+        if let Err(e) = crate::files::write_atomic(p, mode, |w| w.write_all(text.as_bytes())) {
+            say!("error: {e}");
+            return if e.source.kind() == std::io::ErrorKind::AlreadyExists {
+                EXIT_INPUT
+            } else {
+                EXIT_FAILED
+            };
         }
     }
     if out.format == Format::Json {

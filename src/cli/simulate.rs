@@ -1,8 +1,9 @@
 //! `gpebo simulate`.
 
-use super::{ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
+use super::{say, ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
+use crate::files::{OutputSet, SetKind};
 use crate::report::Format;
-use crate::simulation::output::{check_dir, write_failure, write_results};
+use crate::simulation::output::{write_failure, write_results, OutputError, SIMULATE_SET};
 use crate::simulation::{columns, Observer, Recorder, Scenario, ScenarioFile, SetupError, Summary};
 use std::io::IsTerminal;
 use std::path::Path;
@@ -33,7 +34,7 @@ fn load(out: &Output, path: &str) -> Result<Scenario, u8> {
         Ok(s) => Ok(s),
         Err(SetupError::Input(e)) => Err(out.input_error(&e)),
         Err(SetupError::Design(e)) => {
-            eprintln!("error: {path}: the scenario's model has no design: {e}");
+            say!("error: {path}: the scenario's model has no design: {e}");
             Err(EXIT_FAILED)
         }
     }
@@ -57,20 +58,14 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
         Err(code) => return code,
     };
     if !(a.window > 0.0 && a.window.is_finite() && a.delta > 0.0 && a.delta.is_finite()) {
-        eprintln!("error: --window and --delta must be positive numbers");
+        say!("error: --window and --delta must be positive numbers");
         return EXIT_INPUT;
     }
-    let files = ["excitation.json", "excitation.png", "excitation.svg"];
-    if !a.output.force {
-        if let Some(f) = files
-            .iter()
-            .map(|f| a.output.out.join(f))
-            .find(|p| p.exists())
-        {
-            eprintln!("error: {} exists; pass --force to overwrite", f.display());
-            return EXIT_INPUT;
-        }
-    }
+    // The folder is checked and locked before the run, not after it.
+    let set = match begin(&a.output, EXCITATION_SET) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
     let reg = &sc.design.regression;
     let g: Vec<String> = reg.g.iter().map(|e| e.to_text(&reg.symbols)).collect();
     let mut exc = crate::excitation::Excitation::new(
@@ -85,62 +80,35 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     let (_, result) =
         crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Observer, &mut progress]);
     let rep = exc.report();
-    if let Err(e) = std::fs::create_dir_all(&a.output.out) {
-        eprintln!("error: {}: {e}", a.output.out.display());
-        return EXIT_FAILED;
-    }
-    let mut written = Vec::new();
-    if !a.output.no_plots && !rep.time.is_empty() {
-        let lg = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x.max(1e-300).log10()).collect() };
-        let (c, w) = (lg(&rep.lambda_min_cumulative), lg(&rep.lambda_min_window));
-        let fig = crate::plot::Figure {
-            title: format!("{}: excitation of the regressor", sc.design.model.name),
-            x_label: "t [s]".into(),
-            time: &rep.time,
-            panels: vec![
-                crate::plot::Panel {
-                    title: "smallest eigenvalue of the Gramian from 0".into(),
-                    y_label: "log10 λmin".into(),
-                    series: vec![crate::plot::Series {
-                        label: "∫₀ᵗ ψᵀψ".into(),
-                        values: &c,
-                    }],
-                },
-                crate::plot::Panel {
-                    title: format!("over a window of {} s", a.window),
-                    y_label: "log10 λmin".into(),
-                    series: vec![crate::plot::Series {
-                        label: "window".into(),
-                        values: &w,
-                    }],
-                },
-            ],
-            width: 1200,
-            height: 800,
-        };
-        match crate::plot::write_figure(&fig, &a.output.out.join("excitation")) {
-            Ok(w) => written.extend(w),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return EXIT_FAILED;
-            }
-        }
-    }
     let mut json = serde_json::to_value(&rep).unwrap_or_default();
     if let (Some(o), Err(e)) = (json.as_object_mut(), &result) {
         o.insert("simulation_failure".into(), e.to_string().into());
     }
-    let path = a.output.out.join("excitation.json");
-    if let Err(e) = crate::simulation::output::write_atomic(
-        &path,
-        serde_json::to_string_pretty(&json)
-            .unwrap_or_default()
-            .as_bytes(),
-    ) {
-        eprintln!("error: {e}");
-        return EXIT_FAILED;
+    let mut written = Vec::new();
+    let mut notes = Vec::new();
+    // The data first: a figure never costs it.
+    match set.write("excitation.json", |w| {
+        serde_json::to_writer_pretty(&mut *w, &json)?;
+        w.write_all(b"\n")
+    }) {
+        Ok(p) => written.push(p),
+        Err(e) => return write_error(&OutputError::File(e)),
     }
-    written.push(path);
+    if !a.output.no_plots && !rep.time.is_empty() {
+        match excitation_figure(&rep, &sc.design.model.name, a.window, a.delta, set.staging()) {
+            Ok(files) => written.extend(files.iter().filter_map(|f| f.file_name()).map(|n| set.final_path(&n.to_string_lossy()))),
+            Err(crate::plot::PlotError::Io { path, source }) => {
+                return write_error(&OutputError::File(crate::files::FileError { path, source }))
+            }
+            Err(e) => notes.push(format!("figure excitation skipped: {e}")),
+        }
+    }
+    if let Err(e) = set.commit() {
+        return write_error(&OutputError::Set(e));
+    }
+    for n in &notes {
+        say!("note: {n}");
+    }
     match out.format {
         Format::Json => out.json(&json),
         _ => {
@@ -160,10 +128,11 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         Ok(s) => s,
         Err(code) => return code,
     };
-    if let Err(e) = check_dir(&a.output.out, a.output.force) {
-        eprintln!("error: {e}");
-        return EXIT_INPUT;
-    }
+    // The folder is checked and locked before the run, not after it.
+    let set = match begin(&a.output, SIMULATE_SET) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
     let mut rec = Recorder::default();
     let bar = (!out.quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1000);
@@ -184,24 +153,17 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     let n = sc.design.model.n();
     let nz = sc.design.immersion.nz();
     let written = match &result {
-        Ok(()) => write_results(
-            &a.output.out,
-            &cols,
-            &rec,
-            &summary,
-            n,
-            nz,
-            !a.output.no_plots,
-        ),
-        Err(_) => write_failure(&a.output.out, &cols, &rec, &summary),
+        Ok(()) => write_results(&set, &cols, &rec, &summary, n, nz, !a.output.no_plots),
+        Err(_) => write_failure(&set, &cols, &rec, &summary),
     };
-    let written = match written {
+    let written = match written.and_then(|w| set.commit().map(|()| w).map_err(OutputError::from)) {
         Ok(w) => w,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return EXIT_FAILED;
-        }
+        Err(e) => return write_error(&e),
     };
+    for n in &written.notes {
+        say!("note: {n}");
+    }
+    let written = written.files;
     match out.format {
         Format::Json => {
             let mut v = serde_json::to_value(&summary).unwrap_or_default();
@@ -220,7 +182,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         }
     }
     if let Err(e) = &result {
-        eprintln!("error: the simulation failed: {e}");
+        say!("error: the simulation failed: {e}");
         return EXIT_FAILED;
     }
     EXIT_OK
@@ -230,4 +192,105 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
 fn wrote(paths: &[std::path::PathBuf]) -> String {
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     format!("wrote {}\n", names.join(", "))
+}
+
+/// The files `excitation` writes (replaced as a set; a `simulate` run's files beside them are
+/// kept).
+const EXCITATION_SET: SetKind = SetKind {
+    own: &["excitation.json", "excitation.png", "excitation.svg"],
+};
+
+/// Starts the output set, or reports why not (exit 2: the folder is the problem).
+fn begin(o: &super::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
+    OutputSet::begin(&o.out, kind, o.force).map_err(|e| {
+        say!("error: {e}");
+        if e.is_usage() {
+            EXIT_INPUT
+        } else {
+            EXIT_FAILED
+        }
+    })
+}
+
+/// A write that failed after the run: the previous results stay as they were.
+fn write_error(e: &OutputError) -> u8 {
+    let full = matches!(e, OutputError::File(f) if f.is_full())
+        || matches!(e, OutputError::Set(s) if s.is_full());
+    say!("error: {e}");
+    if full {
+        say!("note: nothing was changed in the output folder; free some space and run again");
+    } else {
+        say!("note: nothing was changed in the output folder");
+    }
+    EXIT_FAILED
+}
+
+/// The excitation figure: `log10 λmin` of the Gramian from 0 and over the window, with the
+/// threshold δ drawn. Values below `1e-16 ×` the largest (the exact zero at `t = 0`, rounding
+/// noise) are drawn at that floor, so the axis shows the run, not `10⁻³⁰⁰`.
+fn excitation_figure(
+    rep: &crate::excitation::Report,
+    model: &str,
+    window: f64,
+    delta: f64,
+    dir: &Path,
+) -> Result<Vec<std::path::PathBuf>, crate::plot::PlotError> {
+    use crate::plot::{Figure, Panel, Series};
+    let all = rep
+        .lambda_min_cumulative
+        .iter()
+        .chain(&rep.lambda_min_window)
+        .copied()
+        .filter(|v| v.is_finite());
+    let top = all.fold(delta, f64::max);
+    let floor = (top * 1e-16).max(f64::MIN_POSITIVE);
+    let lg = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .map(|x| if x.is_finite() { x.max(floor) } else { floor }.log10())
+            .collect()
+    };
+    let (c, w) = (lg(&rep.lambda_min_cumulative), lg(&rep.lambda_min_window));
+    let d = vec![delta.log10(); rep.time.len()];
+    let delta_label = format!("δ = {}", crate::escape::num(delta));
+    let fig = Figure {
+        title: format!(
+            "{}: excitation of the regressor",
+            crate::escape::shorten(model, 60)
+        ),
+        x_label: "t [s]".into(),
+        time: &rep.time,
+        panels: vec![
+            Panel {
+                title: "smallest eigenvalue of the Gramian from 0".into(),
+                y_label: "log10 λmin".into(),
+                series: vec![
+                    Series {
+                        label: "∫₀ᵗ ψᵀψ".into(),
+                        values: &c,
+                    },
+                    Series {
+                        label: delta_label.clone(),
+                        values: &d,
+                    },
+                ],
+            },
+            Panel {
+                title: format!("over a window of {} s", crate::escape::num(window)),
+                y_label: "log10 λmin".into(),
+                series: vec![
+                    Series {
+                        label: "window".into(),
+                        values: &w,
+                    },
+                    Series {
+                        label: delta_label,
+                        values: &d,
+                    },
+                ],
+            },
+        ],
+        width: 1200,
+        height: 800,
+    };
+    crate::plot::write_figure(&fig, &dir.join("excitation"))
 }

@@ -17,10 +17,10 @@
 //! drawn points by four times the plot width.
 
 use std::ffi::OsString;
-use std::fs::{self, OpenOptions};
-use std::io::Write;
+
+
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+
 use std::sync::OnceLock;
 
 use ab_glyph::{Font, FontRef, GlyphId, OutlinedGlyph, PxScale, ScaleFont};
@@ -242,6 +242,7 @@ pub fn write_figure(fig: &Figure, stem: &Path) -> Result<Vec<PathBuf>, PlotError
     let font = bundled_font().ok_or_else(|| PlotError::Font {
         path: stem.to_path_buf(),
     })?;
+    let fig = &safe_text(fig, font);
     let png_path = with_suffix(stem, ".png");
     let svg_path = with_suffix(stem, ".svg");
     let layout = Layout::new(fig, font);
@@ -264,6 +265,44 @@ pub fn write_figure(fig: &Figure, stem: &Path) -> Result<Vec<PathBuf>, PlotError
     write_atomically(&png_path, &png)?;
     write_atomically(&svg_path, svg.as_bytes())?;
     Ok(vec![png_path, svg_path])
+}
+
+/// The figure with every text made safe for SVG/XML ([`crate::escape::plot_text`]) and a
+/// title that fits the width: a long head (the model's name) is cut with `…`, the part
+/// after the last `: ` (what the figure shows) is kept.
+fn safe_text<'a>(fig: &Figure<'a>, font: &FontRef) -> Figure<'a> {
+    use crate::escape::plot_text;
+    let mut f = fig.clone();
+    f.title = plot_text(&fig.title).into_owned();
+    f.x_label = plot_text(&fig.x_label).into_owned();
+    for p in &mut f.panels {
+        p.title = plot_text(&p.title).into_owned();
+        p.y_label = plot_text(&p.y_label).into_owned();
+        for s in &mut p.series {
+            s.label = plot_text(&s.label).into_owned();
+        }
+    }
+    let layout = Layout::new(&f, font);
+    let room = f64::from(f.width) * 0.94;
+    let fits = |t: &str| text_width(font, layout.title_size, t) <= room;
+    if !fits(&f.title) {
+        let (head, tail) = match f.title.rfind(": ") {
+            Some(i) => (f.title[..i].to_string(), f.title[i..].to_string()),
+            None => (f.title.clone(), String::new()),
+        };
+        let chars: Vec<char> = head.chars().take(200).collect();
+        let mut keep = chars.len();
+        let mut title = f.title.clone();
+        while keep > 0 {
+            keep -= 1;
+            title = chars[..keep].iter().collect::<String>() + "…" + &tail;
+            if fits(&title) {
+                break;
+            }
+        }
+        f.title = title;
+    }
+    f
 }
 
 // ---------------------------------------------------------------------------
@@ -1047,52 +1086,12 @@ fn render_svg(fig: &Figure, layout: &Layout) -> Result<String, String> {
     Ok(svg)
 }
 
-// ---------------------------------------------------------------------------
-// Atomic file writing
-// ---------------------------------------------------------------------------
-
-/// Writes `bytes` to a fresh temporary file next to `path`, syncs it and
-/// renames it over `path`; removes the temporary file on any failure.
+/// Writes through the crate's one atomic writer ([`crate::files::write_atomic`]).
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "figure".to_string());
-    let (tmp, mut file) = loop {
-        let tmp = dir.join(format!(
-            ".{name}.tmp-{}-{}",
-            std::process::id(),
-            COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        match OpenOptions::new().write(true).create_new(true).open(&tmp) {
-            Ok(file) => break (tmp, file),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(source) => return Err(PlotError::Io { path: tmp, source }),
-        }
-    };
-    let written = file
-        .write_all(bytes)
-        .and_then(|()| file.sync_all())
-        .map_err(|source| PlotError::Io {
-            path: tmp.clone(),
-            source,
-        });
-    drop(file);
-    let result = written.and_then(|()| {
-        fs::rename(&tmp, path).map_err(|source| PlotError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
-    });
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result
+    crate::files::write_bytes(path, bytes).map_err(|e| PlotError::Io {
+        path: e.path,
+        source: e.source,
+    })
 }
 
 #[cfg(test)]

@@ -1,14 +1,15 @@
 //! Files of a run: `simulation.csv`, `summary.json` and the figures `states`, `theta_error`,
-//! `state_error` (PNG and SVG). Every file is written whole or not at all (a temporary file
-//! in the same directory, then a rename); nothing is written over an existing result
-//! without `force`; a failed run writes only `failure.json` and `failed-samples.csv`, and
-//! removes the good-run files a previous run left.
+//! `state_error` (PNG and SVG); a failed run writes only `failure.json` and
+//! `failed-samples.csv`. The files of a run are one [`OutputSet`]: put in place together, so
+//! a folder never holds files of two runs. The data is written first; a figure that cannot
+//! be drawn (too many panels) is skipped with a note and never costs the data.
 
 use super::run::Recorder;
 use super::summary::Summary;
-use crate::plot::{write_figure, Figure, Panel, Series};
+use crate::files::{FileError, OutputSet, SetError, SetKind};
+use crate::plot::{write_figure, Figure, Panel, PlotError, Series};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Files a successful run writes.
 pub const RESULT_FILES: [&str; 8] = [
@@ -24,68 +25,88 @@ pub const RESULT_FILES: [&str; 8] = [
 /// Files a failed run writes.
 pub const FAILURE_FILES: [&str; 2] = ["failure.json", "failed-samples.csv"];
 
+/// Every file of a `simulate` run, good or failed: the set replaced as a whole.
+pub const SIMULATE_SET: SetKind = SetKind {
+    own: &[
+        "simulation.csv",
+        "summary.json",
+        "states.png",
+        "states.svg",
+        "theta_error.png",
+        "theta_error.svg",
+        "state_error.png",
+        "state_error.svg",
+        "failure.json",
+        "failed-samples.csv",
+    ],
+};
+
 /// Writing the outputs failed.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    /// An existing file would be overwritten.
-    #[error("{} exists; pass --force to overwrite the results in {}", .0.display(), .1.display())]
-    Exists(PathBuf, PathBuf),
-    /// I/O.
-    #[error("{}: {}", .0.display(), .1)]
-    Io(PathBuf, std::io::Error),
-    /// A figure.
-    #[error("{0}")]
-    Plot(#[from] crate::plot::PlotError),
+    /// The folder, the lock, or writing a file.
+    #[error(transparent)]
+    Set(#[from] SetError),
+    /// I/O on one file.
+    #[error(transparent)]
+    File(#[from] FileError),
 }
 
-/// Refuses to start when `dir` holds results and `force` is off.
-pub fn check_dir(dir: &Path, force: bool) -> Result<(), OutputError> {
-    if force {
-        return Ok(());
+impl OutputError {
+    /// Known before any work: exit code 2.
+    pub fn is_usage(&self) -> bool {
+        matches!(self, OutputError::Set(e) if e.is_usage())
     }
-    for f in RESULT_FILES.iter().chain(&FAILURE_FILES) {
-        let p = dir.join(f);
-        if p.exists() {
-            return Err(OutputError::Exists(p, dir.to_path_buf()));
+}
+
+/// What a run wrote, and what it skipped with the reason (a figure that does not fit).
+#[derive(Debug, Default)]
+pub struct Written {
+    /// The files, at their final paths.
+    pub files: Vec<PathBuf>,
+    /// One line per figure skipped.
+    pub notes: Vec<String>,
+}
+
+/// Writes the samples as CSV: a header, one row per sample, numbers in the shortest form
+/// that reads back to the same `f64` (with an exponent where that is shorter), streamed.
+pub fn write_csv(w: &mut dyn Write, columns: &[String], rec: &Recorder) -> std::io::Result<()> {
+    for (i, c) in columns.iter().enumerate() {
+        if i > 0 {
+            w.write_all(b",")?;
         }
+        w.write_all(crate::escape::csv_field(c).as_bytes())?;
+    }
+    w.write_all(b"\n")?;
+    let mut buf = zmij::Buffer::new();
+    for row in rec.data.chunks(rec.width.max(1)) {
+        for (i, v) in row.iter().enumerate() {
+            if i > 0 {
+                w.write_all(b",")?;
+            }
+            w.write_all(number(&mut buf, *v).as_bytes())?;
+        }
+        w.write_all(b"\n")?;
     }
     Ok(())
 }
 
-/// Writes `bytes` to `path` atomically.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let io = |e| OutputError::Io(path.to_path_buf(), e);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+/// `1` rather than `1.0` (as the CSV always had), `1e-304` rather than 322 digits.
+fn number(buf: &mut zmij::Buffer, v: f64) -> &str {
+    let s = buf.format(v);
+    s.strip_suffix(".0").unwrap_or(s)
 }
 
-/// The samples as CSV text.
+/// The samples as CSV text (tests; files are written by [`write_csv`]).
 pub fn csv(columns: &[String], rec: &Recorder) -> String {
-    let mut s = columns.join(",");
-    s.push('\n');
-    for row in rec.data.chunks(rec.width.max(1)) {
-        let cells: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
-        s.push_str(&cells.join(","));
-        s.push('\n');
-    }
-    s
+    let mut out = Vec::new();
+    let _ = write_csv(&mut out, columns, rec);
+    String::from_utf8(out).unwrap_or_default()
+}
+
+fn json(w: &mut dyn Write, summary: &Summary) -> std::io::Result<()> {
+    serde_json::to_writer_pretty(&mut *w, summary)?;
+    w.write_all(b"\n")
 }
 
 fn subscript(s: &str) -> String {
@@ -110,20 +131,74 @@ fn pretty(name: &str, mark: Option<char>) -> String {
     s + &subscript(digits)
 }
 
-/// Writes the result files of a successful run.
+/// Most panels of one figure: more would exceed the largest figure side.
+pub const MAX_PANELS: usize = 60;
+
+/// Writes the result files of a successful run into `set` (committed by the caller).
+#[allow(clippy::too_many_arguments)]
 pub fn write_results(
-    dir: &Path,
+    set: &OutputSet,
     columns: &[String],
     rec: &Recorder,
     summary: &Summary,
     n: usize,
     nz: usize,
     plots: bool,
-) -> Result<Vec<PathBuf>, OutputError> {
-    std::fs::create_dir_all(dir).map_err(|e| OutputError::Io(dir.to_path_buf(), e))?;
-    let mut written = Vec::new();
-    // Figures first: the CSV and the summary, which say "this run succeeded", come last.
+) -> Result<Written, OutputError> {
+    let mut written = Written::default();
+    // The data first: a figure never costs it.
+    written
+        .files
+        .push(set.write("simulation.csv", |w| write_csv(w, columns, rec))?);
+    written
+        .files
+        .push(set.write("summary.json", |w| json(w, summary))?);
     if plots {
+        figures(set, columns, rec, summary, n, nz, &mut written)?;
+    }
+    Ok(written)
+}
+
+/// Draws one figure into the set, or notes why it is skipped.
+fn figure(
+    set: &OutputSet,
+    fig: &Figure,
+    stem: &str,
+    written: &mut Written,
+) -> Result<(), OutputError> {
+    if fig.panels.len() > MAX_PANELS {
+        written.notes.push(format!(
+            "figure {stem} skipped: {} panels, more than the {MAX_PANELS} one figure holds; the data is in the CSV",
+            fig.panels.len()
+        ));
+        return Ok(());
+    }
+    match write_figure(fig, &set.staging().join(stem)) {
+        Ok(files) => {
+            for f in files {
+                let name = f.file_name().map(|n| n.to_string_lossy().into_owned());
+                written.files.push(set.final_path(&name.unwrap_or_default()));
+            }
+            Ok(())
+        }
+        Err(PlotError::Io { path, source }) => Err(FileError { path, source }.into()),
+        Err(e) => {
+            written.notes.push(format!("figure {stem} skipped: {e}"));
+            Ok(())
+        }
+    }
+}
+
+fn figures(
+    set: &OutputSet,
+    columns: &[String],
+    rec: &Recorder,
+    summary: &Summary,
+    n: usize,
+    nz: usize,
+    written: &mut Written,
+) -> Result<(), OutputError> {
+    {
         let t = rec.column(0);
         let cols: Vec<Vec<f64>> = (0..rec.width).map(|c| rec.column(c)).collect();
         let state = |i: usize| columns[1 + i].clone();
@@ -144,14 +219,14 @@ pub fn write_results(
             })
             .collect();
         let fig = Figure {
-            title: format!("{}: state x(t) and estimate x\u{302}(t)", summary.model),
+            title: format!("{}: state x(t) and estimate x\u{302}(t)", crate::escape::shorten(&summary.model, 60)),
             x_label: "t [s]".into(),
             time: &t,
             panels: states,
             width: 1200,
             height: 300 + 220 * n as u32,
         };
-        written.extend(write_figure(&fig, &dir.join("states"))?);
+        figure(set, &fig, "states", written)?;
         // One panel per error component: (label, column) pairs.
         let errors = |items: Vec<(String, usize)>| -> Vec<Panel> {
             items
@@ -198,52 +273,30 @@ pub fn write_results(
             }
             let height = 300 + 200 * panels.len() as u32;
             let fig = Figure {
-                title: format!("{}: {what}", summary.model),
+                title: format!("{}: {what}", crate::escape::shorten(&summary.model, 40)),
                 x_label: "t [s]".into(),
                 time: &t,
                 panels,
                 width: 1200,
                 height,
             };
-            written.extend(write_figure(&fig, &dir.join(stem))?);
+            figure(set, &fig, stem, written)?;
         }
     }
-    let csv_path = dir.join("simulation.csv");
-    write_atomic(&csv_path, csv(columns, rec).as_bytes())?;
-    written.push(csv_path);
-    let sum_path = dir.join("summary.json");
-    write_atomic(
-        &sum_path,
-        serde_json::to_string_pretty(summary)
-            .unwrap_or_default()
-            .as_bytes(),
-    )?;
-    written.push(sum_path);
-    for f in FAILURE_FILES {
-        let _ = std::fs::remove_file(dir.join(f));
-    }
-    Ok(written)
+    Ok(())
 }
-
-/// Writes the files of a failed run and removes stale good-run files.
+/// Writes the files of a failed run into `set`; committed, they replace every file of the
+/// earlier run, so nothing there looks like a good result.
 pub fn write_failure(
-    dir: &Path,
+    set: &OutputSet,
     columns: &[String],
     rec: &Recorder,
     summary: &Summary,
-) -> Result<Vec<PathBuf>, OutputError> {
-    std::fs::create_dir_all(dir).map_err(|e| OutputError::Io(dir.to_path_buf(), e))?;
-    for f in RESULT_FILES {
-        let _ = std::fs::remove_file(dir.join(f));
-    }
-    let a = dir.join("failed-samples.csv");
-    write_atomic(&a, csv(columns, rec).as_bytes())?;
-    let b = dir.join("failure.json");
-    write_atomic(
-        &b,
-        serde_json::to_string_pretty(summary)
-            .unwrap_or_default()
-            .as_bytes(),
-    )?;
-    Ok(vec![a, b])
+) -> Result<Written, OutputError> {
+    let a = set.write("failed-samples.csv", |w| write_csv(w, columns, rec))?;
+    let b = set.write("failure.json", |w| json(w, summary))?;
+    Ok(Written {
+        files: vec![a, b],
+        notes: Vec::new(),
+    })
 }
