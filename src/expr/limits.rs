@@ -16,6 +16,10 @@ pub const MAX_MONOMIAL_EXPONENT: i64 = 4096;
 pub const MAX_COEFF_BITS: u64 = 2048;
 /// Maximum nesting depth of a parsed expression.
 pub const MAX_DEPTH: usize = 64;
+/// Most states a model may have: the design's cost grows about as n³ (a 200-state chain
+/// takes about a second, 1000 states a minute and gigabytes), and no observer of more
+/// states is plotted or read by a person.
+pub const MAX_STATES: usize = 256;
 /// Maximum length of one expression's source text, in bytes.
 pub const MAX_EXPR_LEN: usize = 20_000;
 

@@ -51,7 +51,7 @@ const BETA: f64 = 0.04;
 
 /// Settings of [`DormandPrince54`]. `Default` gives `rtol = 1e-6`,
 /// `atol = 1e-9`, automatic initial step, default floor, no `h_max`,
-/// `max_steps = 100_000`.
+/// `max_steps = 100_000`, no total bound, stiffness detection after 10 000 steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DormandPrince54Config {
     /// Relative tolerance.
@@ -70,6 +70,13 @@ pub struct DormandPrince54Config {
     pub h_max: f64,
     /// Maximal number of step attempts (accepted + rejected) in one `advance`.
     pub max_steps: u64,
+    /// Maximal number of step attempts over the integrator's life (since `new` or
+    /// [`DormandPrince54::reset`]): bounds the work of a whole run, not only of one call.
+    pub max_total_steps: u64,
+    /// Stiffness detection (Hairer's test): after this many accepted steps whose step size
+    /// sits at the stability limit (`h·|λ| > 3.25`, with at most 5 other steps in between)
+    /// the integration stops with [`IntegrationError::Stiff`]. `0` turns the test off.
+    pub stiff_steps: u64,
 }
 
 impl Default for DormandPrince54Config {
@@ -81,6 +88,8 @@ impl Default for DormandPrince54Config {
             h_min: None,
             h_max: f64::INFINITY,
             max_steps: 100_000,
+            max_total_steps: u64::MAX,
+            stiff_steps: 10_000,
         }
     }
 }
@@ -119,6 +128,13 @@ pub struct DormandPrince54 {
     k7: Vec<f64>,
     y: Vec<f64>,
     y_new: Vec<f64>,
+    /// Step attempts since `new`/`reset` (for `max_total_steps`).
+    attempts_total: u64,
+    /// `h·|λ|` estimate of the last attempt (Hairer's stiffness test).
+    hlamb: f64,
+    /// Accepted steps at the stability limit, and non-stiff ones since the last of them.
+    stiff_count: u64,
+    nonstiff_count: u64,
 }
 
 impl DormandPrince54 {
@@ -169,6 +185,10 @@ impl DormandPrince54 {
             k7: v(),
             y: v(),
             y_new: v(),
+            attempts_total: 0,
+            hlamb: 0.0,
+            stiff_count: 0,
+            nonstiff_count: 0,
         })
     }
 
@@ -208,6 +228,9 @@ impl DormandPrince54 {
     pub fn reset(&mut self) {
         self.h = None;
         self.facold = 1e-4;
+        self.attempts_total = 0;
+        self.stiff_count = 0;
+        self.nonstiff_count = 0;
     }
 
     fn floor(&self, t: f64) -> f64 {
@@ -315,6 +338,13 @@ impl DormandPrince54 {
                     + A76 * self.k6[i]);
         }
         sys.rhs(t + h, &self.y_new, &mut self.k7);
+        // Stiffness estimate: both k6 and k7 are slopes at t + h, at y (stage 6) and y_new.
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..n {
+            num += (self.k7[i] - self.k6[i]) * (self.k7[i] - self.k6[i]);
+            den += (self.y_new[i] - self.y[i]) * (self.y_new[i] - self.y[i]);
+        }
+        self.hlamb = if den > 0.0 { h * (num / den).sqrt() } else { 0.0 };
         for i in 0..n {
             self.y[i] = h
                 * (E1 * self.k1[i]
@@ -378,7 +408,15 @@ impl Integrator for DormandPrince54 {
                     limit: self.cfg.max_steps,
                 });
             }
+            if self.attempts_total >= self.cfg.max_total_steps {
+                self.h = Some(h);
+                return Err(IntegrationError::TooManyTotalSteps {
+                    t,
+                    limit: self.cfg.max_total_steps,
+                });
+            }
             attempts += 1;
+            self.attempts_total += 1;
             // Take the rest of the interval in one go if it is at most 1% longer
             // than h: avoids a sliver final step.
             let last = t + 1.01 * h >= t_end;
@@ -420,6 +458,25 @@ impl Integrator for DormandPrince54 {
             let mut h_new = h_step / fac;
 
             if err <= 1.0 {
+                // Hairer's test: h·|λ| beyond the stability boundary (3.3 for DOPRI5) on
+                // nearly every step means the step size is set by stability, not accuracy.
+                if self.cfg.stiff_steps > 0 && self.hlamb.is_finite() && self.hlamb > 3.25 {
+                    self.nonstiff_count = 0;
+                    self.stiff_count += 1;
+                    if self.stiff_count >= self.cfg.stiff_steps {
+                        self.h = Some(h_step);
+                        return Err(IntegrationError::Stiff {
+                            t,
+                            h: h_step,
+                            steps: self.stiff_count,
+                        });
+                    }
+                } else {
+                    self.nonstiff_count += 1;
+                    if self.nonstiff_count >= 6 {
+                        self.stiff_count = 0;
+                    }
+                }
                 self.facold = err.max(1e-4);
                 x.copy_from_slice(&self.y_new);
                 std::mem::swap(&mut self.k1, &mut self.k7);

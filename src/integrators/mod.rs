@@ -92,6 +92,37 @@ pub enum IntegrationError {
         /// The configured limit.
         limit: u64,
     },
+    /// A fixed step did not resolve the solution: component `index` changed far more than in
+    /// the step before, and two half steps disagree with the full step (a singularity such
+    /// as a division by a component that crosses zero, or a discontinuity).
+    #[error("the step from t = {t} did not resolve the solution: state component {index} changed by {change:e}, and two half steps disagree")]
+    Unresolved {
+        /// The component.
+        index: usize,
+        /// Start of the step.
+        t: f64,
+        /// Its change in the step.
+        change: f64,
+    },
+    /// More step attempts than `max_total_steps` over the integrator's life.
+    #[error("more than {limit} step attempts in total (reached t = {t})")]
+    TooManyTotalSteps {
+        /// Time reached when the limit was hit.
+        t: f64,
+        /// The configured limit.
+        limit: u64,
+    },
+    /// The problem is stiff: the step size stayed at the explicit method's stability
+    /// limit for `steps` accepted steps.
+    #[error("the problem is stiff at t = {t}: the step size stayed at the stability limit (h = {h:e}) for {steps} steps")]
+    Stiff {
+        /// Time reached.
+        t: f64,
+        /// The step size.
+        h: f64,
+        /// Accepted steps at the stability limit.
+        steps: u64,
+    },
     /// `t_end` is not after `t`, or one of them is not finite.
     #[error("invalid integration interval: t = {t}, t_end = {t_end}")]
     InvalidInterval {

@@ -21,7 +21,19 @@ pub struct Rk4 {
     k3: Vec<f64>,
     k4: Vec<f64>,
     tmp: Vec<f64>,
+    // Step-doubling check: |change| of each component in the previous step, and the full
+    // step and midpoint kept while the two half steps are taken.
+    prev_dx: Vec<f64>,
+    full: Vec<f64>,
+    mid: Vec<f64>,
 }
+
+/// A step whose change of a component exceeds this multiple of the previous step's change
+/// is checked by step doubling.
+const JUMP: f64 = 10.0;
+/// Two half steps that differ from the full step by more than this fraction of the step's
+/// change mean the step did not resolve the solution (a singularity, a discontinuity).
+const DISAGREE: f64 = 0.1;
 
 impl Rk4 {
     /// RK4 with step `dt`; buffers are allocated on the first `advance`.
@@ -52,6 +64,9 @@ impl Rk4 {
             k3: vec![0.0; dim],
             k4: vec![0.0; dim],
             tmp: vec![0.0; dim],
+            prev_dx: vec![0.0; dim],
+            full: vec![0.0; dim],
+            mid: vec![0.0; dim],
         })
     }
 
@@ -103,6 +118,9 @@ impl Integrator for Rk4 {
             &mut self.k3,
             &mut self.k4,
             &mut self.tmp,
+            &mut self.prev_dx,
+            &mut self.full,
+            &mut self.mid,
         ] {
             ensure_len(buf, n);
         }
@@ -130,9 +148,63 @@ impl Integrator for Rk4 {
                     value,
                 });
             }
+            if let Some(index) = self.jump(x) {
+                if let Some(change) = self.doubling_disagrees(sys, t0, t1 - t0, x, index, stats) {
+                    return Err(IntegrationError::Unresolved {
+                        index,
+                        t: t0,
+                        change,
+                    });
+                }
+            }
+            for ((p, &a), &b) in self.prev_dx.iter_mut().zip(x.iter()).zip(&self.tmp) {
+                *p = (b - a).abs();
+            }
             x.copy_from_slice(&self.tmp);
             stats.steps += 1;
         }
         Ok(())
+    }
+}
+
+impl Rk4 {
+    /// The first component whose change in this step (`x` → `tmp`) is far beyond its change
+    /// in the previous step: cheap, and silent on smooth solutions (near a turning point
+    /// the changes are tiny, hence the floor relative to the component's size).
+    fn jump(&self, x: &[f64]) -> Option<usize> {
+        (0..x.len()).find(|&i| {
+            let d = (self.tmp[i] - x[i]).abs();
+            let floor = 1e-6 * (1.0 + x[i].abs());
+            d > floor && d > JUMP * self.prev_dx[i].max(floor)
+        })
+    }
+
+    /// Takes the step again as two half steps; `Some(change)` when they disagree with the
+    /// full step in component `index` by more than [`DISAGREE`] of its change. Leaves the
+    /// full step in `tmp` either way.
+    fn doubling_disagrees<S: OdeSystem + ?Sized>(
+        &mut self,
+        sys: &mut S,
+        t: f64,
+        h: f64,
+        x: &[f64],
+        index: usize,
+        stats: &mut StepStats,
+    ) -> Option<f64> {
+        self.full.copy_from_slice(&self.tmp);
+        self.step(sys, t, 0.5 * h, x);
+        self.mid.copy_from_slice(&self.tmp);
+        let mid = std::mem::take(&mut self.mid);
+        self.step(sys, t + 0.5 * h, 0.5 * h, &mid);
+        self.mid = mid;
+        stats.rhs_evals += 8;
+        let change = (self.full[index] - x[index]).abs();
+        let bad = (0..x.len()).any(|i| {
+            let d = (self.full[i] - x[i]).abs();
+            let diff = (self.tmp[i] - self.full[i]).abs();
+            !(diff <= DISAGREE * d + 1e-9 * (1.0 + x[i].abs()))
+        });
+        self.tmp.copy_from_slice(&self.full);
+        bad.then_some(change)
     }
 }

@@ -58,10 +58,57 @@ pub fn load_model(path: &Path) -> Result<Model, InputError> {
     parse_model(&path.display().to_string(), src)
 }
 
+/// Reads a model file that another file names (a scenario's `model`): an error in a file
+/// that is recognisably a model shows its lines; any other file is reported by its path
+/// alone, so a scenario naming `/etc/shadow` or `/proc/self/environ` shows none of it.
+pub fn load_referenced_model(path: &Path) -> Result<Model, InputError> {
+    let shown = path.display().to_string();
+    let src = read_text(path, MODEL_FILE_LIMIT)?;
+    let looks_like_model = looks_like_model(&src);
+    parse_model(&shown, src).map_err(|e| {
+        if looks_like_model {
+            e
+        } else {
+            InputError::file(&shown, "is not a model file (it has no `states` and no [dynamics])")
+                .with_help("the scenario's `model` must name a model file (TOML with name, states and [dynamics]), or a bundled model")
+        }
+    })
+}
+
+/// A line that only a scenario file has: `model = ...`, `[simulation]`, `[plant]`,
+/// `[controller]`.
+pub(crate) fn looks_like_scenario(src: &str) -> bool {
+    src.lines().any(|l| {
+        let l = l.trim_start();
+        ["[simulation]", "[plant]", "[controller]", "[estimator]"]
+            .iter()
+            .any(|t| l.starts_with(t))
+            || l.strip_prefix("model")
+                .is_some_and(|r| r.trim_start().starts_with('='))
+    })
+}
+
+/// A line that only a model file has: `states = ...` or `[dynamics]`.
+pub(crate) fn looks_like_model(src: &str) -> bool {
+    src.lines().any(|l| {
+        let l = l.trim_start();
+        l.starts_with("[dynamics]")
+            || l.strip_prefix("states")
+                .is_some_and(|r| r.trim_start().starts_with('='))
+    })
+}
+
 /// Resolves model text (`path` is used in messages only).
 pub fn parse_model(path: &str, src: Arc<String>) -> Result<Model, InputError> {
     let cx = Cx { path, src: &src };
-    let raw: RawModel = toml::from_str(&src).map_err(|e| cx.toml_error(&e))?;
+    let raw: RawModel = toml::from_str(&src).map_err(|e| {
+        if !looks_like_model(&src) && looks_like_scenario(&src) {
+            return InputError::file(path, "this is a scenario file, not a model file").with_help(
+                format!("run it with `gpebo simulate {path}`; `gpebo design` takes the model file the scenario names"),
+            );
+        }
+        cx.toml_error(&e)
+    })?;
     let mut symbols = SymbolTable::new();
     let declare = |list: &[Spanned<String>],
                    what: &str,
@@ -84,8 +131,25 @@ pub fn parse_model(path: &str, src: Arc<String>) -> Result<Model, InputError> {
     if raw.name.get_ref().trim().is_empty() {
         return Err(cx.at(raw.name.span(), "the model name is empty"));
     }
+    if raw.name.get_ref().chars().any(char::is_control) {
+        return Err(cx
+            .at(raw.name.span(), "the model name contains a control character (a line break, a tab, an escape)")
+            .with_help("the name is one line of plain text; put longer text in `description`"));
+    }
     if raw.states.get_ref().is_empty() {
         return Err(cx.at(raw.states.span(), "a model needs at least one state"));
+    }
+    let max = crate::expr::limits::MAX_STATES;
+    if raw.states.get_ref().len() > max {
+        return Err(cx
+            .at(
+                raw.states.span().start..raw.states.span().start + 1,
+                format!(
+                    "the model has {} states, more than the limit of {max}",
+                    raw.states.get_ref().len()
+                ),
+            )
+            .with_help("the design's cost grows about as the cube of the number of states; split the system or reduce it"));
     }
     let states = declare(
         raw.states.get_ref(),
@@ -292,6 +356,18 @@ impl Cx<'_> {
                 .at(name.span(), format!("`{n}` is a reserved name"))
                 .with_help("choose another name"));
         }
+        // Names gpebo generates for the simulation's columns and laws: time `t`, the
+        // estimate `x1_hat` and error `x1_err` of every state, `theta1_hat`, `theta1_err`.
+        if n == "t" {
+            return Err(self
+                .at(name.span(), format!("`t` cannot be {} name: it is time", article(what)))
+                .with_help("`t` is the time in control laws and the first CSV column; choose another name"));
+        }
+        if let Some(suffix) = ["_hat", "_err"].iter().find(|s| n.ends_with(*s)) {
+            return Err(self
+                .at(name.span(), format!("`{n}` ends in `{suffix}`, which gpebo reserves"))
+                .with_help("`NAME_hat` and `NAME_err` are the estimate and the estimation error gpebo generates for every state and every theta; choose another name"));
+        }
         Ok(())
     }
 
@@ -428,6 +504,13 @@ impl Cx<'_> {
                 .with_help("with only phi, gpebo derives W and L in those coordinates"));
         }
         Ok(Proposed { phi, w, l })
+    }
+}
+
+fn article(what: &str) -> String {
+    match what.chars().next() {
+        Some('a' | 'e' | 'i' | 'o' | 'u') => format!("an {what}"),
+        _ => format!("a {what}"),
     }
 }
 

@@ -95,6 +95,36 @@ pub enum RunError {
         /// The step.
         h: f64,
     },
+    /// The closed loop is stiff (see [`IntegrationError::Stiff`]).
+    #[error("the closed loop is stiff at t = {} s: Dormand–Prince held its step at the stability limit (h = {h:.3e}) for {steps} steps, so the run would take about {} steps; a time scale of the model (a large damping, gain or stiffness) is far faster than the others: rescale it, or make the fast part algebraic", crate::escape::num(*.t), crate::escape::num(*.estimate))]
+    Stiff {
+        /// Time reached.
+        t: f64,
+        /// The step size.
+        h: f64,
+        /// Steps at the stability limit.
+        steps: u64,
+        /// Steps the whole run would need at that step size.
+        estimate: f64,
+    },
+    /// A fixed RK4 step did not resolve the solution (see [`IntegrationError::Unresolved`]).
+    #[error("the rk4 step from t = {} s did not resolve the solution: {signal} changed by {change:.3e} in one step, and two half steps disagree (a singularity, e.g. a division by a state that crosses zero?); use method = \"dopri5\", which adapts its step and stops at a singularity, or a smaller dt", crate::escape::num(*.t))]
+    Unresolved {
+        /// The quantity.
+        signal: String,
+        /// Start of the step.
+        t: f64,
+        /// Its change.
+        change: f64,
+    },
+    /// More steps than the bound on a whole run.
+    #[error("more than {limit} steps in the whole run (reached t = {} s); choose a larger dt or rtol, or a shorter t_end", crate::escape::num(*.t))]
+    TooManyTotalSteps {
+        /// Time reached.
+        t: f64,
+        /// The bound.
+        limit: u64,
+    },
     /// Too many steps between two samples.
     #[error("more than {limit} steps between two samples at t = {t:.6} s")]
     TooManySteps {
@@ -114,7 +144,8 @@ impl RunError {
         match self {
             RunError::NonFinite { signal, .. }
             | RunError::BlowUp { signal, .. }
-            | RunError::Limit { signal, .. } => Some(signal),
+            | RunError::Limit { signal, .. }
+            | RunError::Unresolved { signal, .. } => Some(signal),
             _ => None,
         }
     }
@@ -126,7 +157,10 @@ impl RunError {
             | RunError::BlowUp { t, .. }
             | RunError::Limit { t, .. }
             | RunError::StepSizeCollapse { t, .. }
-            | RunError::TooManySteps { t, .. } => Some(*t),
+            | RunError::TooManySteps { t, .. }
+            | RunError::TooManyTotalSteps { t, .. }
+            | RunError::Stiff { t, .. }
+            | RunError::Unresolved { t, .. } => Some(*t),
             RunError::Config(_) => None,
         }
     }
@@ -167,6 +201,8 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
                 atol: *atol,
                 h_max: f64::INFINITY,
                 max_steps: 10_000_000,
+                // The same bound on a whole run as for rk4.
+                max_total_steps: super::scenario::MAX_FIXED_STEPS as u64,
                 ..DormandPrince54Config::default()
             };
             match DormandPrince54::new(s.len(), cfg) {
@@ -212,6 +248,20 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
                     IntegrationError::TooManySteps { t, limit } => {
                         RunError::TooManySteps { t, limit }
                     }
+                    IntegrationError::TooManyTotalSteps { t, limit } => {
+                        RunError::TooManyTotalSteps { t, limit }
+                    }
+                    IntegrationError::Stiff { t, h, steps } => RunError::Stiff {
+                        t,
+                        h,
+                        steps,
+                        estimate: (sc.t_end / h).ceil(),
+                    },
+                    IntegrationError::Unresolved { index, t, change } => RunError::Unresolved {
+                        signal: sys.state_name(sc, index),
+                        t,
+                        change,
+                    },
                     other => RunError::Config(other.to_string()),
                 });
                 break;

@@ -144,6 +144,15 @@ pub struct ScenarioFile {
     pub raw: RawScenario,
     /// The model's path resolved relative to the scenario (or the bundled name).
     pub model_ref: String,
+    source: ModelSource,
+}
+
+/// Where a scenario's model comes from, decided once: a path relative to the scenario file
+/// (never to the current directory), or else a bundled name.
+#[derive(Debug, Clone)]
+enum ModelSource {
+    File(PathBuf),
+    Bundled(&'static str, &'static str),
 }
 
 impl ScenarioFile {
@@ -156,20 +165,61 @@ impl ScenarioFile {
     /// Parses scenario text; `dir` is where relative model paths start.
     pub fn parse(path: &str, src: Arc<String>, dir: Option<&Path>) -> Result<Self, InputError> {
         let cx = Cx { path, src: &src };
-        let raw: RawScenario = toml::from_str(&src).map_err(|e| cx.toml_error(&e))?;
+        let raw: RawScenario = toml::from_str(&src).map_err(|e| {
+            use crate::model::load::{looks_like_model, looks_like_scenario};
+            if looks_like_model(&src) && !looks_like_scenario(&src) {
+                return InputError::file(path, "this is a model file, not a scenario file")
+                    .with_help(format!("`gpebo design {path}` designs its observer; to simulate it, write a scenario that names it (`gpebo new NAME` writes a model and a scenario that run as written)"));
+            }
+            cx.toml_error(&e)
+        })?;
         let given = raw.model.get_ref();
         let rel: PathBuf = dir.map_or_else(|| PathBuf::from(given), |d| d.join(given));
-        let model_ref = if rel.exists() {
-            rel.display().to_string()
-        } else {
-            given.clone()
+        let source = match crate::files::exists(&rel) {
+            Ok(false) => match crate::cli::bundled::find(given) {
+                Some((name, text)) => ModelSource::Bundled(name, text),
+                None => ModelSource::File(rel),
+            },
+            // Present, or there but unreadable: the read says which.
+            _ => ModelSource::File(rel),
+        };
+        let model_ref = match &source {
+            ModelSource::File(p) => p.display().to_string(),
+            ModelSource::Bundled(..) => given.clone(),
         };
         Ok(ScenarioFile {
             path: path.to_string(),
             src,
             raw,
             model_ref,
+            source,
         })
+    }
+
+    /// Loads the scenario's model. A file that does not look like a model is reported by
+    /// its path alone: its lines are not shown (a scenario may name any file, e.g.
+    /// `/etc/shadow`).
+    pub fn load_model(&self) -> Result<crate::model::Model, InputError> {
+        match &self.source {
+            ModelSource::Bundled(name, text) => crate::model::parse_model(
+                &format!("<bundled>/{name}.toml"),
+                Arc::new(text.to_string()),
+            ),
+            ModelSource::File(p) => match crate::files::exists(p) {
+                Ok(false) => Err(InputError::file(
+                    &p.display().to_string(),
+                    "no such file, and not a bundled model",
+                )
+                .with_help(
+                    "a scenario's `model` is a path relative to the scenario file, or the name of a bundled model (see `gpebo models`)",
+                )),
+                Err(e) => Err(InputError::file(
+                    &p.display().to_string(),
+                    format!("cannot read: {}", crate::files::describe(&e)),
+                )),
+                Ok(true) => crate::model::load::load_referenced_model(p),
+            },
+        }
     }
 
     /// Located error at a span of this file.

@@ -188,7 +188,7 @@ fn vector(
 impl Scenario {
     /// Resolves a scenario file: loads its model, designs the observer, checks everything.
     pub fn resolve(file: ScenarioFile) -> Result<Scenario, SetupError> {
-        let model = crate::cli::resolve_model(&file.model_ref).map_err(|e| {
+        let model = file.load_model().map_err(|e| {
             let mut e2 = file.at(
                 file.raw.model.span(),
                 format!("model `{}`: {}", file.raw.model.get_ref(), e.message),
