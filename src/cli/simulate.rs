@@ -183,6 +183,9 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     }
     if let Err(e) = &result {
         say!("error: the simulation failed: {e}");
+        if let Some(h) = failure_hint(e) {
+            say!("note: {h}");
+        }
         return EXIT_FAILED;
     }
     EXIT_OK
@@ -293,4 +296,16 @@ fn excitation_figure(
         height: 800,
     };
     crate::plot::write_figure(&fig, &dir.join("excitation"))
+}
+
+/// The known cause of a failure, where there is one.
+fn failure_hint(e: &crate::simulation::RunError) -> Option<&'static str> {
+    let s = e.signal()?;
+    if s.starts_with("Phi") {
+        Some("Φ grows without bound when the matrix W(y(t), u(t)) is not stable along the run (the paper's condition D5): the regressor ψ then grows with it; `gpebo excitation` shows how Φ grows")
+    } else if s.contains("estimator's F[") || s.contains("estimator's z ") {
+        Some("the least-squares gain F left its bounds: check the estimator's gamma, f0 and k (k >= 1/f0), and that the regressor ψ stays bounded")
+    } else {
+        None
+    }
 }

@@ -189,4 +189,13 @@ impl Estimator for Drem {
     fn name(&self) -> &'static str {
         "ls+drem"
     }
+
+    fn entry_name(&self, k: usize) -> String {
+        if k < self.ls_dim {
+            self.ls.entry_name(k)
+        } else {
+            let i = self.idx.get(k - self.ls_dim).map_or(0, |i| i + 1);
+            format!("θ̂{i} (the DREM estimate of θ{i})")
+        }
+    }
 }

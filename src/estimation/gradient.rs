@@ -102,4 +102,8 @@ impl Estimator for Gradient {
     fn name(&self) -> &'static str {
         "gradient"
     }
+
+    fn entry_name(&self, k: usize) -> String {
+        format!("η̂{} (the estimate of entry {} of G(θ))", k + 1, k + 1)
+    }
 }

@@ -195,4 +195,17 @@ impl Estimator for KreisselmeierDrem {
     fn name(&self) -> &'static str {
         "kreisselmeier+drem"
     }
+
+    fn entry_name(&self, k: usize) -> String {
+        let np = packed_len(self.m);
+        if k < np {
+            let (i, j) = super::packed_pair(self.m, k);
+            format!("Ω[{i},{j}] (an entry of the filtered Gramian Ω)")
+        } else if k < np + self.m {
+            format!("q{} (an entry of the filtered ψᵀY)", k - np + 1)
+        } else {
+            let i = self.idx.get(k - np - self.m).map_or(0, |i| i + 1);
+            format!("θ̂{i} (the DREM estimate of θ{i})")
+        }
+    }
 }

@@ -297,4 +297,16 @@ impl Estimator for LeastSquares {
     fn name(&self) -> &'static str {
         "ls"
     }
+
+    fn entry_name(&self, k: usize) -> String {
+        let (m, np) = (self.m, packed_len(self.m));
+        if k < m {
+            format!("η̂{} (the estimate of entry {} of G(θ))", k + 1, k + 1)
+        } else if k < m + np {
+            let (i, j) = super::packed_pair(m, k - m);
+            format!("F[{i},{j}] (an entry of the least-squares gain F)")
+        } else {
+            "z (the forgetting state of the least-squares gain)".to_string()
+        }
+    }
 }

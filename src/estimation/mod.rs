@@ -52,6 +52,24 @@ pub trait Estimator {
     fn estimate(&mut self, s: &[f64], eta: &mut [f64]);
     /// a short name ("ls", "drem", ...)
     fn name(&self) -> &'static str;
+    /// What entry `k` of the state is, for a person ("F[1,2], an entry of the gain F"), so
+    /// a failure names the quantity, not an index.
+    fn entry_name(&self, k: usize) -> String {
+        format!("state entry {}", k + 1)
+    }
+}
+
+/// `(i, j)`, 1-based, of entry `k` of a packed upper triangle of an `m × m` matrix.
+pub(crate) fn packed_pair(m: usize, k: usize) -> (usize, usize) {
+    let mut k = k;
+    for i in 0..m {
+        let row = m - i;
+        if k < row {
+            return (i + 1, i + k + 1);
+        }
+        k -= row;
+    }
+    (m, m)
 }
 
 /// Which matrix norm bounds the LS gain `F` through the forgetting factor
@@ -259,4 +277,19 @@ fn check_indices(indices: Option<&[usize]>, m: usize) -> Result<Vec<usize>, Esti
         seen[index] = true;
     }
     Ok(idx.to_vec())
+}
+
+#[cfg(test)]
+mod packed_tests {
+    #[test]
+    fn packed_pair_inverts_packed_index() {
+        for m in 1..6 {
+            for i in 0..m {
+                for j in i..m {
+                    let k = super::packed_index(m, i, j);
+                    assert_eq!(super::packed_pair(m, k), (i + 1, j + 1));
+                }
+            }
+        }
+    }
 }
