@@ -357,10 +357,17 @@ impl<'a> Parser<'a> {
                     Tok::Op(c) => format!("`{c}`"),
                     _ => "this".to_string(),
                 };
-                Err(ParseError::new(
+                let before = self.lexer.src.get(..span.start).unwrap_or("");
+                let err = ParseError::new(
                     format!("expected a number, a name or `(`, found {found}"),
                     span,
-                ))
+                );
+                // `x1**2`: the second `*` is where the parse fails.
+                Err(if other == Tok::Op('*') && before.trim_end().ends_with('*') {
+                    err.with_help("the power is `^`: write `x1^2`, not `x1**2`")
+                } else {
+                    err
+                })
             }
         }
     }
@@ -478,9 +485,14 @@ pub fn lower(
             let Some(f) = Func::from_name(name) else {
                 let names: Vec<&str> = Func::ALL.iter().map(|f| f.name()).collect();
                 let mut err = ParseError::new(format!("unknown function `{name}`"), span.clone());
-                err.help = Some(match suggest(name, names.iter().copied()) {
-                    Some(s) => format!("did you mean `{s}`? known functions: {}", names.join(", ")),
-                    None => format!("known functions: {}", names.join(", ")),
+                err.help = Some(match function_hint(name, args) {
+                    Some(h) => h,
+                    None => match suggest(name, names.iter().copied()) {
+                        Some(s) => {
+                            format!("did you mean `{s}`? known functions: {}", names.join(", "))
+                        }
+                        None => format!("known functions: {}", names.join(", ")),
+                    },
                 });
                 return Err(err);
             };
@@ -582,6 +594,28 @@ fn named_constant(name: &str) -> Option<Expr> {
             num_traits::pow(BigInt::from(10), 20),
         ))
     })
+}
+
+/// Advice for a call of an unknown function that a newcomer writes from habit.
+fn function_hint(name: &str, args: &[Ast]) -> Option<String> {
+    match name {
+        "log" => Some("the natural logarithm is `ln`: write `ln(x)`".into()),
+        "log10" | "log2" => Some(format!(
+            "write it with `ln`: {name}(x) = ln(x)/ln({})",
+            &name[3..]
+        )),
+        "pow" => Some("the power is `^`: write `x^2`".into()),
+        "arctan" => Some("`atan` is the arctangent of one argument".into()),
+        _ if args.len() == 1
+            && matches!(args[0], Ast::Num(..))
+            && name.chars().all(|c| c.is_ascii_alphabetic()) =>
+        {
+            Some(format!(
+                "names are not indexed: write `{name}1` for the first of `{name}1, {name}2, …` as the model declares them"
+            ))
+        }
+        _ => None,
+    }
 }
 
 /// The closest name by edit distance, if it is close enough to be a likely typo.

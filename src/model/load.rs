@@ -553,6 +553,9 @@ pub(crate) fn resolve_name(
                 .filter(|n| symbols.get(n).is_some_and(|id| allowed(symbols.kind(id))))
                 .collect();
             let help = match suggest(name, candidates.iter().copied()) {
+                _ if name.eq_ignore_ascii_case("pi") => {
+                    "the constant π is written `pi` (lower case)".to_string()
+                }
                 Some(s) => format!("did you mean `{s}`?"),
                 None if candidates.is_empty() => {
                     "declare it as a state, input, output or parameter".to_string()
