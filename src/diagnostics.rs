@@ -164,8 +164,9 @@ pub fn to_report(e: &InputError) -> miette::Report {
     match (&e.text, &e.span) {
         (Some(src), Some(span)) => {
             let (text, range) = excerpt(src, span.clone());
-            let len = (range.end - range.start)
-                .max(usize::from(range.end == range.start && range.start < text.len()));
+            let len = (range.end - range.start).max(usize::from(
+                range.end == range.start && range.start < text.len(),
+            ));
             miette::Report::new(Located {
                 message: clean(&e.message),
                 src: Excerpt {
@@ -232,9 +233,16 @@ fn excerpt(src: &str, span: Range<usize>) -> (String, Range<usize>) {
     }
     let l0 = src[..start].matches('\n').count();
     let l1 = l0 + src[start..end].matches('\n').count();
-    let col0 = src[..start].rsplit('\n').next().map_or(0, |l| l.chars().count());
+    let col0 = src[..start]
+        .rsplit('\n')
+        .next()
+        .map_or(0, |l| l.chars().count());
     // Long lines are shown from a little before the error's column.
-    let c0 = if col0 > WINDOW / 2 { col0 - WINDOW / 4 } else { 0 };
+    let c0 = if col0 > WINDOW / 2 {
+        col0 - WINDOW / 4
+    } else {
+        0
+    };
     let mut text = String::new();
     let (mut ns, mut ne) = (None, None);
     let mut offset = 0;
@@ -268,7 +276,11 @@ fn excerpt(src: &str, span: Range<usize>) -> (String, Range<usize>) {
             if ne.is_none() && at >= end {
                 ne = Some(text.len());
             }
-            text.push(if crate::escape::is_unsafe_char(ch) { '?' } else { ch });
+            text.push(if crate::escape::is_unsafe_char(ch) {
+                '?'
+            } else {
+                ch
+            });
             shown += 1;
         }
         let at_end = offset + body.len();

@@ -134,9 +134,15 @@ mod tests {
     fn each_format() {
         assert_eq!(terminal("a\x1b[31mb\x07"), "a\\u{1b}[31mb\\u{7}");
         assert_eq!(terminal("a\nb\tc"), "a\nb\tc");
-        assert_eq!(terminal_same_len("a\x1bb\u{202e}").len(), "a\x1bb\u{202e}".len());
+        assert_eq!(
+            terminal_same_len("a\x1bb\u{202e}").len(),
+            "a\x1bb\u{202e}".len()
+        );
         assert_eq!(plot_text("a\nb\x0c"), "a\u{FFFD}b\u{FFFD}");
-        assert_eq!(latex_comment("m\n\\input{/etc/passwd}"), "m \\input{/etc/passwd}");
+        assert_eq!(
+            latex_comment("m\n\\input{/etc/passwd}"),
+            "m \\input{/etc/passwd}"
+        );
         assert_eq!(csv_field("a,b"), "\"a,b\"");
         assert_eq!(csv_field("a\"b"), "\"a\"\"b\"");
         assert_eq!(csv_field("x1"), "x1");

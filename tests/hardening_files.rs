@@ -150,7 +150,10 @@ fn a_killed_run_never_mixes_two_runs() {
                 .success());
         }
     }
-    eprintln!("old set kept {} times, new set complete {} times", saw[0], saw[1]);
+    eprintln!(
+        "old set kept {} times, new set complete {} times",
+        saw[0], saw[1]
+    );
     // The next run removes what the killed ones left beside the folder.
     assert!(simulate(&a, &out, &["--force"])
         .output()
@@ -173,7 +176,10 @@ fn two_runs_into_one_new_folder() {
         c.stdout(Stdio::null()).stderr(Stdio::piped());
     }
     let (pa, pb) = (ca.spawn().unwrap(), cb.spawn().unwrap());
-    let (oa, ob) = (pa.wait_with_output().unwrap(), pb.wait_with_output().unwrap());
+    let (oa, ob) = (
+        pa.wait_with_output().unwrap(),
+        pb.wait_with_output().unwrap(),
+    );
     let codes = [oa.status.code(), ob.status.code()];
     assert_eq!(
         codes.iter().filter(|c| **c == Some(0)).count(),
@@ -213,7 +219,9 @@ fn force_without_plots_leaves_no_old_figure() {
     let out = dir.path().join("out");
     assert!(simulate(&a, &out, &[]).output().unwrap().status.success());
     assert!(out.join("states.png").exists());
-    let o = simulate(&b, &out, &["--force", "--no-plots"]).output().unwrap();
+    let o = simulate(&b, &out, &["--force", "--no-plots"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));
     let names: Vec<String> = snapshot(&out).into_keys().collect();
     assert_eq!(names, ["simulation.csv", "summary.json"]);
@@ -228,7 +236,11 @@ fn out_that_is_a_file_fails_before_the_run() {
     std::fs::write(&f, "keep").unwrap();
     let o = simulate(&a, &f, &[]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
-    assert!(text(&o.stderr).contains("not a folder"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("not a folder"),
+        "{}",
+        text(&o.stderr)
+    );
     assert!(o.stdout.is_empty(), "nothing was simulated");
     assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep");
 }
@@ -343,17 +355,33 @@ fn out_of_space_keeps_the_earlier_run() {
 fn devices_and_fifos_as_input_do_not_hang_or_exhaust_memory() {
     let o = run_bounded(gpebo(&["design", "/dev/zero"]), 30);
     assert_eq!(o.status.code(), Some(2));
-    assert!(text(&o.stderr).contains("larger than the limit"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("larger than the limit"),
+        "{}",
+        text(&o.stderr)
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let fifo = dir.path().join("fifo");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
     let o = run_bounded(gpebo(&["design", fifo.to_str().unwrap()]), 30);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
     // A scenario naming the FIFO as its model.
     let sc = dir.path().join("s.toml");
     std::fs::write(&sc, "model = \"fifo\"\n").unwrap();
-    let o = run_bounded(gpebo(&["simulate", sc.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]), 30);
+    let o = run_bounded(
+        gpebo(&[
+            "simulate",
+            sc.to_str().unwrap(),
+            "--out",
+            dir.path().join("o").to_str().unwrap(),
+        ]),
+        30,
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
 }
 
@@ -363,8 +391,10 @@ fn a_pipe_with_a_writer_is_read() {
     let o = run_bounded(
         {
             let mut c = Command::new("bash");
-            c.arg("-c")
-                .arg(format!("{} design <(cat models/maglev.toml) --quiet", bin().display()));
+            c.arg("-c").arg(format!(
+                "{} design <(cat models/maglev.toml) --quiet",
+                bin().display()
+            ));
             c
         },
         60,

@@ -95,8 +95,19 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
         Err(e) => return write_error(&OutputError::File(e)),
     }
     if !a.output.no_plots && !rep.time.is_empty() {
-        match excitation_figure(&rep, &sc.design.model.name, a.window, a.delta, set.staging()) {
-            Ok(files) => written.extend(files.iter().filter_map(|f| f.file_name()).map(|n| set.final_path(&n.to_string_lossy()))),
+        match excitation_figure(
+            &rep,
+            &sc.design.model.name,
+            a.window,
+            a.delta,
+            set.staging(),
+        ) {
+            Ok(files) => written.extend(
+                files
+                    .iter()
+                    .filter_map(|f| f.file_name())
+                    .map(|n| set.final_path(&n.to_string_lossy())),
+            ),
             Err(crate::plot::PlotError::Io { path, source }) => {
                 return write_error(&OutputError::File(crate::files::FileError { path, source }))
             }

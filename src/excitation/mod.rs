@@ -259,7 +259,7 @@ impl Report {
             t(self.ie_time)
         ));
         s.push_str(&format!(
-            "stacked regressors: rank {} of {} (full rank {}; numerical rank of the final Gramian {})\n",
+            "stacked regressors: rank {} of {} (full rank {}; numerical rank of the final Gramian {}, counting eigenvalues above 1e-9 of the largest)\n",
             self.rank,
             self.g.len(),
             t(self.full_rank_time),

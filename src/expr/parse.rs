@@ -363,11 +363,13 @@ impl<'a> Parser<'a> {
                     span,
                 );
                 // `x1**2`: the second `*` is where the parse fails.
-                Err(if other == Tok::Op('*') && before.trim_end().ends_with('*') {
-                    err.with_help("the power is `^`: write `x1^2`, not `x1**2`")
-                } else {
-                    err
-                })
+                Err(
+                    if other == Tok::Op('*') && before.trim_end().ends_with('*') {
+                        err.with_help("the power is `^`: write `x1^2`, not `x1**2`")
+                    } else {
+                        err
+                    },
+                )
             }
         }
     }

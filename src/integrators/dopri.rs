@@ -344,7 +344,11 @@ impl DormandPrince54 {
             num += (self.k7[i] - self.k6[i]) * (self.k7[i] - self.k6[i]);
             den += (self.y_new[i] - self.y[i]) * (self.y_new[i] - self.y[i]);
         }
-        self.hlamb = if den > 0.0 { h * (num / den).sqrt() } else { 0.0 };
+        self.hlamb = if den > 0.0 {
+            h * (num / den).sqrt()
+        } else {
+            0.0
+        };
         for i in 0..n {
             self.y[i] = h
                 * (E1 * self.k1[i]

@@ -26,14 +26,21 @@ pub struct Rk4 {
     prev_dx: Vec<f64>,
     full: Vec<f64>,
     mid: Vec<f64>,
+    check: bool,
 }
 
 /// A step whose change of a component exceeds this multiple of the previous step's change
 /// is checked by step doubling.
 const JUMP: f64 = 10.0;
 /// Two half steps that differ from the full step by more than this fraction of the step's
-/// change mean the step did not resolve the solution (a singularity, a discontinuity).
-const DISAGREE: f64 = 0.1;
+/// change mean the step did not resolve the solution. A resolved RK4 step agrees to far
+/// better than 1 %; the right-hand sides gpebo builds are continuous (`min`, `max`, `clamp`
+/// have kinks, not jumps), so a step that jumps and disagrees is a singularity.
+const DISAGREE: f64 = 0.01;
+/// ... and by more than this fraction of the component's size: a small change of a large
+/// component (an observer state under sampled noise) may be inaccurate in itself without
+/// the solution being unresolved.
+const SCALE_TOL: f64 = 1e-3;
 
 impl Rk4 {
     /// RK4 with step `dt`; buffers are allocated on the first `advance`.
@@ -64,10 +71,22 @@ impl Rk4 {
             k3: vec![0.0; dim],
             k4: vec![0.0; dim],
             tmp: vec![0.0; dim],
-            prev_dx: vec![0.0; dim],
+            prev_dx: vec![f64::INFINITY; dim],
             full: vec![0.0; dim],
             mid: vec![0.0; dim],
+            check: false,
         })
+    }
+
+    /// Turns on the resolution check: a step in which a component changes more than 10
+    /// times as much as in the step before is taken again as two half steps, and if they
+    /// disagree with it by more than 1 % of that change, `advance` returns
+    /// [`IntegrationError::Unresolved`] instead of stepping through a singularity. Costs
+    /// nothing on smooth solutions (a comparison per component and step). Off by default,
+    /// so the integrator alone does exactly four evaluations per step.
+    pub fn with_resolution_check(mut self, on: bool) -> Self {
+        self.check = on;
+        self
     }
 
     /// The nominal step size.
@@ -118,11 +137,15 @@ impl Integrator for Rk4 {
             &mut self.k3,
             &mut self.k4,
             &mut self.tmp,
-            &mut self.prev_dx,
             &mut self.full,
             &mut self.mid,
         ] {
             ensure_len(buf, n);
+        }
+        if self.prev_dx.len() != n {
+            // No previous step yet: nothing to compare the first one with.
+            self.prev_dx.clear();
+            self.prev_dx.resize(n, f64::INFINITY);
         }
         // Number of steps: a remainder below 1e-9*dt is merged into the last
         // step, so that rounding in e.g. 1.0/0.1 never yields a sliver step of
@@ -148,8 +171,8 @@ impl Integrator for Rk4 {
                     value,
                 });
             }
-            if let Some(index) = self.jump(x) {
-                if let Some(change) = self.doubling_disagrees(sys, t0, t1 - t0, x, index, stats) {
+            if self.check && self.jump(x).is_some() {
+                if let Some((index, change)) = self.doubling_disagrees(sys, t0, t1 - t0, x, stats) {
                     return Err(IntegrationError::Unresolved {
                         index,
                         t: t0,
@@ -168,29 +191,31 @@ impl Integrator for Rk4 {
 }
 
 impl Rk4 {
-    /// The first component whose change in this step (`x` → `tmp`) is far beyond its change
-    /// in the previous step: cheap, and silent on smooth solutions (near a turning point
-    /// the changes are tiny, hence the floor relative to the component's size).
-    fn jump(&self, x: &[f64]) -> Option<usize> {
-        (0..x.len()).find(|&i| {
-            let d = (self.tmp[i] - x[i]).abs();
-            let floor = 1e-6 * (1.0 + x[i].abs());
-            d > floor && d > JUMP * self.prev_dx[i].max(floor)
-        })
+    /// Whether component `i` changes in this step (`x` → `full`) far beyond its change in
+    /// the previous step: cheap, and silent on smooth solutions (near a turning point the
+    /// changes are tiny, hence the floor relative to the component's size).
+    fn jumps(&self, x: &[f64], full: &[f64], i: usize) -> bool {
+        let d = (full[i] - x[i]).abs();
+        let floor = 1e-6 * (1.0 + x[i].abs());
+        d > floor && d > JUMP * self.prev_dx[i].max(floor)
     }
 
-    /// Takes the step again as two half steps; `Some(change)` when they disagree with the
-    /// full step in component `index` by more than [`DISAGREE`] of its change. Leaves the
-    /// full step in `tmp` either way.
+    /// The first component that jumps in the step just taken (in `tmp`).
+    fn jump(&self, x: &[f64]) -> Option<usize> {
+        (0..x.len()).find(|&i| self.jumps(x, &self.tmp, i))
+    }
+
+    /// Takes the step again as two half steps; `Some((component, change))` for the first
+    /// jumping component where they disagree with the full step by more than [`DISAGREE`]
+    /// of its change. Leaves the full step in `tmp` either way.
     fn doubling_disagrees<S: OdeSystem + ?Sized>(
         &mut self,
         sys: &mut S,
         t: f64,
         h: f64,
         x: &[f64],
-        index: usize,
         stats: &mut StepStats,
-    ) -> Option<f64> {
+    ) -> Option<(usize, f64)> {
         self.full.copy_from_slice(&self.tmp);
         self.step(sys, t, 0.5 * h, x);
         self.mid.copy_from_slice(&self.tmp);
@@ -198,13 +223,17 @@ impl Rk4 {
         self.step(sys, t + 0.5 * h, 0.5 * h, &mid);
         self.mid = mid;
         stats.rhs_evals += 8;
-        let change = (self.full[index] - x[index]).abs();
-        let bad = (0..x.len()).any(|i| {
-            let d = (self.full[i] - x[i]).abs();
-            let diff = (self.tmp[i] - self.full[i]).abs();
-            !(diff <= DISAGREE * d + 1e-9 * (1.0 + x[i].abs()))
+        // Only the components that jumped are judged: another may legitimately be less
+        // accurate (a discontinuous input) without any singularity.
+        let full = std::mem::take(&mut self.full);
+        let bad = (0..x.len()).find(|&i| {
+            let change = (full[i] - x[i]).abs();
+            let diff = (self.tmp[i] - full[i]).abs();
+            self.jumps(x, &full, i)
+                && !(diff <= (DISAGREE * change).max(SCALE_TOL * (1.0 + x[i].abs())))
         });
-        self.tmp.copy_from_slice(&self.full);
-        bad.then_some(change)
+        self.tmp.copy_from_slice(&full);
+        self.full = full;
+        bad.map(|i| (i, (self.tmp[i] - x[i]).abs()))
     }
 }

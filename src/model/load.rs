@@ -133,7 +133,10 @@ pub fn parse_model(path: &str, src: Arc<String>) -> Result<Model, InputError> {
     }
     if raw.name.get_ref().chars().any(char::is_control) {
         return Err(cx
-            .at(raw.name.span(), "the model name contains a control character (a line break, a tab, an escape)")
+            .at(
+                raw.name.span(),
+                "the model name contains a control character (a line break, a tab, an escape)",
+            )
             .with_help("the name is one line of plain text; put longer text in `description`"));
     }
     if raw.states.get_ref().is_empty() {
@@ -360,8 +363,13 @@ impl Cx<'_> {
         // estimate `x1_hat` and error `x1_err` of every state, `theta1_hat`, `theta1_err`.
         if n == "t" {
             return Err(self
-                .at(name.span(), format!("`t` cannot be {} name: it is time", article(what)))
-                .with_help("`t` is the time in control laws and the first CSV column; choose another name"));
+                .at(
+                    name.span(),
+                    format!("`t` cannot be {} name: it is time", article(what)),
+                )
+                .with_help(
+                    "`t` is the time in control laws and the first CSV column; choose another name",
+                ));
         }
         if let Some(suffix) = ["_hat", "_err"].iter().find(|s| n.ends_with(*s)) {
             return Err(self

@@ -18,7 +18,6 @@
 
 use std::ffi::OsString;
 
-
 use std::path::{Path, PathBuf};
 
 use std::sync::OnceLock;

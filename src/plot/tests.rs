@@ -1,4 +1,5 @@
 use super::*;
+use std::fs;
 
 fn sines(n: usize, t_end: f64) -> (Vec<f64>, Vec<Vec<f64>>) {
     let time: Vec<f64> = (0..n).map(|i| t_end * i as f64 / (n - 1) as f64).collect();

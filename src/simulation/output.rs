@@ -177,7 +177,9 @@ fn figure(
         Ok(files) => {
             for f in files {
                 let name = f.file_name().map(|n| n.to_string_lossy().into_owned());
-                written.files.push(set.final_path(&name.unwrap_or_default()));
+                written
+                    .files
+                    .push(set.final_path(&name.unwrap_or_default()));
             }
             Ok(())
         }
@@ -219,7 +221,10 @@ fn figures(
             })
             .collect();
         let fig = Figure {
-            title: format!("{}: state x(t) and estimate x\u{302}(t)", crate::escape::shorten(&summary.model, 60)),
+            title: format!(
+                "{}: state x(t) and estimate x\u{302}(t)",
+                crate::escape::shorten(&summary.model, 60)
+            ),
             x_label: "t [s]".into(),
             time: &t,
             panels: states,

@@ -108,7 +108,7 @@ pub enum RunError {
         estimate: f64,
     },
     /// A fixed RK4 step did not resolve the solution (see [`IntegrationError::Unresolved`]).
-    #[error("the rk4 step from t = {} s did not resolve the solution: {signal} changed by {change:.3e} in one step, and two half steps disagree (a singularity, e.g. a division by a state that crosses zero?); use method = \"dopri5\", which adapts its step and stops at a singularity, or a smaller dt", crate::escape::num(*.t))]
+    #[error("the rk4 step at t = {} s did not resolve the solution: {signal} changed by {change:.3e} in one step, and two half steps disagree (a singularity, e.g. a division by a state that crosses zero?); use method = \"dopri5\", which adapts its step and stops at a singularity, or a smaller dt", crate::escape::num(*.t))]
     Unresolved {
         /// The quantity.
         signal: String,
@@ -192,7 +192,8 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
     let mut s = sys.initial_state(sc);
     let mut integ = match &sc.method {
         Method::Rk4 { dt } => match Rk4::with_dim(*dt, s.len()) {
-            Ok(r) => AnyIntegrator::Rk4(r),
+            // A run must not step through a singularity and report success.
+            Ok(r) => AnyIntegrator::Rk4(r.with_resolution_check(true)),
             Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
         },
         Method::DormandPrince { rtol, atol } => {

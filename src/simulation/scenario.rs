@@ -208,7 +208,7 @@ impl ScenarioFile {
             ModelSource::File(p) => match crate::files::exists(p) {
                 Ok(false) => Err(InputError::file(
                     &p.display().to_string(),
-                    "no such file, and not a bundled model",
+                    format!("no such file ({}), and not a bundled model", p.display()),
                 )
                 .with_help(
                     "a scenario's `model` is a path relative to the scenario file, or the name of a bundled model (see `gpebo models`)",

@@ -172,7 +172,10 @@ impl Summary {
         if let Some(f) = &self.failure {
             s.push_str(&format!("FAILED: {f}\n"));
         } else {
-            s.push_str(&format!("reached t = {} s\n", crate::escape::num(self.t_end)));
+            s.push_str(&format!(
+                "reached t = {} s\n",
+                crate::escape::num(self.t_end)
+            ));
         }
         if self.uses_true_state {
             s.push_str("note: the controller reads true states; this loop is a study, not a realisable design\n");

@@ -249,7 +249,11 @@ impl ClosedLoop {
         if k < self.n {
             d.model.name_of(d.model.states[k]).to_string()
         } else if k < self.off_phi {
-            format!("xi{} (entry {} of the observer state ξ)", k - self.n + 1, k - self.n + 1)
+            format!(
+                "xi{} (entry {} of the observer state ξ)",
+                k - self.n + 1,
+                k - self.n + 1
+            )
         } else if k < self.off_est {
             let (i, j) = self.phi_var[k - self.off_phi];
             format!("Phi{}_{} (entry ({}, {}) of Φ)", i + 1, j + 1, i + 1, j + 1)
