@@ -42,10 +42,19 @@ impl FileError {
 }
 
 fn is_full(e: &io::Error) -> bool {
-    matches!(
-        e.kind(),
-        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded | io::ErrorKind::FileTooLarge
-    )
+    #[cfg(unix)]
+    {
+        use rustix::io::Errno;
+        // ENOSPC, EDQUOT, EFBIG (by number: the io::ErrorKind names are newer than the MSRV).
+        let full = [Errno::NOSPC, Errno::DQUOT, Errno::FBIG];
+        e.raw_os_error()
+            .is_some_and(|n| full.iter().any(|f| f.raw_os_error() == n))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = e;
+        false
+    }
 }
 
 /// The system's message, in words a user reads ("permission denied", not ENOENT).
@@ -287,15 +296,15 @@ impl OutputSet {
         fs::create_dir_all(&parent).map_err(|e| FileError::new(&parent, e))?;
         let lock_path = parent.join(format!(".{stem}{LOCK}"));
         let lock = open_lock(&lock_path).map_err(|e| FileError::new(&lock_path, e))?;
-        match lock.try_lock() {
-            Ok(()) => {}
-            Err(fs::TryLockError::WouldBlock) => {
+        match try_lock(&lock) {
+            Ok(true) => {}
+            Ok(false) => {
                 return Err(SetError::Busy {
                     dir: target.to_path_buf(),
                     lock: lock_path,
                 })
             }
-            Err(fs::TryLockError::Error(e)) => return Err(FileError::new(&lock_path, e).into()),
+            Err(e) => return Err(FileError::new(&lock_path, e).into()),
         }
         // We hold the lock: any staging or old folder of this target belongs to a dead run.
         clean_stale(&parent, &stem, target);
@@ -415,6 +424,24 @@ impl OutputSet {
         sync_dir(&self.parent);
         Ok(())
     }
+}
+
+/// An exclusive advisory lock (`flock`), without waiting: `Ok(false)` when another process
+/// holds it. Released when the file is closed, so a killed run never leaves it taken.
+#[cfg(unix)]
+fn try_lock(f: &File) -> io::Result<bool> {
+    use rustix::fs::{flock, FlockOperation};
+    match flock(f, FlockOperation::NonBlockingLockExclusive) {
+        Ok(()) => Ok(true),
+        Err(e) if e == rustix::io::Errno::WOULDBLOCK => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+#[cfg(not(unix))]
+fn try_lock(_f: &File) -> io::Result<bool> {
+    // No advisory lock here: the overwrite check and the atomic exchange still hold.
+    Ok(true)
 }
 
 fn open_lock(path: &Path) -> io::Result<File> {

@@ -230,7 +230,11 @@ impl Rk4 {
             let change = (full[i] - x[i]).abs();
             let diff = (self.tmp[i] - full[i]).abs();
             self.jumps(x, &full, i)
-                && !(diff <= (DISAGREE * change).max(SCALE_TOL * (1.0 + x[i].abs())))
+                // Written so that a NaN difference counts as a disagreement.
+                && !matches!(
+                    diff.partial_cmp(&(DISAGREE * change).max(SCALE_TOL * (1.0 + x[i].abs()))),
+                    Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+                )
         });
         self.tmp.copy_from_slice(&full);
         self.full = full;
