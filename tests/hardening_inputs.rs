@@ -554,3 +554,39 @@ fn dopri_bounds_the_steps_of_a_whole_run() {
         "{err:?}"
     );
 }
+
+/// Item 9, in the library: a figure's texts are made safe for SVG (XML 1.0 forbids control
+/// characters even escaped), and a title too wide for the figure is cut with `…`.
+#[test]
+fn figure_texts_are_valid_xml_and_fit() {
+    use gpebo::plot::{write_figure, Figure, Panel, Series};
+    let dir = tempfile::tempdir().unwrap();
+    let t: Vec<f64> = (0..50).map(|i| i as f64 * 0.1).collect();
+    let v: Vec<f64> = t.iter().map(|x| x.sin()).collect();
+    let fig = Figure {
+        title: format!("{}\u{7}\u{1b}[31m: what it shows", "long name ".repeat(30)),
+        x_label: "t\u{0}".into(),
+        time: &t,
+        panels: vec![Panel {
+            title: "a\nb".into(),
+            y_label: "y\u{8}".into(),
+            series: vec![Series {
+                label: "s\u{c}".into(),
+                values: &v,
+            }],
+        }],
+        width: 800,
+        height: 400,
+    };
+    let files = write_figure(&fig, &dir.path().join("f")).unwrap();
+    let svg = std::fs::read_to_string(&files[1]).unwrap();
+    let bad: Vec<char> = svg
+        .chars()
+        .filter(|c| c.is_control() && !matches!(c, '\n' | '\t' | '\r'))
+        .collect();
+    assert!(bad.is_empty(), "control characters in the SVG: {bad:?}");
+    assert!(
+        svg.contains("…: what it shows"),
+        "the head of the title is cut, the tail kept"
+    );
+}
