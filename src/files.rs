@@ -312,6 +312,11 @@ impl OutputSet {
         match fs::symlink_metadata(target) {
             Err(e) if e.kind() == io::ErrorKind::NotFound => {}
             Err(e) => return Err(FileError::new(target, e).into()),
+            Ok(m) if m.file_type().is_symlink() => {
+                return Err(unusable(
+                    "is a symbolic link; gpebo replaces its result folder as a whole, so name the folder itself".into(),
+                ))
+            }
             Ok(m) if !m.is_dir() => {
                 return Err(unusable(
                     "exists and is not a folder; --out names the folder for the results".into(),

@@ -174,6 +174,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     for n in &written.notes {
         say!("note: {n}");
     }
+    let notes = written.notes;
     let written = written.files;
     match out.format {
         Format::Json => {
@@ -183,6 +184,9 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
                     "files".into(),
                     written.iter().map(|p| p.display().to_string()).collect(),
                 );
+                if !notes.is_empty() {
+                    o.insert("notes".into(), notes.iter().cloned().collect());
+                }
             }
             out.json(&v);
         }
@@ -214,15 +218,12 @@ const EXCITATION_SET: SetKind = SetKind {
     own: &["excitation.json", "excitation.png", "excitation.svg"],
 };
 
-/// Starts the output set, or reports why not (exit 2: the folder is the problem).
+/// Starts the output set, or reports why not: exit 2, the `--out` folder is the problem
+/// (checked before any work, so nothing was done).
 fn begin(o: &super::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
     OutputSet::begin(&o.out, kind, o.force).map_err(|e| {
         say!("error: {e}");
-        if e.is_usage() {
-            EXIT_INPUT
-        } else {
-            EXIT_FAILED
-        }
+        EXIT_INPUT
     })
 }
 
