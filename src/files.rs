@@ -204,7 +204,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
     /// The target holds results of this kind and `force` is off.
-    #[error("{} holds results of an earlier run ({}); pass --force to replace them", .dir.display(), .file)]
+    #[error("{} exists; pass --force to replace the results in {} (as a whole)", .dir.join(.file).display(), .dir.display())]
     Exists {
         /// The target folder.
         dir: PathBuf,

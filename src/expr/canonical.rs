@@ -535,6 +535,8 @@ impl Expr {
         match self.terms.as_slice() {
             [] => Err(SymError::DivisionByZero),
             [t] => {
+                // Checked before computing: `1e399^-64` would build a 25 536-digit constant.
+                limits::check_coeff(t.coeff.bits().saturating_mul(n.unsigned_abs()) / 2)?;
                 check_monomial_power(&t.mono, n)?;
                 let inv = t.mono.pow(n as i32);
                 let coeff = rat_pow(&t.coeff, n as i32);
@@ -543,6 +545,7 @@ impl Expr {
             _ => {
                 // Pull the first coefficient out so that `S` and `c*S` share one atom.
                 let c = self.terms[0].coeff.clone();
+                limits::check_coeff(c.bits().saturating_mul(n.unsigned_abs()) / 2)?;
                 let base = self.scale(&c.recip());
                 Ok(Expr::term(
                     rat_pow(&c, n as i32),
