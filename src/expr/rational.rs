@@ -88,7 +88,6 @@ impl Rat {
     /// Size in bits of numerator plus denominator (an upper bound of 128 for small values).
     pub fn bits(&self) -> u64 {
         match self {
-            // The real size: a nominal 128 made `x^40` (coefficient 1) "need 2560 bits".
             Rat::Small(n, d) => {
                 u64::from(64 - n.unsigned_abs().leading_zeros())
                     + u64::from(64 - d.unsigned_abs().leading_zeros())
