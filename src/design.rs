@@ -2,8 +2,9 @@
 
 use crate::immersion::{self, Immersion, ImmersionError, Options};
 use crate::model::Model;
-use crate::observer::Structure;
+use crate::observer::{reconstruction, Reconstruction, Structure};
 use crate::regression::{self, Regression};
+use crate::verify::{verify_identity, IdentityVerification};
 
 /// A complete, verified design.
 #[derive(Clone, Debug)]
@@ -16,13 +17,19 @@ pub struct Design {
     pub structure: Structure,
     /// The regression equation.
     pub regression: Regression,
+    /// How each state is delivered (or why not).
+    pub reconstruction: Reconstruction,
+    /// The independent check of the regression identity (direct evaluation, integrated
+    /// `Φ`); it agrees with the regression's own verification or [`design`] fails.
+    pub independent: IdentityVerification,
 }
 
 impl Design {
     /// True when the immersion and the regression passed verification.
     pub fn verified(&self) -> bool {
         self.immersion.verification.verified
-            && (self.regression.verification.verified
+            && self.immersion.independent.verified
+            && ((self.regression.verification.verified && self.independent.verified)
                 || self.regression.kind == regression::Kind::NonSeparable)
     }
 }
@@ -30,12 +37,33 @@ impl Design {
 /// Runs the design stage.
 pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
-    let structure = Structure::from_w(immersion.n, &immersion.w);
+    let structure = Structure::from_w(immersion.n, &immersion.w).with_l(&immersion.l);
     let regression = regression::derive(model, &immersion, &structure, opts)?;
+    let reconstruction = reconstruction::reconstruct(model, &immersion, &structure, &regression)?;
+    let independent = verify_identity(model, &immersion, &regression, opts.points, opts.seed);
+    if regression.kind != regression::Kind::NonSeparable
+        && regression.verification.verified != independent.verified
+    {
+        let symbolic = if regression.verification.verified {
+            "the expanded form yes".to_string()
+        } else {
+            format!(
+                "the expanded form NO (max relative residual {:.1e})",
+                regression.verification.relative_residual
+            )
+        };
+        return Err(ImmersionError::VerifiersDisagree {
+            what: "regression",
+            symbolic,
+            independent: independent.summary(),
+        });
+    }
     Ok(Design {
         model: model.clone(),
         immersion,
         structure,
         regression,
+        reconstruction,
+        independent,
     })
 }

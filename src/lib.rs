@@ -26,3 +26,4 @@ pub mod plot;
 pub mod regression;
 pub mod report;
 pub mod simulation;
+pub mod verify;

@@ -49,7 +49,7 @@ fn simulate_writes_csv_plots_and_summary() {
     let csv = std::fs::read_to_string(out.join("simulation.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(header.starts_with("t,x1,x2,x3,x4,x1_hat,"), "{header}");
-    assert!(header.ends_with(",y1,y2,u1,u2"), "{header}");
+    assert!(header.ends_with(",y1,y2,u1,u2,phi1_hat"), "{header}");
     assert_eq!(csv.lines().count(), 1 + 4001);
     // A second run into the same directory needs --force.
     gpebo()
@@ -153,8 +153,13 @@ fn excitation_reports_ie_and_rank() {
         ])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(0));
+    // The printed maglev scenario diverges: the analysis of the part that ran is written, and
+    // the command fails.
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr)
+        .contains("the simulation inside the excitation analysis failed"));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["simulation_failure"].is_string());
     // The paper's 14-entry regressor can never be interval exciting (NOTES erratum 8).
     assert!(v["rank"].as_u64().unwrap() < 14);
     assert!(v["ie_time"].is_null());

@@ -31,6 +31,13 @@ pub enum SymbolKind {
     Phi(usize, usize),
     /// Unknown initial-condition parameter `θ_j`.
     Theta(usize),
+    /// Coordinate `z_i` of the immersion, as a variable (equations written in `z`).
+    Coord(usize),
+    /// The initial value `ξ_i(0)` of the observer, a constant of a run.
+    XiInitial(usize),
+    /// The unknown initial value `z_i(0) = ξ_i(0) − θ_i` of a homogeneous row, used in place
+    /// of `θ_i` where that removes columns of `ψ` that are equal along every trajectory.
+    InitialZ(usize),
     /// A run-time signal (estimate `x̂_i`, time, a controller constant, ...).
     Signal(usize),
 }
@@ -38,7 +45,13 @@ pub enum SymbolKind {
 impl SymbolKind {
     /// Measured quantities (and constants) are coefficients; states and θ are variables.
     pub fn is_measured(self) -> bool {
-        !matches!(self, SymbolKind::State(_) | SymbolKind::Theta(_))
+        !matches!(
+            self,
+            SymbolKind::State(_)
+                | SymbolKind::Theta(_)
+                | SymbolKind::Coord(_)
+                | SymbolKind::InitialZ(_)
+        )
     }
 
     /// Time-varying quantities whose time derivative is not available to the observer.

@@ -10,6 +10,10 @@
 //! Transcendental dependence on unmeasured states makes an equation non-separable: it is
 //! reported and left out when other equations remain.
 
+pub mod coordinates;
+
+pub use coordinates::ImpliedRelation;
+
 use crate::expr::{Atom, Expr, Monomial, Rat, SymError, SymId, SymbolKind, SymbolTable};
 use crate::immersion::rewrite::Kinds;
 use crate::immersion::verify::Sampler;
@@ -19,7 +23,7 @@ use crate::observer::Structure;
 use num_bigint::BigInt;
 use num_integer::Integer;
 use num_traits::One;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// The form of the regression.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -50,8 +54,11 @@ impl Kind {
 /// One scalar equation `Y = Σ_m ψ_m G_m(θ)`.
 #[derive(Clone, Debug)]
 pub struct Equation {
-    /// Where it comes from (`output y`, `relation circle`).
+    /// Where it comes from (`output y`, `relation circle`, `implied sin(x1)^2 + cos(x1)^2 = 1`).
     pub source: String,
+    /// The equation `0 = E(z, y, u)` in the coordinates of `z` (symbols `z1`, …), before
+    /// `z = ξ − Φθ` is substituted.
+    pub z_form: Expr,
     /// `Y`.
     pub y: Expr,
     /// `ψ`, one entry per entry of `G`.
@@ -67,6 +74,17 @@ pub struct Rejected {
     pub reason: String,
     /// `0 = E(D(ξ − Φθ), y, u)` as an expression.
     pub equation: Expr,
+}
+
+/// How an entry `θ_j` that is not itself an entry of `G` follows from those that are: each
+/// listed entry `G_m = θ_j q_m + r_m`, with `q_m`, `r_m` in entries of `θ` that are in `G`,
+/// so `θ_j = Σ q_m (G_m − r_m) / Σ q_m²` (least squares over the listed entries).
+#[derive(Clone, Debug)]
+pub struct Recovery {
+    /// `j`.
+    pub theta: usize,
+    /// `(m, q_m, r_m)`.
+    pub entries: Vec<(usize, Expr, Expr)>,
 }
 
 /// Numeric check of `Y = ψ G(θ)`.
@@ -97,6 +115,22 @@ pub struct Regression {
     pub phi: Vec<Vec<SymId>>,
     /// `θ_j` symbols.
     pub theta: Vec<SymId>,
+    /// `z_i` symbols (equations written in the coordinates of `z`).
+    pub z: Vec<SymId>,
+    /// `ξ_i(0)` symbols: constants of a run (homogeneous rows of nonlinear equations).
+    pub xi0: Vec<SymId>,
+    /// Entries of `θ` that are not an entry of `G` but follow from entries that are.
+    pub recovery: Vec<Recovery>,
+    /// For a homogeneous row `k` written in its initial value: the symbol `z_k(0)`, which
+    /// stands for `ξ_k(0) − θ_k`.
+    pub initial: Vec<Option<SymId>>,
+    /// The entry of `G` that is exactly `z_k(0)`, if any.
+    pub initial_in_g: Vec<Option<usize>>,
+    /// The relations the coordinates imply by themselves (used unless turned off).
+    pub implied: Vec<ImpliedRelation>,
+    /// Implied relations not added, with the reason (a model relation says the same, or
+    /// the other equations already determine what it would).
+    pub implied_left_out: Vec<(String, String)>,
     /// The equations used.
     pub equations: Vec<Equation>,
     /// `G(θ)`.
@@ -145,34 +179,129 @@ pub fn derive(
     let theta: Vec<SymId> = (0..nz)
         .map(|j| symbols.add_fresh(&format!("theta{}", j + 1), SymbolKind::Theta(j)))
         .collect();
+    let z: Vec<SymId> = (0..nz)
+        .map(|i| symbols.add_fresh(&format!("z{}", i + 1), SymbolKind::Coord(i)))
+        .collect();
+    let xi0: Vec<SymId> = (0..nz)
+        .map(|i| {
+            let id = symbols.add_fresh(&format!("xi{}_0", i + 1), SymbolKind::XiInitial(i));
+            symbols.set_latex(id, format!("\\xi_{{{}}}(0)", i + 1));
+            id
+        })
+        .collect();
+    // Homogeneous rows of Φ: where a nonlinear equation involves them, every equation is
+    // written in their initial values z_k(0) = ξ_k(0) − θ_k (one unknown each) instead of
+    // ξ_k − Φθ, so that ξ(0) and θ cannot enter as two columns of ψ equal along every
+    // trajectory.
+    let c_mode = opts.structured_regression
+        && !structure.homogeneous.is_empty()
+        && model
+            .output_maps
+            .iter()
+            .chain(model.relations.iter().map(|r| &r.expr))
+            .any(|e| !e.terms().iter().all(|t| t.mono.degree() <= 1) || e.depth() > 1);
+    let initial: Vec<Option<SymId>> = (0..nz)
+        .map(|k| {
+            (c_mode && structure.homogeneous.contains(&k)).then(|| {
+                let id = symbols.add_fresh(&format!("z{}_0", k + 1), SymbolKind::InitialZ(k));
+                symbols.set_latex(id, format!("z_{{{}}}(0)", k + 1));
+                id
+            })
+        })
+        .collect();
     let kinds = Kinds::new(&symbols);
     let cx = Cx {
-        model,
         symbols: &symbols,
         kinds: &kinds,
         xi: &xi,
         phi: &phi,
         theta: &theta,
+        z: &z,
+        xi0: &xi0,
+        initial: &initial,
     };
 
+    // Every equation is written in the coordinates of z first, so that an output polynomial
+    // in z (`Eq·sin δ` with `sin δ` a coordinate) becomes a separable equation.
+    let coords = coordinates::Coordinates::new(im, &kinds, &z);
     let mut sources: Vec<(String, Expr)> = Vec::new();
     for (y, h) in model.outputs.iter().zip(&model.output_maps) {
         sources.push((
             format!("output {}", model.name_of(*y)),
-            h.sub(&Expr::sym(*y)),
+            coords.to_z(&h.sub(&Expr::sym(*y)))?,
         ));
     }
     for r in &model.relations {
-        sources.push((format!("relation {}", r.name), r.expr.clone()));
+        sources.push((format!("relation {}", r.name), coords.to_z(&r.expr)?));
+    }
+    // An implied relation is added when it determines an entry of θ that the model's own
+    // equations do not; the others are listed, so a linear regression stays linear.
+    let implied = coords.implied_relations(&|e: &Expr| e.to_text(&symbols))?;
+    let st = opts.structured_regression.then_some(structure);
+    let linear_thetas = |expansions: &[(String, Expansion)]| -> BTreeSet<SymId> {
+        expansions
+            .iter()
+            .filter_map(|(_, r)| r.as_ref().ok())
+            .flat_map(|p| p.keys())
+            .filter_map(|m| match m.factors() {
+                [(Atom::Sym(s), 1)] => Some(*s),
+                _ => None,
+            })
+            .collect()
+    };
+    let mut determined = linear_thetas(&cx.expand_all(&sources, st)?);
+    let mut implied_left_out = Vec::new();
+    let influencing = crate::observer::reconstruction::influencing_states(model, &kinds);
+    let uninformed = |e: &Expr| {
+        e.any_symbol(&mut |s| {
+            z.iter().position(|zz| *zz == s).is_some_and(|k| {
+                im.z[k].any_symbol(&mut |x| kinds.state_index(x).is_some_and(|i| !influencing[i]))
+            })
+        })
+    };
+    if opts.implied_relations {
+        for r in &implied {
+            if uninformed(&r.z_form) {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "its coordinates depend on states that no measurement depends on".to_string(),
+                ));
+                continue;
+            }
+            if sources
+                .iter()
+                .any(|(_, e)| coordinates::same_equation(e, &r.z_form))
+            {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "a relation of the model says the same".to_string(),
+                ));
+                continue;
+            }
+            let source = (format!("implied {}", r.origin), r.z_form.clone());
+            let new: Vec<SymId> = linear_thetas(&cx.expand_all(std::slice::from_ref(&source), st)?)
+                .difference(&determined)
+                .copied()
+                .collect();
+            if new.is_empty() {
+                implied_left_out.push((
+                    r.origin.clone(),
+                    "not needed: the other equations already contain every entry of theta it would determine".to_string(),
+                ));
+            } else {
+                determined.extend(new);
+                sources.push(source);
+            }
+        }
     }
 
-    let structured = cx.expand_all(&sources, opts.structured_regression.then_some(structure))?;
+    let structured = cx.expand_all(&sources, st)?;
     let unstructured = cx.expand_all(&sources, None)?;
     let mut rejected = Vec::new();
-    let mut rows: Vec<(String, BTreeMap<Monomial, Expr>)> = Vec::new();
-    for (source, res) in structured {
+    let mut rows: Vec<(String, Expr, BTreeMap<Monomial, Expr>)> = Vec::new();
+    for ((source, res), (_, z_form)) in structured.into_iter().zip(&sources) {
         match res {
-            Ok(poly) => rows.push((source, poly)),
+            Ok(poly) => rows.push((source, z_form.clone(), poly)),
             Err((reason, equation)) => rejected.push(Rejected {
                 source,
                 reason,
@@ -198,7 +327,7 @@ pub fn derive(
     } else {
         let mut monos: Vec<Monomial> = rows
             .iter()
-            .flat_map(|(_, p)| p.keys().filter(|m| !m.is_one()).cloned())
+            .flat_map(|(_, _, p)| p.keys().filter(|m| !m.is_one()).cloned())
             .collect();
         monos.sort_by_key(|m| cx.g_order(m));
         monos.dedup();
@@ -208,7 +337,7 @@ pub fn derive(
             Kind::Separable
         };
         g = monos.iter().map(Monomial::to_expr).collect();
-        for (source, poly) in &rows {
+        for (source, z_form, poly) in &rows {
             let y = poly
                 .get(&Monomial::one())
                 .cloned()
@@ -219,13 +348,17 @@ pub fn derive(
                 .collect();
             equations.push(Equation {
                 source: source.clone(),
+                z_form: z_form.clone(),
                 y,
                 psi,
             });
         }
         merge_proportional_columns(&mut equations, &mut g, &kinds)?;
     }
-    let present: Vec<Monomial> = rows.iter().flat_map(|(_, p)| p.keys().cloned()).collect();
+    let present: Vec<Monomial> = rows
+        .iter()
+        .flat_map(|(_, _, p)| p.keys().cloned())
+        .collect();
     let dropped: Vec<Expr> = full_monomials
         .iter()
         .filter(|m| !present.contains(m))
@@ -235,6 +368,11 @@ pub fn derive(
         .iter()
         .map(|t| g.iter().position(|e| e.as_symbol() == Some(*t)))
         .collect();
+    let initial_in_g: Vec<Option<usize>> = initial
+        .iter()
+        .map(|c| c.and_then(|c| g.iter().position(|e| e.as_symbol() == Some(c))))
+        .collect();
+    let recovery = recover_theta(&g, &theta, &theta_in_g, &initial, &initial_in_g)?;
     let mut used_rows = Vec::new();
     for e in &equations {
         for x in std::iter::once(&e.y).chain(&e.psi) {
@@ -257,6 +395,13 @@ pub fn derive(
         xi,
         phi,
         theta,
+        z,
+        xi0,
+        recovery,
+        initial,
+        initial_in_g,
+        implied,
+        implied_left_out,
         equations,
         g,
         theta_in_g,
@@ -280,30 +425,78 @@ pub fn derive(
 type Expansion = Result<BTreeMap<Monomial, Expr>, (String, Expr)>;
 
 struct Cx<'a> {
-    model: &'a Model,
     symbols: &'a SymbolTable,
     kinds: &'a Kinds,
     xi: &'a [SymId],
     phi: &'a [Vec<SymId>],
     theta: &'a [SymId],
+    z: &'a [SymId],
+    xi0: &'a [SymId],
+    initial: &'a [Option<SymId>],
 }
 
 impl Cx<'_> {
+    /// The unknowns: `θ_j` and `z_k(0)`.
     fn is_theta(&self, s: SymId) -> bool {
-        matches!(self.symbols.kind(s), SymbolKind::Theta(_))
+        matches!(
+            self.symbols.kind(s),
+            SymbolKind::Theta(_) | SymbolKind::InitialZ(_)
+        )
     }
 
     /// `x_i = ξ_i − Σ_j Φ_ij θ_j`, with structurally constant entries of `Φ` substituted.
+    /// `Φ_ij` with what the structure knows: `None` when it is identically 0, a constant, or
+    /// in a rotation block `(a, b)`, `Φ_bb = Φ_aa` and `Φ_ba = −Φ_ab`.
+    fn phi_entry(&self, i: usize, j: usize, structure: Option<&Structure>) -> Option<Expr> {
+        let rotation = structure.and_then(|s| s.rotation_of(i));
+        Some(
+            match (structure.and_then(|s| s.phi_constant(i, j)), rotation) {
+                (Some(0.0), _) => return None,
+                (Some(_), _) => Expr::one(),
+                (None, Some((a, b))) if i == b && j == b => Expr::sym(self.phi[a][a]),
+                (None, Some((a, b))) if i == b && j == a => Expr::sym(self.phi[a][b]).neg(),
+                (None, _) => Expr::sym(self.phi[i][j]),
+            },
+        )
+    }
+
+    /// `z_i = ξ_i − Σ_j Φ_ij θ_j`, with what the structure knows of `Φ` substituted. A
+    /// homogeneous row written in its initial value has `ξ_k − Φ_kθ = Σ_l Φ_kl z_l(0)`, and
+    /// elsewhere `θ_k = ξ_k(0) − z_k(0)`.
     fn state_value(&self, i: usize, structure: Option<&Structure>) -> Expr {
+        let unknown = |j: usize| Monomial::atom(Atom::Sym(self.theta[j]), 1);
+        let known_xi0 = |k: usize| Monomial::atom(Atom::Sym(self.xi0[k]), 1);
+        let structure_used = structure.is_some();
+        let c = |k: usize| {
+            if structure_used {
+                self.initial[k]
+            } else {
+                None
+            }
+        };
+        if let Some(ck) = c(i) {
+            let _ = ck;
+            let mut e = Expr::zero();
+            for j in 0..self.xi.len() {
+                if let (Some(p), Some(cj)) = (self.phi_entry(i, j, structure), c(j)) {
+                    e = e.add(&p.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
+                }
+            }
+            return e;
+        }
         let mut e = Expr::sym(self.xi[i]);
         for j in 0..self.xi.len() {
-            let phi_ij = match structure.and_then(|s| s.phi_constant(i, j)) {
-                Some(0.0) => continue,
-                Some(_) => Expr::one(),
-                None => Expr::sym(self.phi[i][j]),
+            let Some(phi_ij) = self.phi_entry(i, j, structure) else {
+                continue;
             };
-            let term = Monomial::from_factors(vec![(Atom::Sym(self.theta[j]), 1)]);
-            e = e.sub(&phi_ij.mul_term(&Rat::one(), &term));
+            match c(j) {
+                // −Φ_ij θ_j = −Φ_ij ξ_j(0) + Φ_ij z_j(0)
+                Some(cj) => {
+                    e = e.sub(&phi_ij.mul_term(&Rat::one(), &known_xi0(j)));
+                    e = e.add(&phi_ij.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
+                }
+                None => e = e.sub(&phi_ij.mul_term(&Rat::one(), &unknown(j))),
+            }
         }
         e
     }
@@ -313,13 +506,28 @@ impl Cx<'_> {
         sources: &[(String, Expr)],
         structure: Option<&Structure>,
     ) -> Result<Vec<(String, Expansion)>, SymError> {
-        let values: Vec<Expr> = (0..self.model.n())
+        let values: Vec<Expr> = (0..self.xi.len())
             .map(|i| self.state_value(i, structure))
             .collect();
         let mut out = Vec::new();
+        // z_i := ξ_i − Σ_j Φ_ij θ_j; states left in x (inside functions, negative powers)
+        // get the same value, and make the equation non-separable.
+        let rotations: Vec<(SymId, SymId)> = structure
+            .map(|s| {
+                s.rotations
+                    .iter()
+                    .map(|&(a, b)| (self.phi[a][a], self.phi[a][b]))
+                    .collect()
+            })
+            .unwrap_or_default();
         for (name, e) in sources {
-            let sub =
-                e.substitute(&mut |s| self.kinds.state_index(s).map(|i| values[i].clone()))?;
+            let sub = e.substitute(&mut |s| {
+                self.kinds
+                    .state_index(s)
+                    .or_else(|| self.z.iter().position(|z| *z == s))
+                    .map(|i| values[i].clone())
+            })?;
+            let sub = reduce_rotations(&sub, &rotations)?;
             out.push((name.clone(), self.split(e, sub)));
         }
         Ok(out)
@@ -356,7 +564,7 @@ impl Cx<'_> {
     }
 
     fn why_not_separable(&self, original: &Expr) -> String {
-        let syms = &self.model.symbols;
+        let syms = self.symbols;
         for t in original.terms() {
             for (a, p) in t.mono.factors() {
                 if !self.kinds.atom_has_state(a) {
@@ -380,7 +588,7 @@ impl Cx<'_> {
         let mut idx = Vec::new();
         for (a, p) in m.factors() {
             if let Atom::Sym(s) = a {
-                if let SymbolKind::Theta(j) = self.symbols.kind(*s) {
+                if let SymbolKind::Theta(j) | SymbolKind::InitialZ(j) = self.symbols.kind(*s) {
                     for _ in 0..*p {
                         idx.push(j);
                     }
@@ -389,6 +597,143 @@ impl Cx<'_> {
         }
         (m.degree(), m.factors().len(), idx)
     }
+}
+
+/// Entries of `θ` that are not entries of `G` but enter an entry of degree 1 with the
+/// other `θ`s in it estimated directly (SMIB: `θ3` only in `θ3θ4`, `θ3θ5`).
+fn recover_theta(
+    g: &[Expr],
+    theta: &[SymId],
+    theta_in_g: &[Option<usize>],
+    initial: &[Option<SymId>],
+    initial_in_g: &[Option<usize>],
+) -> Result<Vec<Recovery>, SymError> {
+    let direct = |s: SymId| {
+        theta
+            .iter()
+            .position(|t| *t == s)
+            .is_some_and(|j| theta_in_g[j].is_some())
+            || initial
+                .iter()
+                .position(|c| *c == Some(s))
+                .is_some_and(|k| initial_in_g[k].is_some())
+    };
+    let unknown = |s: &SymId| theta.contains(s) || initial.contains(&Some(*s));
+    let mut out = Vec::new();
+    for (j, &tj) in theta.iter().enumerate() {
+        if theta_in_g[j].is_some() || initial[j].is_some() {
+            continue;
+        }
+        let mut entries = Vec::new();
+        'entries: for (m, gm) in g.iter().enumerate() {
+            let (mut q, mut r) = (Expr::zero(), Expr::zero());
+            for t in gm.terms() {
+                let mut power = 0;
+                for (a, p) in t.mono.factors() {
+                    match a {
+                        Atom::Sym(s) if *s == tj => power = *p,
+                        Atom::Sym(s) if unknown(s) && !direct(*s) => continue 'entries,
+                        _ => {}
+                    }
+                }
+                match power {
+                    0 => r = r.add(&Expr::term(t.coeff.clone(), t.mono.clone())),
+                    1 => {
+                        let rest = t
+                            .mono
+                            .divide(&Monomial::atom(Atom::Sym(tj), 1))
+                            .unwrap_or_else(Monomial::one);
+                        q = q.add(&Expr::term(t.coeff.clone(), rest));
+                    }
+                    _ => continue 'entries,
+                }
+            }
+            if !q.is_zero() {
+                entries.push((m, q, r));
+            }
+        }
+        if !entries.is_empty() {
+            out.push(Recovery { theta: j, entries });
+        }
+    }
+    Ok(out)
+}
+
+impl Regression {
+    /// Entries of `θ` the regression determines: entries of `G`, or recovered from them.
+    pub fn theta_estimated(&self) -> Vec<bool> {
+        (0..self.theta.len())
+            .map(|j| {
+                self.theta_in_g[j].is_some()
+                    || self.initial_in_g[j].is_some()
+                    || self.recovery.iter().any(|r| r.theta == j)
+            })
+            .collect()
+    }
+}
+
+/// Solves `a x = b` by Gaussian elimination with partial pivoting; `None` when singular.
+pub(crate) fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    for c in 0..n {
+        let p = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[p][c].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(c, p);
+        b.swap(c, p);
+        let (top, bottom) = a.split_at_mut(c + 1);
+        let pivot = &top[c];
+        for (r, row) in bottom.iter_mut().enumerate() {
+            let f = row[c] / pivot[c];
+            for (x, p) in row[c..].iter_mut().zip(&pivot[c..]) {
+                *x -= f * p;
+            }
+            b[c + 1 + r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for r in (0..n).rev() {
+        let s: f64 = (r + 1..n).map(|k| a[r][k] * x[k]).sum();
+        x[r] = (b[r] - s) / a[r][r];
+    }
+    Some(x)
+}
+
+/// Reduces `S² → 1 − C²` for every rotation block `(C, S)` of `Φ`, until no term holds `S`
+/// to a power above 1 (a normal form, so equal columns of `ψ` compare equal).
+fn reduce_rotations(e: &Expr, rotations: &[(SymId, SymId)]) -> Result<Expr, SymError> {
+    let mut e = e.clone();
+    for &(c, s) in rotations {
+        let one_minus_c2 = Expr::one().sub(&Expr::sym(c).pow(2)?);
+        loop {
+            let mut out = Expr::zero();
+            let mut changed = false;
+            for t in e.terms() {
+                let p = t
+                    .mono
+                    .factors()
+                    .iter()
+                    .find(|(a, _)| *a == Atom::Sym(s))
+                    .map_or(0, |f| f.1);
+                if p >= 2 {
+                    let rest = t
+                        .mono
+                        .divide(&Monomial::atom(Atom::Sym(s), 2))
+                        .unwrap_or_else(Monomial::one);
+                    out = out.add(&one_minus_c2.mul_term(&t.coeff, &rest));
+                    changed = true;
+                } else {
+                    out = out.add(&Expr::term(t.coeff.clone(), t.mono.clone()));
+                }
+            }
+            e = out;
+            if !changed {
+                break;
+            }
+        }
+    }
+    Ok(e)
 }
 
 /// Multiplies an equation by the parameter powers and the integer that clear its
@@ -527,16 +872,47 @@ fn verify(
             theta[j] = sampler.uniform(-1.0, 1.0);
             values[t.index()] = theta[j];
         }
-        for i in 0..nz {
-            let mut xi = z[i];
-            for j in 0..nz {
-                let p = structure
+        let mut phi = vec![vec![0.0; nz]; nz];
+        for (i, row) in phi.iter_mut().enumerate() {
+            for (j, p) in row.iter_mut().enumerate() {
+                *p = structure
                     .phi_constant(i, j)
                     .unwrap_or_else(|| sampler.uniform(-1.0, 1.0));
-                values[reg.phi[i][j].index()] = p;
-                xi += p * theta[j];
             }
-            values[reg.xi[i].index()] = xi;
+        }
+        // A rotation block of Φ is a rotation along every trajectory.
+        for &(a, b) in &structure.rotations {
+            let angle = sampler.uniform(-3.0, 3.0);
+            phi[a][a] = angle.cos();
+            phi[a][b] = angle.sin();
+            phi[b][a] = -angle.sin();
+            phi[b][b] = angle.cos();
+        }
+        let mut xi = vec![0.0; nz];
+        for i in 0..nz {
+            xi[i] = z[i];
+            for j in 0..nz {
+                values[reg.phi[i][j].index()] = phi[i][j];
+                xi[i] += phi[i][j] * theta[j];
+            }
+            values[reg.xi[i].index()] = xi[i];
+        }
+        // Homogeneous rows: ξ_S = Φ_SS ξ_S(0) along every trajectory.
+        let hs = &structure.homogeneous;
+        if !hs.is_empty() {
+            let a = hs
+                .iter()
+                .map(|&i| hs.iter().map(|&k| phi[i][k]).collect())
+                .collect();
+            let Some(x0) = solve(a, hs.iter().map(|&i| xi[i]).collect()) else {
+                continue;
+            };
+            for (&k, v) in hs.iter().zip(x0) {
+                values[reg.xi0[k].index()] = v;
+                if let Some(c) = reg.initial[k] {
+                    values[c.index()] = v - theta[k];
+                }
+            }
         }
         for r in &model.relations {
             let v = r.expr.eval(&values);

@@ -64,6 +64,9 @@ pub struct RawDesign {
     pub max_degree: Option<u32>,
     /// Use the structure of Φ in the regression (default true).
     pub structured_regression: Option<bool>,
+    /// Add the relations the coordinates imply by themselves (default true).
+    #[serde(default)]
+    pub auto_relations: Option<bool>,
 }
 
 /// `[plant]`.
@@ -89,7 +92,7 @@ pub struct RawObserver {
 #[derive(Deserialize, Debug)]
 #[serde(deny_unknown_fields)]
 pub struct RawEstimator {
-    /// `gradient`, `ls`, `drem` / `ls+drem`, `kreisselmeier+drem`.
+    /// `gradient`, `ls`, `drem` / `ls+drem`, `kreisselmeier+drem`, `finite-time`.
     pub kind: Spanned<String>,
     /// Gain γ (LS, gradient).
     pub gamma: Option<Spanned<toml::Value>>,
@@ -107,6 +110,8 @@ pub struct RawEstimator {
     pub gamma_i: Option<SpannedValue>,
     /// Kreisselmeier filter pole a.
     pub a: Option<Spanned<f64>>,
+    /// finite-time: relative eigenvalue threshold of an excited direction.
+    pub delta: Option<Spanned<f64>>,
 }
 
 /// `[simulation]`.

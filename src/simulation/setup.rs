@@ -5,13 +5,16 @@ use super::scenario::{ScenarioFile, SpannedValue, MAX_FIXED_STEPS, MAX_RECORDED_
 use crate::design::{design, Design};
 use crate::diagnostics::InputError;
 use crate::estimation::{
-    Drem, DremConfig, Estimator, Gain, Gradient, KreisselmeierDrem, KreisselmeierDremConfig,
-    LeastSquares, LeastSquaresConfig, MatrixNorm,
+    Drem, DremConfig, Estimator, FiniteTime, FiniteTimeConfig, Gain, Gradient, KreisselmeierDrem,
+    KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig, MatrixNorm,
 };
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
 use crate::immersion::{ImmersionError, Options};
 use crate::model::Model;
 use serde_spanned::Spanned;
+
+/// Default relative eigenvalue threshold of the finite-time estimator.
+pub const FINITE_TIME_DELTA: f64 = 1e-10;
 
 /// How to integrate.
 #[derive(Clone, Debug, PartialEq)]
@@ -46,6 +49,8 @@ pub enum EstimatorSpec {
     LsDrem(LeastSquaresConfig, DremConfig),
     /// Kreisselmeier regressor extension + DREM.
     KreisselmeierDrem(KreisselmeierDremConfig),
+    /// Least squares over the growing window.
+    FiniteTime(FiniteTimeConfig),
 }
 
 /// A scenario resolved against its design.
@@ -61,6 +66,9 @@ pub struct Scenario {
     pub t_sym: SymId,
     /// `x1_hat`, ...
     pub xhat_syms: Vec<SymId>,
+    /// Estimates of the extra coordinates: `(index k in z, symbol)`, `phi1_hat` and a
+    /// readable alias (`sin_x1_hat`) per coordinate.
+    pub zhat_syms: Vec<(usize, SymId)>,
     /// Parameter values of the plant, by symbol (model values unless overridden).
     pub plant_values: Vec<f64>,
     /// Parameter values the observer and controller use (the model's), by symbol.
@@ -210,6 +218,7 @@ impl Scenario {
                 .max_degree
                 .unwrap_or(Options::default().max_degree),
             structured_regression: raw.design.structured_regression.unwrap_or(true),
+            implied_relations: raw.design.auto_relations.unwrap_or(true),
             ..Options::default()
         };
         let design = design(&model, &opts).map_err(SetupError::Design)?;
@@ -232,6 +241,18 @@ impl Scenario {
                 id
             })
             .collect();
+        let mut zhat_syms = Vec::new();
+        for k in super::estimated_phi(&design).map(|k| k - n) {
+            let c = &design.immersion.phi[k];
+            let id = symbols.add_fresh(&format!("phi{}_hat", k + 1), SymbolKind::Signal(0));
+            symbols.set_latex(id, format!("\\hat{{\\phi}}_{{{}}}", k + 1));
+            zhat_syms.push((n + k, id));
+            if let Some(alias) = coordinate_alias(&c.monomial.to_expr().to_text(&model.symbols)) {
+                if let Some(id) = symbols.try_add(&alias, SymbolKind::Signal(0)) {
+                    zhat_syms.push((n + k, id));
+                }
+            }
+        }
 
         // Plant parameters.
         let model_values_base = model.parameter_values();
@@ -407,6 +428,11 @@ impl Scenario {
             model_values[s.index()] = *v;
             plant_values[s.index()] = *v;
         }
+        // ξ(0) is a constant of the run (homogeneous rows of nonlinear equations use it).
+        for (s, v) in design.regression.xi0.iter().zip(&xi0) {
+            model_values[s.index()] = *v;
+            plant_values[s.index()] = *v;
+        }
 
         // Simulation.
         let sim = raw.simulation.get_ref();
@@ -418,7 +444,7 @@ impl Scenario {
                 .into());
         }
         let samples = (t_end / sample).ceil() + 1.0;
-        let columns = 1 + 3 * n + 2 * nz + model.outputs.len() + model.inputs.len();
+        let columns = super::columns(&design).len();
         if samples * columns as f64 > MAX_RECORDED_VALUES as f64 {
             return Err(file
                 .at(sim.sample.span(), format!("t_end/sample × columns = {:.0} values, more than the limit of {MAX_RECORDED_VALUES}", samples * columns as f64))
@@ -516,7 +542,7 @@ impl Scenario {
         let mut limits = Vec::new();
         for (k, v) in &raw.limits {
             let name = k.get_ref().clone();
-            let allowed: Vec<String> = super::columns(&model, nz).into_iter().collect();
+            let allowed: Vec<String> = super::columns(&design).into_iter().collect();
             if !allowed.contains(&name) {
                 return Err(file
                     .at(k.span(), format!("`{name}` is not a recorded signal"))
@@ -538,6 +564,7 @@ impl Scenario {
             symbols,
             t_sym,
             xhat_syms,
+            zhat_syms,
             plant_values,
             model_values,
             x0,
@@ -571,8 +598,30 @@ impl Scenario {
             EstimatorSpec::LeastSquares(c) => Box::new(LeastSquares::new(p, c.clone())),
             EstimatorSpec::LsDrem(c, d) => Box::new(Drem::new(p, c.clone(), d.clone())),
             EstimatorSpec::KreisselmeierDrem(c) => Box::new(KreisselmeierDrem::new(p, c.clone())),
+            EstimatorSpec::FiniteTime(c) => Box::new(
+                FiniteTime::try_new(p, c.clone())
+                    .expect("validated when the scenario was resolved"),
+            ),
         }
     }
+}
+
+/// A readable identifier for the estimate of a coordinate: `sin(x1)` → `sin_x1_hat`,
+/// `x5^2` → `x5_pow2_hat`, `x1*x2` → `x1_x2_hat`; `None` when the text does not make a short
+/// identifier.
+pub fn coordinate_alias(monomial: &str) -> Option<String> {
+    let mut s = String::new();
+    for c in monomial.chars() {
+        match c {
+            'a'..='z' | 'A'..='Z' | '0'..='9' | '_' => s.push(c),
+            '^' => s.push_str("_pow"),
+            '*' | '(' | ',' => s.push('_'),
+            ')' | ' ' => {}
+            _ => return None,
+        }
+    }
+    let s = format!("{}_hat", s.trim_end_matches('_'));
+    (s.len() <= 40 && s.starts_with(|c: char| c.is_ascii_alphabetic())).then_some(s)
 }
 
 fn names(m: &Model, syms: &[SymId]) -> String {
@@ -630,7 +679,18 @@ fn estimator_spec(
             Gain::PerEntry(g)
         })
     };
-    let indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
+    // DREM estimates the entries of G that are θ entries, the initial values of homogeneous
+    // rows, and the entries θ entries are recovered from.
+    let mut indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
+    for m in reg.initial_in_g.iter().flatten().copied().chain(
+        reg.recovery
+            .iter()
+            .flat_map(|r| r.entries.iter().map(|e| e.0)),
+    ) {
+        if !indices.contains(&m) {
+            indices.push(m);
+        }
+    }
     let ls = || -> Result<LeastSquaresConfig, InputError> {
         let gamma = match gamma_value("gamma")? {
             Gain::Scalar(g) => g,
@@ -720,10 +780,25 @@ fn estimator_spec(
                     .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
                 EstimatorSpec::KreisselmeierDrem(c)
             }
+            "finite-time" => {
+                let delta = e
+                    .delta
+                    .as_ref()
+                    .map(|v| finite(file, v, "delta", true))
+                    .transpose()?
+                    .unwrap_or(FINITE_TIME_DELTA);
+                let c = FiniteTimeConfig {
+                    delta,
+                    eta0: eta0.clone(),
+                };
+                FiniteTime::try_new(reg.equations.len(), c.clone())
+                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
+                EstimatorSpec::FiniteTime(c)
+            }
             other => return Err(file
                 .at(e.kind.span(), format!("unknown estimator `{other}`"))
                 .with_help(
-                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\") or \"kreisselmeier+drem\"",
+                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\"), \"kreisselmeier+drem\" or \"finite-time\"",
                 )),
         };
     Ok(spec)
