@@ -596,11 +596,23 @@ fn figure_texts_are_valid_xml_and_fit() {
 #[test]
 fn powers_check_the_constant_size_first_and_measure_it_truly() {
     let dir = tempfile::tempdir().unwrap();
-    let m = write(dir.path(), "m.toml", &model("m", "\"x1\", \"x2\"", "-x1 + u + 1e399^-64"));
+    let m = write(
+        dir.path(),
+        "m.toml",
+        &model("m", "\"x1\", \"x2\"", "-x1 + u + 1e399^-64"),
+    );
     let o = run_in(dir.path(), &["design", &m], 20);
     assert_eq!(o.status.code(), Some(2));
-    assert!(err(&o).contains("more than the limit of 2048"), "{}", err(&o));
-    let m = write(dir.path(), "p.toml", &model("m", "\"x1\", \"x2\"", "-x1^40 + u"));
+    assert!(
+        err(&o).contains("more than the limit of 2048"),
+        "{}",
+        err(&o)
+    );
+    let m = write(
+        dir.path(),
+        "p.toml",
+        &model("m", "\"x1\", \"x2\"", "-x1^40 + u"),
+    );
     let o = run_in(dir.path(), &["design", &m, "--quiet"], 60);
     assert!(!err(&o).contains("bits"), "{}", err(&o));
 }
