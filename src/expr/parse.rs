@@ -613,7 +613,7 @@ fn function_hint(name: &str, args: &[Ast]) -> Option<String> {
             &name[3..]
         )),
         "pow" => Some("the power is `^`: write `x^2`".into()),
-        "arctan" => Some("`atan` is the arctangent of one argument".into()),
+        "arctan" => Some("the arctangent is `atan` (or `atan2(a, b)` for the angle of the point (b, a))".into()),
         _ if args.len() == 1
             && matches!(args[0], Ast::Num(..))
             && name.chars().all(|c| c.is_ascii_alphabetic()) =>
