@@ -305,5 +305,8 @@ fn design_cli_names_the_state_it_does_not_deliver() {
     assert_eq!(v["reconstruction"][1]["via"], "measured");
     assert_eq!(v["reconstruction"][0]["expression"], "z1");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("warning: the observer does not deliver R"), "{err}");
+    assert!(
+        err.contains("warning: the observer does not deliver R"),
+        "{err}"
+    );
 }

@@ -281,7 +281,6 @@ fn direct(
         })
 }
 
-
 /// An algebraic route for state `x`: an angle from a sine and a cosine, a logarithm of an
 /// exponential, or a quotient of a known product by states already reconstructed.
 fn algebraic(
@@ -299,7 +298,8 @@ fn algebraic(
     let func_of_x = |m: &Monomial, f: Func| -> Option<(Expr, Expr)> {
         match m.factors() {
             [(Atom::Func(g, args), 1)] if *g == f && args.len() == 1 => {
-                crate::immersion::rewrite::direct_scale(&args[0], x, kinds).map(|a| (args[0].clone(), a))
+                crate::immersion::rewrite::direct_scale(&args[0], x, kinds)
+                    .map(|a| (args[0].clone(), a))
             }
             _ => None,
         }
