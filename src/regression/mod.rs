@@ -225,6 +225,7 @@ pub fn derive(
         z: &z,
         xi0: &xi0,
         initial: &initial,
+        values: Default::default(),
     };
 
     // Every equation is written in the coordinates of z first, so that an output polynomial
@@ -439,6 +440,8 @@ struct Cx<'a> {
     z: &'a [SymId],
     xi0: &'a [SymId],
     initial: &'a [Option<SymId>],
+    /// `z_i = ξ_i − Φ_i θ` without and with the structure of Φ.
+    values: [std::cell::OnceCell<Vec<Expr>>; 2],
 }
 
 impl Cx<'_> {
@@ -490,7 +493,8 @@ impl Cx<'_> {
             }
             return e;
         }
-        let mut e = Expr::sym(self.xi[i]);
+        // Collected and added once: adding term by term would be quadratic in n_z.
+        let mut parts = vec![Expr::sym(self.xi[i])];
         for j in 0..self.xi.len() {
             let Some(phi_ij) = self.phi_entry(i, j, structure) else {
                 continue;
@@ -498,13 +502,18 @@ impl Cx<'_> {
             match c(j) {
                 // −Φ_ij θ_j = −Φ_ij ξ_j(0) + Φ_ij z_j(0)
                 Some(cj) => {
-                    e = e.sub(&phi_ij.mul_term(&Rat::one(), &known_xi0(j)));
-                    e = e.add(&phi_ij.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
+                    parts.push(phi_ij.mul_term(&Rat::int(-1), &known_xi0(j)));
+                    parts.push(phi_ij.mul_term(&Rat::one(), &Monomial::atom(Atom::Sym(cj), 1)));
                 }
-                None => e = e.sub(&phi_ij.mul_term(&Rat::one(), &unknown(j))),
+                None => parts.push(phi_ij.mul_term(&Rat::int(-1), &unknown(j))),
             }
         }
-        e
+        Expr::from_terms(
+            parts
+                .iter()
+                .flat_map(|p| p.terms().iter().cloned())
+                .collect(),
+        )
     }
 
     fn expand_all(
@@ -512,9 +521,12 @@ impl Cx<'_> {
         sources: &[(String, Expr)],
         structure: Option<&Structure>,
     ) -> Result<Vec<(String, Expansion)>, SymError> {
-        let values: Vec<Expr> = (0..self.xi.len())
-            .map(|i| self.state_value(i, structure))
-            .collect();
+        // The values depend only on whether the structure is used: computed once each.
+        let values = self.values[usize::from(structure.is_some())].get_or_init(|| {
+            (0..self.xi.len())
+                .map(|i| self.state_value(i, structure))
+                .collect()
+        });
         let mut out = Vec::new();
         // z_i := ξ_i − Σ_j Φ_ij θ_j; states left in x (inside functions, negative powers)
         // get the same value, and make the equation non-separable.

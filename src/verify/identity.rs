@@ -136,12 +136,20 @@ fn integrate_phi(
     let mut phi: Vec<Vec<f64>> = (0..nz)
         .map(|i| (0..nz).map(|j| f64::from(u8::from(i == j))).collect())
         .collect();
+    // A·B over the non-zero entries of A: W is sparse, and a dense product would make this
+    // check O(n_z³) per step (seconds for a 200-state chain).
     let mul = |a: &[Vec<f64>], b: &[Vec<f64>]| -> Vec<Vec<f64>> {
         (0..nz)
             .map(|i| {
-                (0..nz)
-                    .map(|j| (0..nz).map(|k| a[i][k] * b[k][j]).sum())
-                    .collect()
+                let mut row = vec![0.0; nz];
+                for (k, &aik) in a[i].iter().enumerate() {
+                    if aik != 0.0 {
+                        for (r, bkj) in row.iter_mut().zip(&b[k]) {
+                            *r += aik * bkj;
+                        }
+                    }
+                }
+                row
             })
             .collect()
     };
