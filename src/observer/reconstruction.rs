@@ -404,8 +404,9 @@ fn why_not(
              signal) depends on it, directly or through the dynamics of the states they depend on"
         );
     }
+    let estimated = reg.theta_estimated();
     let missing: Vec<String> = (0..structure.nz)
-        .filter(|&j| !structure.phi_zero[i][j] && !reg.theta_estimated()[j])
+        .filter(|&j| !structure.phi_zero[i][j] && !estimated[j])
         .map(|j| format!("theta{}", j + 1))
         .collect();
     format!(

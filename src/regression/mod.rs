@@ -678,6 +678,38 @@ fn recover_theta(
 }
 
 impl Regression {
+    /// At a point `(Φ, ξ, θ)` of a check: sets `ξ_k(0)` and `z_k(0) = ξ_k(0) − θ_k` of the rows
+    /// written in their initial values, from `ξ_S = Φ_SS ξ_S(0)` (which holds along every
+    /// trajectory). `false` when `Φ_SS` is singular there (the point is skipped).
+    pub(crate) fn set_initial_values(
+        &self,
+        phi: &[Vec<f64>],
+        xi: &[f64],
+        theta: &[f64],
+        values: &mut [f64],
+    ) -> bool {
+        let hs: Vec<usize> = (0..self.initial.len())
+            .filter(|&k| self.initial[k].is_some())
+            .collect();
+        if hs.is_empty() {
+            return true;
+        }
+        let a = hs
+            .iter()
+            .map(|&i| hs.iter().map(|&k| phi[i][k]).collect())
+            .collect();
+        let Some(x0) = solve(a, hs.iter().map(|&i| xi[i]).collect()) else {
+            return false;
+        };
+        for (&k, v) in hs.iter().zip(x0) {
+            values[self.xi0[k].index()] = v;
+            if let Some(c) = self.initial[k] {
+                values[c.index()] = v - theta[k];
+            }
+        }
+        true
+    }
+
     /// Entries of `θ` the regression determines: entries of `G`, or recovered from them.
     pub fn theta_estimated(&self) -> Vec<bool> {
         (0..self.theta.len())
@@ -691,7 +723,7 @@ impl Regression {
 }
 
 /// Solves `a x = b` by Gaussian elimination with partial pivoting; `None` when singular.
-pub(crate) fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
     let n = b.len();
     for c in 0..n {
         let p = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
@@ -915,22 +947,8 @@ fn verify(
             }
             values[reg.xi[i].index()] = xi[i];
         }
-        // Homogeneous rows: ξ_S = Φ_SS ξ_S(0) along every trajectory.
-        let hs = &structure.homogeneous;
-        if !hs.is_empty() {
-            let a = hs
-                .iter()
-                .map(|&i| hs.iter().map(|&k| phi[i][k]).collect())
-                .collect();
-            let Some(x0) = solve(a, hs.iter().map(|&i| xi[i]).collect()) else {
-                continue;
-            };
-            for (&k, v) in hs.iter().zip(x0) {
-                values[reg.xi0[k].index()] = v;
-                if let Some(c) = reg.initial[k] {
-                    values[c.index()] = v - theta[k];
-                }
-            }
+        if !reg.set_initial_values(&phi, &xi, &theta, &mut values) {
+            continue;
         }
         for r in &model.relations {
             let v = r.expr.eval(&values);

@@ -267,23 +267,9 @@ pub fn verify_identity(
         for (j, t) in reg.theta.iter().enumerate() {
             values[t.index()] = theta[j];
         }
-        // Rows written in their initial values: ξ_S = Φ_SS ξ_S(0) along every trajectory,
-        // and z_k(0) = ξ_k(0) − θ_k.
-        let hs: Vec<usize> = (0..nz).filter(|&k| reg.initial[k].is_some()).collect();
-        if !hs.is_empty() {
-            let a = hs
-                .iter()
-                .map(|&i| hs.iter().map(|&k| phi[i][k]).collect())
-                .collect();
-            let Some(x0) = crate::regression::solve(a, hs.iter().map(|&i| xi[i]).collect()) else {
-                continue;
-            };
-            for (&k, v) in hs.iter().zip(x0) {
-                values[reg.xi0[k].index()] = v;
-                if let Some(c) = reg.initial[k] {
-                    values[c.index()] = v - theta[k];
-                }
-            }
+        // Rows written in their initial values: ξ_S = Φ_SS ξ_S(0) along every trajectory.
+        if !reg.set_initial_values(&phi, &xi, &theta, &mut values) {
+            continue;
         }
         // x as the observer forms it: D(ξ − Φθ), numerically.
         let mut at_x = values.clone();
