@@ -38,7 +38,7 @@ fn chain(k: usize) -> String {
 
 fn bundled(c: &mut Criterion) {
     let mut g = c.benchmark_group("design");
-    for (name, text) in gpebo::cli::bundled::MODELS {
+    for (name, text) in gpebo::model::bundled::MODELS {
         let m = parse_model(name, Arc::new(text.to_string())).unwrap();
         let opts = Options::default();
         g.bench_function(*name, |b| b.iter(|| design(&m, &opts).unwrap()));

@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use std::hint::black_box;
 
 fn maglev_step(c: &mut Criterion) {
-    let model = gpebo::cli::resolve_model("maglev").expect("bundled model");
+    let model = gpebo::model::resolve("maglev").expect("bundled model");
     let d = gpebo::design::design(&model, &Default::default()).expect("maglev design");
     let r = &d.regression;
     let exprs: Vec<Expr> = d

@@ -3,7 +3,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let name = args.get(1).map_or("maglev", String::as_str);
     let points: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(64);
-    let m = gpebo::cli::resolve_model(name).unwrap();
+    let m = gpebo::model::resolve(name).unwrap();
     let opts = gpebo::immersion::Options {
         points,
         ..Default::default()

@@ -27,3 +27,12 @@ pub mod regression;
 pub mod report;
 pub mod simulation;
 pub mod verify;
+
+pub use design::{design, Design};
+pub use diagnostics::InputError;
+pub use estimation::{Estimator, EstimatorConfig, EstimatorKind};
+pub use immersion::{Immersion, ImmersionError, Options};
+pub use model::Model;
+pub use observer::{Gpebo, Observer, ObserverError, OnlineConfig, StateObserver};
+pub use regression::Regression;
+pub use simulation::{Columns, Monitor, RunError, Scenario, Summary};

@@ -162,7 +162,7 @@ struct CountBetweenSamples {
     count_at_last: u64,
 }
 
-impl gpebo::simulation::Observer for CountBetweenSamples {
+impl gpebo::simulation::Monitor for CountBetweenSamples {
     fn sample(&mut self, _t: f64, _row: &[f64]) {
         self.samples += 1;
         if self.samples == 2 {

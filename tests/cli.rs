@@ -39,7 +39,7 @@ fn design_json_has_the_documented_fields() {
 
 #[test]
 fn every_bundled_model_designs_and_verifies() {
-    for (name, _) in gpebo::cli::bundled::MODELS {
+    for (name, _) in gpebo::model::bundled::MODELS {
         let (v, code) = json(&["design", name]);
         assert_eq!(code, 0, "{name}");
         assert_eq!(v["verified"], true, "{name}");

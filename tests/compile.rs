@@ -134,10 +134,10 @@ fn groups(d: &Design) -> Vec<(&'static str, Vec<Expr>)> {
 }
 
 fn designs() -> Vec<(&'static str, Design)> {
-    gpebo::cli::bundled::MODELS
+    gpebo::model::bundled::MODELS
         .iter()
         .map(|(name, _)| {
-            let model = gpebo::cli::resolve_model(name).expect("bundled model loads");
+            let model = gpebo::model::resolve(name).expect("bundled model loads");
             let d = gpebo::design::design(&model, &Default::default())
                 .unwrap_or_else(|e| panic!("{name}: design fails: {e}"));
             (*name, d)

@@ -49,7 +49,7 @@ fn allocations() -> usize {
 
 #[test]
 fn eval_does_not_allocate() {
-    let model = gpebo::cli::resolve_model("maglev").unwrap();
+    let model = gpebo::model::resolve("maglev").unwrap();
     let d = gpebo::design::design(&model, &Default::default()).unwrap();
     let r = &d.regression;
     let exprs: Vec<Expr> = d

@@ -64,7 +64,7 @@ fn mutated_models_never_panic() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut loaded = 0;
     for round in 0..40 {
-        for (name, text) in gpebo::cli::bundled::MODELS {
+        for (name, text) in gpebo::model::bundled::MODELS {
             let m = mutate(&mut rng, text);
             let r = std::panic::catch_unwind(|| {
                 if let Ok(model) = gpebo::model::parse_model(name, Arc::new(m.clone())) {

@@ -82,7 +82,7 @@ fn pmsm_needs_no_extension() {
 
 #[test]
 fn every_bundled_model_is_verified() {
-    for (name, _) in gpebo::cli::bundled::MODELS {
+    for (name, _) in gpebo::model::bundled::MODELS {
         let m = model(name);
         for use_proposed in [false, true] {
             let im = immerse(

@@ -128,7 +128,7 @@ fn every_sign_flip_of_w_and_l_is_rejected() {
 /// otherwise have failed with a disagreement).
 #[test]
 fn bundled_designs_pass_both_independent_checks() {
-    for name in gpebo::cli::bundled::MODELS.iter().map(|(n, _)| *n) {
+    for name in gpebo::model::bundled::MODELS.iter().map(|(n, _)| *n) {
         let m = model(name);
         let d = design(&m, &Options::default()).unwrap();
         assert!(d.immersion.independent.verified, "{name}");
@@ -229,7 +229,7 @@ fn a_wrong_structure_of_phi_is_rejected() {
 fn structure_of_phi_matches_an_integrated_dense_phi() {
     use gpebo::immersion::verify::Sampler;
     use nalgebra::DMatrix;
-    for (name, _) in gpebo::cli::bundled::MODELS {
+    for (name, _) in gpebo::model::bundled::MODELS {
         let m = model(name);
         let im = immerse(&m, &Options::default()).unwrap();
         let st = Structure::from_w(im.n, &im.w);

@@ -3,7 +3,7 @@
 //! along a run that reaches its end.
 
 use gpebo::excitation::Excitation;
-use gpebo::simulation::{run, Observer, Recorder, RunError, Scenario, ScenarioFile, Summary};
+use gpebo::simulation::{run, Recorder, RunError, Scenario, ScenarioFile, Summary};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -155,7 +155,7 @@ fn unstructured_maglev_regression_has_the_six_dropped_monomials_as_null_directio
         1e-3,
         reg.rows_for_regression.clone(),
     );
-    let (_, result) = run(&sc, &mut [&mut exc as &mut dyn Observer]);
+    let (_, result) = run(&sc, &mut [&mut exc as &mut dyn gpebo::simulation::Monitor]);
     assert!(result.is_ok(), "the run must reach its end: {result:?}");
     let rep = exc.report();
     assert_eq!(*rep.time.last().unwrap(), sc.t_end);

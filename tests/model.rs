@@ -110,7 +110,7 @@ fn bad_characters_and_reserved_names() {
 
 #[test]
 fn every_bundled_model_loads() {
-    for (name, text) in gpebo::cli::bundled::MODELS {
+    for (name, text) in gpebo::model::bundled::MODELS {
         parse_model(name, Arc::new(text.to_string()))
             .unwrap_or_else(|e| panic!("{}", e.one_line()));
     }

@@ -12,9 +12,10 @@
 //!
 //! The runtime must match it to 1e-9, relative to each signal's peak over the run.
 
+use gpebo::estimation::EstimatorConfig as EstimatorSpec;
 use gpebo::estimation::{Gain, LeastSquaresConfig, MatrixNorm};
 use gpebo::observer::Via;
-use gpebo::simulation::setup::{EstimatorSpec, Method};
+use gpebo::simulation::setup::Method;
 use gpebo::simulation::{run, Recorder, Scenario, ScenarioFile};
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use std::path::Path;
@@ -186,6 +187,7 @@ impl<'a> Reference<'a> {
                 omega: DMatrix::zeros(m, m),
                 b: DVector::zeros(m),
             },
+            other => panic!("the reference has no {:?}", other.kind()),
         };
         State {
             x: DVector::from_column_slice(&self.sc.x0),

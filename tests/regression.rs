@@ -158,7 +158,7 @@ fn levine_marino_lre() {
 
 #[test]
 fn every_regression_verifies() {
-    for (name, _) in gpebo::cli::bundled::MODELS {
+    for (name, _) in gpebo::model::bundled::MODELS {
         let d = designed(name);
         assert!(d.verified(), "{name}");
         assert!(

@@ -2,7 +2,6 @@
 //! runs library code and returns an exit code. Exit codes: 0 success, 1 the job ran and
 //! failed (no immersion, verification failed, a check found wrong rows), 2 bad input or usage.
 
-pub mod bundled;
 mod simulate;
 
 use crate::design::{design, Design};
@@ -10,10 +9,9 @@ use crate::diagnostics::{to_report, InputError};
 use crate::expr::limits;
 use crate::immersion::check::check_proposed;
 use crate::immersion::{ImmersionError, Options};
-use crate::model::{load_model, parse_model, Model};
+use crate::model::{parse_model, Model};
 use crate::report::{self, Format};
 use clap::{Args, Parser, Subcommand};
-use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
 
@@ -192,33 +190,9 @@ impl ModelArgs {
     }
 }
 
-/// Loads a model from a path or a bundled name.
-///
-/// A path that exists is read (a read error says what the system said: "permission denied"
-/// is not "no such file"); otherwise a bundled name is looked up.
+/// A model by path or bundled name (see [`crate::model::resolve`]).
 pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
-    let path = Path::new(arg);
-    match crate::files::exists(path) {
-        Ok(true) => return load_model(path),
-        Ok(false) => {}
-        Err(e) => {
-            return Err(InputError::file(
-                arg,
-                format!("cannot read: {}", crate::files::describe(&e)),
-            ))
-        }
-    }
-    if let Some((name, text)) = bundled::find(arg) {
-        return parse_model(
-            &format!("<bundled>/{name}.toml"),
-            Arc::new(text.to_string()),
-        );
-    }
-    let names: Vec<&str> = bundled::MODELS.iter().map(|m| m.0).collect();
-    Err(
-        InputError::file(arg, "no such file, and not a bundled model")
-            .with_help(format!("bundled models: {}", names.join(", "))),
-    )
+    crate::model::resolve(arg)
 }
 
 /// Runs the CLI with parsed arguments.
@@ -345,7 +319,7 @@ fn with_model(out: &Output, a: &ModelArgs, f: impl FnOnce(&Model) -> u8) -> u8 {
 
 fn models(out: &Output) -> u8 {
     let mut rows = Vec::new();
-    for (name, text) in bundled::MODELS {
+    for (name, text) in crate::model::bundled::MODELS {
         match parse_model(name, Arc::new(text.to_string())) {
             Ok(m) => rows.push((name.to_string(), m)),
             Err(e) => return out.input_error(&e),

@@ -4,7 +4,7 @@ use super::{say, ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, 
 use crate::files::{OutputSet, SetKind};
 use crate::report::Format;
 use crate::simulation::output::{write_failure, write_results, OutputError, SIMULATE_SET};
-use crate::simulation::{columns, Observer, Recorder, Scenario, ScenarioFile, SetupError, Summary};
+use crate::simulation::{Columns, Monitor, Recorder, Scenario, ScenarioFile, SetupError, Summary};
 use std::io::IsTerminal;
 use std::path::Path;
 
@@ -14,7 +14,7 @@ struct Progress {
     t_end: f64,
 }
 
-impl Observer for Progress {
+impl Monitor for Progress {
     fn sample(&mut self, t: f64, _row: &[f64]) {
         if let Some(b) = &self.bar {
             b.set_position((t / self.t_end * 1000.0) as u64);
@@ -78,7 +78,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     );
     let mut progress = progress_bar(out, sc.t_end);
     let (_, result) =
-        crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Observer, &mut progress]);
+        crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Monitor, &mut progress]);
     let rep = exc.report();
     let mut json = serde_json::to_value(&rep).unwrap_or_default();
     if let (Some(o), Err(e)) = (json.as_object_mut(), &result) {
@@ -172,14 +172,12 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         t_end: sc.t_end,
     };
     let (stats, result) =
-        crate::simulation::run(&sc, &mut [&mut rec as &mut dyn Observer, &mut progress]);
+        crate::simulation::run(&sc, &mut [&mut rec as &mut dyn Monitor, &mut progress]);
     let summary = Summary::new(&sc, &rec, stats, &result);
-    let cols = columns(&sc.design);
-    let n = sc.design.model.n();
-    let nz = sc.design.immersion.nz();
+    let cols = Columns::of(&sc.design);
     let written = match &result {
-        Ok(()) => write_results(&set, &cols, &rec, &summary, n, nz, !a.output.no_plots),
-        Err(_) => write_failure(&set, &cols, &rec, &summary),
+        Ok(()) => write_results(&set, &cols, &rec, &summary, !a.output.no_plots),
+        Err(_) => write_failure(&set, cols.names(), &rec, &summary),
     };
     let written = match written.and_then(|w| set.commit().map(|()| w).map_err(OutputError::from)) {
         Ok(w) => w,

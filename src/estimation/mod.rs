@@ -26,6 +26,7 @@
 //! squares over the growing window). The eigen-solver behind the
 //! spectral norm and the division-free adjugates is [`JacobiEigen`].
 
+mod config;
 mod drem;
 mod finite_time;
 mod gradient;
@@ -33,6 +34,7 @@ mod jacobi;
 mod kreisselmeier;
 mod least_squares;
 
+pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};
 pub use finite_time::{FiniteTime, FiniteTimeConfig};
 pub use gradient::Gradient;

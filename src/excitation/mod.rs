@@ -5,7 +5,7 @@
 
 use crate::estimation::JacobiEigen;
 use crate::simulation::system::ClosedLoop;
-use crate::simulation::Observer;
+use crate::simulation::Monitor;
 use serde::Serialize;
 
 /// An unexcited direction of `G(θ)`.
@@ -172,20 +172,24 @@ impl Excitation {
     }
 }
 
-impl Observer for Excitation {
+impl Monitor for Excitation {
     fn sample(&mut self, _t: f64, _row: &[f64]) {}
 
-    fn state(&mut self, t: f64, s: &[f64], sys: &mut ClosedLoop) {
-        sys.regression(t, s, &mut self.y, &mut self.psi);
+    fn state(&mut self, t: f64, _s: &[f64], sys: &mut ClosedLoop) {
+        // The runner evaluated the loop at this sample just before: the regression is current.
+        let Some(g) = sys.observer().as_gpebo() else {
+            return;
+        };
+        g.regression(&mut self.y, &mut self.psi);
         let psi = std::mem::take(&mut self.psi);
-        self.push(t, &psi, sys.phi());
+        self.push(t, &psi, g.phi());
         self.psi = psi;
     }
 }
 
 impl Excitation {
     /// Adds one sample: `ψ(t)` (`p × m`, row-major) and `Φ(t)` (`n_z × n_z`, row-major).
-    /// [`Observer::state`] calls it with the closed loop's values; tests call it with
+    /// [`Monitor::state`] calls it with the closed loop's values; tests call it with
     /// synthetic regressors whose Gramians are known.
     pub fn push(&mut self, t: f64, psi: &[f64], phi: &[f64]) {
         let (m, p) = (self.m, self.p);

@@ -1,9 +1,43 @@
 //! Models `ẋ = f(x,u)`, `y = h(x,u)`: what a model file says, resolved into symbols and
 //! canonical expressions.
 
+pub mod bundled;
 pub(crate) mod load;
 
 pub use load::{load_model, parse_model, MODEL_FILE_LIMIT};
+
+use crate::diagnostics::InputError;
+use std::path::Path;
+use std::sync::Arc;
+
+/// A model by file path or by bundled name (`maglev`, `maglev.toml`): an existing file
+/// first, then the bundled models.
+///
+/// # Errors
+///
+/// A file that cannot be read or is not a valid model; a name that is neither a file nor
+/// a bundled model (the error lists the bundled names).
+pub fn resolve(arg: &str) -> Result<Model, InputError> {
+    let path = Path::new(arg);
+    match crate::files::exists(path) {
+        Ok(true) => return load_model(path),
+        Ok(false) => {}
+        Err(e) => {
+            return Err(InputError::file(
+                arg,
+                format!("cannot read: {}", crate::files::describe(&e)),
+            ))
+        }
+    }
+    if let Some(m) = bundled::load(arg) {
+        return m;
+    }
+    let names: Vec<&str> = bundled::MODELS.iter().map(|m| m.0).collect();
+    Err(
+        InputError::file(arg, "no such file, and not a bundled model")
+            .with_help(format!("bundled models: {}", names.join(", "))),
+    )
+}
 
 use crate::expr::{Expr, SymId, SymbolTable};
 
@@ -61,6 +95,15 @@ pub struct Model {
 }
 
 impl Model {
+    /// A model from the text of a model file; `label` names it in error messages.
+    ///
+    /// # Errors
+    ///
+    /// The first problem in the text, located by line and column.
+    pub fn from_toml_str(text: &str, label: &str) -> Result<Model, InputError> {
+        parse_model(label, Arc::new(text.to_string()))
+    }
+
     /// Number of states.
     pub fn n(&self) -> usize {
         self.states.len()

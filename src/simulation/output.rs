@@ -6,6 +6,7 @@
 
 use super::run::Recorder;
 use super::summary::Summary;
+use super::Columns;
 use crate::files::{FileError, OutputSet, SetError, SetKind};
 use crate::plot::{write_figure, Figure, Panel, PlotError, Series};
 use std::io::Write;
@@ -138,23 +139,21 @@ pub const MAX_PANELS: usize = 60;
 #[allow(clippy::too_many_arguments)]
 pub fn write_results(
     set: &OutputSet,
-    columns: &[String],
+    columns: &Columns,
     rec: &Recorder,
     summary: &Summary,
-    n: usize,
-    nz: usize,
     plots: bool,
 ) -> Result<Written, OutputError> {
     let mut written = Written::default();
     // The data first: a figure never costs it.
     written
         .files
-        .push(set.write("simulation.csv", |w| write_csv(w, columns, rec))?);
+        .push(set.write("simulation.csv", |w| write_csv(w, columns.names(), rec))?);
     written
         .files
         .push(set.write("summary.json", |w| json(w, summary))?);
     if plots {
-        figures(set, columns, rec, summary, n, nz, &mut written)?;
+        figures(set, columns, rec, summary, &mut written)?;
     }
     Ok(written)
 }
@@ -193,17 +192,16 @@ fn figure(
 
 fn figures(
     set: &OutputSet,
-    columns: &[String],
+    columns: &Columns,
     rec: &Recorder,
     summary: &Summary,
-    n: usize,
-    nz: usize,
     written: &mut Written,
 ) -> Result<(), OutputError> {
+    let n = summary.states.len();
     {
         let t = rec.column(0);
         let cols: Vec<Vec<f64>> = (0..rec.width).map(|c| rec.column(c)).collect();
-        let state = |i: usize| columns[1 + i].clone();
+        let state = |i: usize| columns.names()[columns.x(i)].clone();
         let states: Vec<Panel> = (0..n)
             .map(|i| Panel {
                 title: String::new(),
@@ -211,11 +209,11 @@ fn figures(
                 series: vec![
                     Series {
                         label: pretty(&state(i), None),
-                        values: &cols[1 + i],
+                        values: &cols[columns.x(i)],
                     },
                     Series {
                         label: pretty(&state(i), Some('\u{302}')),
-                        values: &cols[1 + n + i],
+                        values: &cols[columns.x_hat(i)],
                     },
                 ],
             })
@@ -250,14 +248,14 @@ fn figures(
             summary
                 .estimated_theta
                 .iter()
-                .map(|&j| (format!("θ{}", j + 1), 1 + 3 * n + nz + j))
+                .map(|&j| (format!("θ{}", j + 1), columns.theta_err(j)))
                 .collect(),
         );
         let state_panels = errors(
             summary
                 .reconstructed_states
                 .iter()
-                .map(|&i| (state(i), 1 + 2 * n + i))
+                .map(|&i| (state(i), columns.x_err(i)))
                 .collect(),
         );
         let figures = [

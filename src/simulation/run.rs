@@ -10,7 +10,7 @@ use crate::integrators::{
 
 /// Something that watches the run (argmin-style: CSV writing and progress bars are just
 /// observers of the runner).
-pub trait Observer {
+pub trait Monitor {
     /// Called with every recorded sample (the row follows [`super::columns`]).
     fn sample(&mut self, t: f64, row: &[f64]);
     /// Called with every sample's full state and the system, for observers that need more
@@ -41,7 +41,7 @@ impl Recorder {
     }
 }
 
-impl Observer for Recorder {
+impl Monitor for Recorder {
     fn sample(&mut self, _t: f64, row: &[f64]) {
         self.width = row.len();
         self.data.extend_from_slice(row);
@@ -186,8 +186,8 @@ enum AnyIntegrator {
     Dopri(Box<DormandPrince54>),
 }
 
-/// Integrates `sc` from 0 to `t_end`, calling every observer at each sample.
-pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Result<(), RunError>) {
+/// Integrates `sc` from 0 to `t_end`, calling every monitor at each sample.
+pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Result<(), RunError>) {
     let mut sys = ClosedLoop::new(sc);
     let mut s = sys.initial_state(sc);
     let mut integ = match &sc.method {
@@ -273,19 +273,19 @@ pub fn run(sc: &Scenario, observers: &mut [&mut dyn Observer]) -> (RunStats, Res
         if let Some(err) = check_row(&row, &names, &limits, sc.blow_up, t, &s, &sys, sc) {
             result = Err(err);
             // The failing sample is recorded so that a failure report can show it.
-            for o in observers.iter_mut() {
+            for o in monitors.iter_mut() {
                 o.sample(t, &row);
             }
             recorded += 1;
             break;
         }
-        for o in observers.iter_mut() {
+        for o in monitors.iter_mut() {
             o.sample(t, &row);
             o.state(t, &s, &mut sys);
         }
         recorded += 1;
     }
-    for o in observers.iter_mut() {
+    for o in monitors.iter_mut() {
         o.finish();
     }
     let stats = RunStats {

@@ -181,7 +181,7 @@ impl ScenarioFile {
         let given = raw.model.get_ref();
         let rel: PathBuf = dir.map_or_else(|| PathBuf::from(given), |d| d.join(given));
         let source = match crate::files::exists(&rel) {
-            Ok(false) => match crate::cli::bundled::find(given) {
+            Ok(false) => match crate::model::bundled::find(given) {
                 Some((name, text)) => ModelSource::Bundled(name, text),
                 None => ModelSource::File(rel),
             },

@@ -5,16 +5,16 @@ use super::scenario::{ScenarioFile, SpannedValue, MAX_FIXED_STEPS, MAX_RECORDED_
 use crate::design::{design, Design};
 use crate::diagnostics::InputError;
 use crate::estimation::{
-    Drem, DremConfig, Estimator, FiniteTime, FiniteTimeConfig, Gain, Gradient, KreisselmeierDrem,
-    KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig, MatrixNorm,
+    DremConfig, EstimatorConfig, EstimatorKind, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
+    LeastSquaresConfig, MatrixNorm,
 };
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
 use crate::immersion::{ImmersionError, Options};
 use crate::model::Model;
+use crate::observer::{Gpebo, RuntimeSymbols, StateObserver};
 use serde_spanned::Spanned;
 
-/// Default relative eigenvalue threshold of the finite-time estimator.
-pub const FINITE_TIME_DELTA: f64 = 1e-10;
+pub use crate::estimation::FINITE_TIME_DELTA;
 
 /// How to integrate.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,26 +31,6 @@ pub enum Method {
         /// Absolute tolerance.
         atol: f64,
     },
-}
-
-/// Which estimator, with its gains (validated when built).
-#[derive(Clone, Debug)]
-pub enum EstimatorSpec {
-    /// Gradient.
-    Gradient {
-        /// γ.
-        gamma: Gain,
-        /// η̂(0).
-        eta0: Vec<f64>,
-    },
-    /// Least squares with forgetting (Appendix A), "LS only".
-    LeastSquares(LeastSquaresConfig),
-    /// LS + DREM (Appendix A).
-    LsDrem(LeastSquaresConfig, DremConfig),
-    /// Kreisselmeier regressor extension + DREM.
-    KreisselmeierDrem(KreisselmeierDremConfig),
-    /// Least squares over the growing window.
-    FiniteTime(FiniteTimeConfig),
 }
 
 /// A scenario resolved against its design.
@@ -79,8 +59,8 @@ pub struct Scenario {
     pub xi0: Vec<f64>,
     /// The true `θ = ξ(0) − z(0)`.
     pub theta: Vec<f64>,
-    /// The estimator.
-    pub estimator: EstimatorSpec,
+    /// The estimator (validated: it builds).
+    pub estimator: EstimatorConfig,
     /// Controller law per input.
     pub controller: Vec<Expr>,
     /// The controller reads true states (not realisable; said in the output).
@@ -227,32 +207,13 @@ impl Scenario {
         let m = design.regression.g.len();
         let cx = file.cx();
 
-        // Symbols of the run.
-        let mut symbols = design.regression.symbols.clone();
-        let t_sym = symbols.add_fresh("t", SymbolKind::Signal(0));
-        let xhat_syms: Vec<SymId> = model
-            .states
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let name = format!("{}_hat", model.name_of(*s));
-                let id = symbols.add_fresh(&name, SymbolKind::Signal(1 + i));
-                symbols.set_latex(id, format!("\\hat{{{}}}", model.symbols.latex(*s)));
-                id
-            })
-            .collect();
-        let mut zhat_syms = Vec::new();
-        for k in super::estimated_phi(&design).map(|k| k - n) {
-            let c = &design.immersion.phi[k];
-            let id = symbols.add_fresh(&format!("phi{}_hat", k + 1), SymbolKind::Signal(0));
-            symbols.set_latex(id, format!("\\hat{{\\phi}}_{{{}}}", k + 1));
-            zhat_syms.push((n + k, id));
-            if let Some(alias) = coordinate_alias(&c.monomial.to_expr().to_text(&model.symbols)) {
-                if let Some(id) = symbols.try_add(&alias, SymbolKind::Signal(0)) {
-                    zhat_syms.push((n + k, id));
-                }
-            }
-        }
+        // Symbols of the run: the observer's, then the controller's constants.
+        let RuntimeSymbols {
+            table: mut symbols,
+            t: t_sym,
+            x_hat: xhat_syms,
+            z_hat: zhat_syms,
+        } = RuntimeSymbols::of(&design);
 
         // Plant parameters.
         let model_values_base = model.parameter_values();
@@ -588,41 +549,28 @@ impl Scenario {
         &self.design.model
     }
 
-    /// Builds the estimator (the gains were validated by `resolve` already).
-    pub fn build_estimator(&self) -> Box<dyn Estimator> {
-        let p = self.design.regression.equations.len();
-        match &self.estimator {
-            EstimatorSpec::Gradient { gamma, eta0 } => {
-                Box::new(Gradient::new(p, gamma.clone(), eta0.clone()))
-            }
-            EstimatorSpec::LeastSquares(c) => Box::new(LeastSquares::new(p, c.clone())),
-            EstimatorSpec::LsDrem(c, d) => Box::new(Drem::new(p, c.clone(), d.clone())),
-            EstimatorSpec::KreisselmeierDrem(c) => Box::new(KreisselmeierDrem::new(p, c.clone())),
-            EstimatorSpec::FiniteTime(c) => Box::new(
-                FiniteTime::try_new(p, c.clone())
-                    .expect("validated when the scenario was resolved"),
-            ),
-        }
+    /// Builds the scenario's observer: the design's GPEBO with the model's parameters, the
+    /// scenario's `ξ(0)` and estimator.
+    pub fn build_observer(&self) -> Box<dyn StateObserver> {
+        let syms = RuntimeSymbols::of(&self.design);
+        let mut values = self.model_values.clone();
+        values.truncate(syms.table.len());
+        let estimator = self
+            .estimator
+            .build(self.design.regression.equations.len())
+            .unwrap_or_else(|e| unreachable!("validated when the scenario was resolved: {e}"));
+        Box::new(Gpebo::build(
+            &self.design,
+            &syms,
+            estimator,
+            self.estimator.kind().name(),
+            &self.xi0,
+            values,
+        ))
     }
 }
 
-/// A readable identifier for the estimate of a coordinate: `sin(x1)` → `sin_x1_hat`,
-/// `x5^2` → `x5_pow2_hat`, `x1*x2` → `x1_x2_hat`; `None` when the text does not make a short
-/// identifier.
-pub fn coordinate_alias(monomial: &str) -> Option<String> {
-    let mut s = String::new();
-    for c in monomial.chars() {
-        match c {
-            'a'..='z' | 'A'..='Z' | '0'..='9' | '_' => s.push(c),
-            '^' => s.push_str("_pow"),
-            '*' | '(' | ',' => s.push('_'),
-            ')' | ' ' => {}
-            _ => return None,
-        }
-    }
-    let s = format!("{}_hat", s.trim_end_matches('_'));
-    (s.len() <= 40 && s.starts_with(|c: char| c.is_ascii_alphabetic())).then_some(s)
-}
+pub use crate::observer::gpebo::coordinate_alias;
 
 fn names(m: &Model, syms: &[SymId]) -> String {
     syms.iter()
@@ -635,7 +583,7 @@ fn estimator_spec(
     file: &ScenarioFile,
     design: &Design,
     m: usize,
-) -> Result<EstimatorSpec, InputError> {
+) -> Result<EstimatorConfig, InputError> {
     let e = file.raw.estimator.get_ref();
     let span = file.raw.estimator.span();
     let reg = &design.regression;
@@ -679,18 +627,7 @@ fn estimator_spec(
             Gain::PerEntry(g)
         })
     };
-    // DREM estimates the entries of G that are θ entries, the initial values of homogeneous
-    // rows, and the entries θ entries are recovered from.
-    let mut indices: Vec<usize> = reg.theta_in_g.iter().flatten().copied().collect();
-    for m in reg.initial_in_g.iter().flatten().copied().chain(
-        reg.recovery
-            .iter()
-            .flat_map(|r| r.entries.iter().map(|e| e.0)),
-    ) {
-        if !indices.contains(&m) {
-            indices.push(m);
-        }
-    }
+    let indices = crate::observer::drem_indices(design);
     let ls = || -> Result<LeastSquaresConfig, InputError> {
         let gamma = match gamma_value("gamma")? {
             Gain::Scalar(g) => g,
@@ -714,17 +651,14 @@ fn estimator_spec(
                     .with_help("use \"spectral\" (the induced 2-norm, default) or \"frobenius\""))
             }
         };
-        let cfg = LeastSquaresConfig {
+        Ok(LeastSquaresConfig {
             gamma,
             chi0,
             f0,
             k,
             eta0: eta0.clone(),
             norm,
-        };
-        LeastSquares::try_new(reg.equations.len(), cfg.clone())
-            .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
-        Ok(cfg)
+        })
     };
     let gamma_i = |n_idx: usize| -> Result<Gain, InputError> {
         let v = e.gamma_i.as_ref().ok_or_else(|| {
@@ -740,66 +674,60 @@ fn estimator_spec(
             Gain::PerEntry(g)
         })
     };
-    let spec =
-        match e.kind.get_ref().as_str() {
-            "gradient" => {
-                let g = gamma_value("gamma")?;
-                Gradient::try_new(reg.equations.len(), g.clone(), eta0.clone())
-                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
-                EstimatorSpec::Gradient {
-                    gamma: g,
-                    eta0: eta0.clone(),
-                }
-            }
-            "ls" => EstimatorSpec::LeastSquares(ls()?),
-            "drem" | "ls+drem" => {
-                if indices.is_empty() {
-                    return Err(file.at(
-                        span,
-                        "no entry of G is a θ entry: DREM has nothing to estimate",
-                    ));
-                }
-                let d = DremConfig {
-                    gamma: gamma_i(indices.len())?,
-                    indices: Some(indices.clone()),
-                };
-                let c = ls()?;
-                Drem::try_new(reg.equations.len(), c.clone(), d.clone())
-                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
-                EstimatorSpec::LsDrem(c, d)
-            }
-            "kreisselmeier+drem" => {
-                let a = need(&e.a, "a")?;
-                let c = KreisselmeierDremConfig {
-                    a,
-                    gamma: gamma_i(indices.len())?,
-                    indices: Some(indices.clone()),
-                    eta0: eta0.clone(),
-                };
-                KreisselmeierDrem::try_new(reg.equations.len(), c.clone())
-                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
-                EstimatorSpec::KreisselmeierDrem(c)
-            }
-            "finite-time" => {
-                let delta = e
-                    .delta
-                    .as_ref()
-                    .map(|v| finite(file, v, "delta", true))
-                    .transpose()?
-                    .unwrap_or(FINITE_TIME_DELTA);
-                let c = FiniteTimeConfig {
-                    delta,
-                    eta0: eta0.clone(),
-                };
-                FiniteTime::try_new(reg.equations.len(), c.clone())
-                    .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
-                EstimatorSpec::FiniteTime(c)
-            }
-            other => return Err(file
-                .at(e.kind.span(), format!("unknown estimator `{other}`"))
-                .with_help(
-                    "use \"gradient\", \"ls\", \"ls+drem\" (or \"drem\"), \"kreisselmeier+drem\" or \"finite-time\"",
-                )),
-        };
+    let Some(kind) = EstimatorKind::parse(e.kind.get_ref()) else {
+        return Err(file
+            .at(
+                e.kind.span(),
+                format!("unknown estimator `{}`", e.kind.get_ref()),
+            )
+            .with_help(EstimatorKind::names_help()));
+    };
+    let drem_indices = || {
+        if indices.is_empty() {
+            Err(file.at(
+                span.clone(),
+                "no entry of G is a θ entry: DREM has nothing to estimate",
+            ))
+        } else {
+            Ok(indices.clone())
+        }
+    };
+    let spec = match kind {
+        EstimatorKind::Gradient => EstimatorConfig::Gradient {
+            gamma: gamma_value("gamma")?,
+            eta0: eta0.clone(),
+        },
+        EstimatorKind::LeastSquares => EstimatorConfig::LeastSquares(ls()?),
+        EstimatorKind::LsDrem => {
+            let indices = drem_indices()?;
+            let d = DremConfig {
+                gamma: gamma_i(indices.len())?,
+                indices: Some(indices),
+            };
+            EstimatorConfig::LsDrem(ls()?, d)
+        }
+        EstimatorKind::KreisselmeierDrem => {
+            let a = need(&e.a, "a")?;
+            let indices = drem_indices()?;
+            EstimatorConfig::KreisselmeierDrem(KreisselmeierDremConfig {
+                a,
+                gamma: gamma_i(indices.len())?,
+                indices: Some(indices),
+                eta0: eta0.clone(),
+            })
+        }
+        EstimatorKind::FiniteTime => EstimatorConfig::FiniteTime(FiniteTimeConfig {
+            delta: e
+                .delta
+                .as_ref()
+                .map(|v| finite(file, v, "delta", true))
+                .transpose()?
+                .unwrap_or(FINITE_TIME_DELTA),
+            eta0: eta0.clone(),
+        }),
+    };
+    // Validated by the one constructor the run uses.
+    spec.build(reg.equations.len())
+        .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
     Ok(spec)
 }

@@ -153,7 +153,6 @@ impl Summary {
         result: &Result<(), RunError>,
     ) -> Summary {
         let d = &sc.design;
-        let n = d.model.n();
         let nz = d.immersion.nz();
         let estimated: Vec<usize> = d
             .regression
@@ -172,9 +171,7 @@ impl Summary {
                 .map(|r| cols.iter().map(|&c| r[c] * r[c]).sum::<f64>().sqrt())
                 .collect()
         };
-        let x_err_col = 1 + 2 * n;
-        let th_hat_col = 1 + 3 * n;
-        let th_err_col = th_hat_col + nz;
+        let cols = super::Columns::of(d);
         let max = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
         let theta_scale = estimated
             .iter()
@@ -183,13 +180,13 @@ impl Summary {
             .sqrt();
         let theta_error = Convergence::of(
             &t,
-            &norm(estimated.iter().map(|j| th_err_col + j).collect()),
+            &norm(estimated.iter().map(|&j| cols.theta_err(j)).collect()),
             theta_scale,
         );
         let state_error = Convergence::of(
             &t,
-            &norm(reconstructed.iter().map(|i| x_err_col + i).collect()),
-            max(norm(reconstructed.iter().map(|i| 1 + i).collect())),
+            &norm(reconstructed.iter().map(|&i| cols.x_err(i)).collect()),
+            max(norm(reconstructed.iter().map(|&i| cols.x(i)).collect())),
         );
         let name = |i: usize| d.model.name_of(d.model.states[i]).to_string();
         let states: Vec<StateSummary> = rc
@@ -200,13 +197,15 @@ impl Summary {
                 name: name(i),
                 via: m.via.as_str().to_string(),
                 error: (m.via != crate::observer::Via::None).then(|| {
-                    Convergence::of(&t, &norm(vec![x_err_col + i]), max(norm(vec![1 + i])))
+                    Convergence::of(&t, &norm(vec![cols.x_err(i)]), max(norm(vec![cols.x(i)])))
                 }),
                 reason: (m.via == crate::observer::Via::None).then(|| m.note.clone()),
             })
             .collect();
         let last = rec.data.chunks(rec.width.max(1)).last();
-        let theta_hat = last.map_or_else(Vec::new, |r| r[th_hat_col..th_hat_col + nz].to_vec());
+        let theta_hat = last.map_or_else(Vec::new, |r| {
+            r[cols.theta_hat(0)..cols.theta_hat(nz)].to_vec()
+        });
         let method = match &sc.method {
             Method::Rk4 { dt } => format!("rk4 (dt = {dt:e})"),
             Method::DormandPrince { rtol, atol } => {
@@ -224,14 +223,7 @@ impl Summary {
         Summary {
             scenario: sc.file.path.clone(),
             model: d.model.name.clone(),
-            estimator: match &sc.estimator {
-                super::setup::EstimatorSpec::Gradient { .. } => "gradient",
-                super::setup::EstimatorSpec::LeastSquares(_) => "ls",
-                super::setup::EstimatorSpec::LsDrem(..) => "ls+drem",
-                super::setup::EstimatorSpec::KreisselmeierDrem(_) => "kreisselmeier+drem",
-                super::setup::EstimatorSpec::FiniteTime(_) => "finite-time",
-            }
-            .to_string(),
+            estimator: sc.estimator.kind().name().to_string(),
             method,
             t_end: sc.t_end,
             success: result.is_ok(),

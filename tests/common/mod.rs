@@ -7,7 +7,7 @@ use gpebo::model::Model;
 
 /// A bundled model by name.
 pub fn model(name: &str) -> Model {
-    gpebo::cli::resolve_model(name).unwrap_or_else(|e| panic!("{name}: {}", e.one_line()))
+    gpebo::model::resolve(name).unwrap_or_else(|e| panic!("{name}: {}", e.one_line()))
 }
 
 /// The immersion found from scratch (ignoring `[proposed]`).

@@ -36,3 +36,12 @@ pub fn find(name: &str) -> Option<(&'static str, &'static str)> {
     let stem = name.strip_suffix(".toml").unwrap_or(name);
     MODELS.iter().copied().find(|(n, _)| *n == stem)
 }
+
+/// The bundled model `name` (`maglev` or `maglev.toml`), parsed; `None` when there is none.
+pub fn load(name: &str) -> Option<Result<super::Model, crate::diagnostics::InputError>> {
+    let (name, text) = find(name)?;
+    Some(super::parse_model(
+        &format!("<bundled>/{name}.toml"),
+        std::sync::Arc::new(text.to_string()),
+    ))
+}
