@@ -34,8 +34,12 @@ impl Design {
     }
 }
 
-/// Runs the design stage.
+/// Runs the design stage (with the term limit `opts.max_terms`).
 pub fn design(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
+    crate::expr::limits::with_max_terms(opts.max_terms, || design_within_limits(model, opts))
+}
+
+fn design_within_limits(model: &Model, opts: &Options) -> Result<Design, ImmersionError> {
     let immersion = immersion::immerse(model, opts)?;
     let structure = Structure::from_w(immersion.n, &immersion.w).with_l(&immersion.l);
     let regression = regression::derive(model, &immersion, &structure, opts)?;

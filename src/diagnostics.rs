@@ -4,7 +4,6 @@
 //! (with the offending text underlined) on a terminal, and as `file:line:col: message` in JSON
 //! or logs.
 
-use miette::SourceSpan;
 use std::ops::Range;
 use std::sync::Arc;
 
@@ -128,12 +127,16 @@ impl InputError {
 }
 
 /// Longest message shown (a message may quote a name from the file).
+#[cfg(feature = "cli")]
 const MAX_MESSAGE: usize = 400;
 /// Characters of each source line shown around the error.
+#[cfg(feature = "cli")]
 const WINDOW: usize = 160;
 /// Lines of a multi-line span shown.
+#[cfg(feature = "cli")]
 const MAX_SPAN_LINES: usize = 12;
 
+#[cfg(feature = "cli")]
 /// A miette report with source code attached, for the terminal: the excerpt is cut to a
 /// window around the error (a 1 MB line shows 160 characters) and made safe for a terminal
 /// ([`crate::escape`]); the header keeps the true line and column.
@@ -146,7 +149,7 @@ pub fn to_report(e: &InputError) -> miette::Report {
         #[source_code]
         src: Excerpt,
         #[label("{label}")]
-        span: SourceSpan,
+        span: miette::SourceSpan,
         label: String,
         #[help]
         help: Option<String>,
@@ -175,7 +178,7 @@ pub fn to_report(e: &InputError) -> miette::Report {
                     line: e.line.saturating_sub(1),
                     column: e.column.saturating_sub(1),
                 },
-                span: SourceSpan::from(range.start..range.start + len),
+                span: miette::SourceSpan::from(range.start..range.start + len),
                 label: clean(&e.label),
                 help,
             })
@@ -188,6 +191,7 @@ pub fn to_report(e: &InputError) -> miette::Report {
     }
 }
 
+#[cfg(feature = "cli")]
 /// Source text for miette: the lines around an error, each cut to a window and made safe
 /// for a terminal; earlier lines are kept as empty lines so the line numbers stay true.
 #[derive(Debug)]
@@ -199,10 +203,11 @@ struct Excerpt {
     column: usize,
 }
 
+#[cfg(feature = "cli")]
 impl miette::SourceCode for Excerpt {
     fn read_span<'a>(
         &'a self,
-        span: &SourceSpan,
+        span: &miette::SourceSpan,
         before: usize,
         after: usize,
     ) -> Result<Box<dyn miette::SpanContents<'a> + 'a>, miette::MietteError> {
@@ -224,6 +229,7 @@ impl miette::SourceCode for Excerpt {
     }
 }
 
+#[cfg(feature = "cli")]
 /// The excerpt text and the span in it (see [`Excerpt`]).
 fn excerpt(src: &str, span: Range<usize>) -> (String, Range<usize>) {
     let start = floor_char_boundary(src, span.start.min(src.len()));

@@ -204,7 +204,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
     /// The target holds results of this kind and `force` is off.
-    #[error("{} exists; pass --force to replace the results in {} (as a whole)", .dir.join(.file).display(), .dir.display())]
+    #[error("{} exists; the results in {} are replaced only as a whole, on request", .dir.join(.file).display(), .dir.display())]
     Exists {
         /// The target folder.
         dir: PathBuf,
@@ -319,7 +319,7 @@ impl OutputSet {
             }
             Ok(m) if !m.is_dir() => {
                 return Err(unusable(
-                    "exists and is not a folder; --out names the folder for the results".into(),
+                    "exists and is not a folder (the results go into a folder)".into(),
                 ))
             }
             Ok(m) => {

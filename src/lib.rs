@@ -9,7 +9,6 @@
 //! [`immersion`] → [`observer`] (GPEBO structure) → [`regression`] → [`report`].
 #![warn(missing_docs)]
 
-pub mod cli;
 pub mod compile;
 pub mod design;
 pub mod diagnostics;
@@ -22,6 +21,7 @@ pub mod immersion;
 pub mod integrators;
 pub mod model;
 pub mod observer;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod regression;
 pub mod report;

@@ -73,7 +73,7 @@ fn new_writes_templates_that_run_as_written_and_force_overwrites() {
         .args(["new", "foo", "--dir", d])
         .assert()
         .code(2)
-        .stderr(predicate::str::contains("exists; pass --force"));
+        .stderr(predicate::str::contains("pass --force"));
     assert_eq!(std::fs::read_to_string(&model).unwrap(), "edited");
     gpebo()
         .args(["new", "foo", "--dir", d, "--force"])

@@ -2,7 +2,10 @@
 //!
 //! Every operation that can grow an expression (multiplication, powers, substitution,
 //! differentiation) checks the term limit before it allocates, so no model file can make
-//! gpebo run out of memory; the limits can be raised per thread (the CLI's `--max-terms`).
+//! gpebo run out of memory. The term limit is an option ([`crate::immersion::Options::max_terms`]
+//! for a design, [`with_max_terms`] around any other work); inside the symbolic core it is
+//! kept for the duration of that work in a thread-local, so that it need not be passed
+//! through every arithmetic operation, and restored afterwards.
 
 use std::cell::Cell;
 
@@ -28,11 +31,24 @@ thread_local! {
 }
 
 /// Sets this thread's term limit (returns the previous one).
-pub fn set_max_terms(n: usize) -> usize {
+fn set_max_terms(n: usize) -> usize {
     MAX_TERMS.with(|c| c.replace(n.max(1)))
 }
 
-/// This thread's term limit.
+/// Runs `f` with the term limit `n` (at least 1), and restores the limit in force before,
+/// also when `f` panics.
+pub fn with_max_terms<T>(n: usize, f: impl FnOnce() -> T) -> T {
+    struct Restore(usize);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            set_max_terms(self.0);
+        }
+    }
+    let _restore = Restore(set_max_terms(n));
+    f()
+}
+
+/// The term limit in force.
 pub fn max_terms() -> usize {
     MAX_TERMS.with(Cell::get)
 }
@@ -83,7 +99,7 @@ pub(crate) fn check_exponent(n: i64) -> Result<(), SymError> {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SymError {
     /// An expansion would produce more terms than allowed.
-    #[error("expanding this expression needs {needed} terms, more than the limit of {limit} (raise it with --max-terms)")]
+    #[error("expanding this expression needs {needed} terms, more than the limit of {limit} (raise the term limit)")]
     TooManyTerms {
         /// terms the operation would create
         needed: usize,

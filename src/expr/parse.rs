@@ -48,7 +48,9 @@ impl ParseError {
 
     fn from_sym(e: SymError, span: Span) -> Self {
         let help = match &e {
-            SymError::TooManyTerms { .. } => Some("simplify the expression or raise --max-terms"),
+            SymError::TooManyTerms { .. } => {
+                Some("simplify the expression or raise the term limit")
+            }
             SymError::ExponentTooLarge { .. } => Some("exponents are limited to ±64"),
             _ => None,
         };

@@ -28,6 +28,9 @@ pub struct Options {
     /// Add the relations the coordinates imply by themselves (`sin² + cos² = 1`, ...) to the
     /// regression.
     pub implied_relations: bool,
+    /// Most terms one expression may have while designing (default
+    /// [`crate::expr::limits::DEFAULT_MAX_TERMS`]).
+    pub max_terms: usize,
 }
 
 impl Default for Options {
@@ -40,6 +43,7 @@ impl Default for Options {
             seed: 1,
             structured_regression: true,
             implied_relations: true,
+            max_terms: crate::expr::limits::DEFAULT_MAX_TERMS,
         }
     }
 }
@@ -303,7 +307,7 @@ impl Search<'_> {
             return Err(fail(
                 self,
                 format!("the term `{text}` has degree {}, above the bound of {}; the chain of derivatives keeps raising the degree", mono.degree(), self.opts.max_degree),
-                "the model may not be immersible by monomials; raise --max-degree to search further".into(),
+                "the model may not be immersible by monomials; raise the degree limit (max_degree) to search further".into(),
             ));
         }
         if self.coords.len() >= self.opts.max_extra {
@@ -313,7 +317,7 @@ impl Search<'_> {
                     "more than {} extra coordinates are needed; each derivative brings a new term",
                     self.opts.max_extra
                 ),
-                "the model may not be immersible by monomials; raise --max-extra to search further"
+                "the model may not be immersible by monomials; raise the limit on extra coordinates (max_extra) to search further"
                     .into(),
             ));
         }

@@ -10,7 +10,7 @@ pub use design::{design_json, design_latex, design_text, not_closed_json, not_cl
 use crate::expr::{Expr, SymbolTable};
 
 /// Output format.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
     /// Plain text for a terminal.
     Text,

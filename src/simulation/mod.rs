@@ -2,6 +2,8 @@
 //! controller as one ODE, the runner and its observers, and the summary of a run.
 
 pub mod columns;
+#[cfg(feature = "plot")]
+mod figures;
 pub mod output;
 pub mod run;
 pub mod scenario;

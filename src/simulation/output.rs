@@ -8,7 +8,6 @@ use super::run::Recorder;
 use super::summary::Summary;
 use super::Columns;
 use crate::files::{FileError, OutputSet, SetError, SetKind};
-use crate::plot::{write_figure, Figure, Panel, PlotError, Series};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -110,6 +109,7 @@ fn json(w: &mut dyn Write, summary: &Summary) -> std::io::Result<()> {
     w.write_all(b"\n")
 }
 
+#[cfg(feature = "plot")]
 fn subscript(s: &str) -> String {
     s.chars()
         .map(|c| match c {
@@ -120,7 +120,8 @@ fn subscript(s: &str) -> String {
 }
 
 /// `x1` → `x₁`, with a combining mark (`x̃₁`, `x̂₁`) when given.
-fn pretty(name: &str, mark: Option<char>) -> String {
+#[cfg(feature = "plot")]
+pub(super) fn pretty(name: &str, mark: Option<char>) -> String {
     let split = name
         .find(|c: char| c.is_ascii_digit())
         .unwrap_or(name.len());
@@ -153,141 +154,16 @@ pub fn write_results(
         .files
         .push(set.write("summary.json", |w| json(w, summary))?);
     if plots {
-        figures(set, columns, rec, summary, &mut written)?;
+        #[cfg(feature = "plot")]
+        super::figures::figures(set, columns, rec, summary, &mut written)?;
+        #[cfg(not(feature = "plot"))]
+        written
+            .notes
+            .push("figures skipped: this build of gpebo has no `plot` feature".to_string());
     }
     Ok(written)
 }
 
-/// Draws one figure into the set, or notes why it is skipped.
-fn figure(
-    set: &OutputSet,
-    fig: &Figure,
-    stem: &str,
-    written: &mut Written,
-) -> Result<(), OutputError> {
-    if fig.panels.len() > MAX_PANELS {
-        written.notes.push(format!(
-            "figure {stem} skipped: {} panels, more than the {MAX_PANELS} one figure holds; the data is in the CSV",
-            fig.panels.len()
-        ));
-        return Ok(());
-    }
-    match write_figure(fig, &set.staging().join(stem)) {
-        Ok(files) => {
-            for f in files {
-                let name = f.file_name().map(|n| n.to_string_lossy().into_owned());
-                written
-                    .files
-                    .push(set.final_path(&name.unwrap_or_default()));
-            }
-            Ok(())
-        }
-        Err(PlotError::Io { path, source }) => Err(FileError { path, source }.into()),
-        Err(e) => {
-            written.notes.push(format!("figure {stem} skipped: {e}"));
-            Ok(())
-        }
-    }
-}
-
-fn figures(
-    set: &OutputSet,
-    columns: &Columns,
-    rec: &Recorder,
-    summary: &Summary,
-    written: &mut Written,
-) -> Result<(), OutputError> {
-    let n = summary.states.len();
-    {
-        let t = rec.column(0);
-        let cols: Vec<Vec<f64>> = (0..rec.width).map(|c| rec.column(c)).collect();
-        let state = |i: usize| columns.names()[columns.x(i)].clone();
-        let states: Vec<Panel> = (0..n)
-            .map(|i| Panel {
-                title: String::new(),
-                y_label: pretty(&state(i), None),
-                series: vec![
-                    Series {
-                        label: pretty(&state(i), None),
-                        values: &cols[columns.x(i)],
-                    },
-                    Series {
-                        label: pretty(&state(i), Some('\u{302}')),
-                        values: &cols[columns.x_hat(i)],
-                    },
-                ],
-            })
-            .collect();
-        let fig = Figure {
-            title: format!(
-                "{}: state x(t) and estimate x\u{302}(t)",
-                crate::escape::shorten(&summary.model, 60)
-            ),
-            x_label: "t [s]".into(),
-            time: &t,
-            panels: states,
-            width: 1200,
-            height: 300 + 220 * n as u32,
-        };
-        figure(set, &fig, "states", written)?;
-        // One panel per error component: (label, column) pairs.
-        let errors = |items: Vec<(String, usize)>| -> Vec<Panel> {
-            items
-                .into_iter()
-                .map(|(name, c)| Panel {
-                    title: String::new(),
-                    y_label: pretty(&name, Some('\u{303}')),
-                    series: vec![Series {
-                        label: pretty(&name, Some('\u{303}')),
-                        values: &cols[c],
-                    }],
-                })
-                .collect()
-        };
-        let theta_panels = errors(
-            summary
-                .estimated_theta
-                .iter()
-                .map(|&j| (format!("θ{}", j + 1), columns.theta_err(j)))
-                .collect(),
-        );
-        let state_panels = errors(
-            summary
-                .reconstructed_states
-                .iter()
-                .map(|&i| (state(i), columns.x_err(i)))
-                .collect(),
-        );
-        let figures = [
-            (
-                theta_panels,
-                "parameter estimation errors θ\u{303}(t) = θ\u{302}(t) − θ",
-                "theta_error",
-            ),
-            (
-                state_panels,
-                "state estimation errors x\u{303}(t) = x\u{302}(t) − x(t)",
-                "state_error",
-            ),
-        ];
-        for (panels, what, stem) in figures {
-            if panels.is_empty() {
-                continue;
-            }
-            let height = 300 + 200 * panels.len() as u32;
-            let fig = Figure {
-                title: format!("{}: {what}", crate::escape::shorten(&summary.model, 40)),
-                x_label: "t [s]".into(),
-                time: &t,
-                panels,
-                width: 1200,
-                height,
-            };
-            figure(set, &fig, stem, written)?;
-        }
-    }
-    Ok(())
-}
 /// Writes the files of a failed run into `set`; committed, they replace every file of the
 /// earlier run, so nothing there looks like a good result.
 pub fn write_failure(

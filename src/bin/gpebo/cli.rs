@@ -2,16 +2,14 @@
 //! runs library code and returns an exit code. Exit codes: 0 success, 1 the job ran and
 //! failed (no immersion, verification failed, a check found wrong rows), 2 bad input or usage.
 
-mod simulate;
-
-use crate::design::{design, Design};
-use crate::diagnostics::{to_report, InputError};
-use crate::expr::limits;
-use crate::immersion::check::check_proposed;
-use crate::immersion::{ImmersionError, Options};
-use crate::model::{parse_model, Model};
-use crate::report::{self, Format};
 use clap::{Args, Parser, Subcommand};
+use gpebo::design::{design, Design};
+use gpebo::diagnostics::{to_report, InputError};
+use gpebo::expr::limits;
+use gpebo::immersion::check::check_proposed;
+use gpebo::immersion::{ImmersionError, Options};
+use gpebo::model::{parse_model, Model};
+use gpebo::report::{self, Format};
 use std::process::ExitCode;
 use std::sync::Arc;
 
@@ -28,10 +26,54 @@ macro_rules! say {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
         let line = format!($($arg)*);
-        let _ = writeln!(std::io::stderr(), "{}", $crate::escape::terminal(&line));
+        let _ = writeln!(std::io::stderr(), "{}", gpebo::escape::terminal(&line));
+        if let Some(h) = line
+            .starts_with("error")
+            .then(|| $crate::cli::flag_hint(&line))
+            .flatten()
+        {
+            let _ = writeln!(std::io::stderr(), "help: {h}");
+        }
     }};
 }
+
+/// The flag that answers a library error, for the command line (the library names the
+/// option, not the flag).
+pub(crate) fn flag_hint(message: &str) -> Option<&'static str> {
+    if message.contains("replaced only as a whole") {
+        Some("pass --force to replace them")
+    } else if message.contains("term limit") {
+        Some("raise it with --max-terms")
+    } else if message.contains("(max_degree)") {
+        Some("raise it with --max-degree")
+    } else if message.contains("(max_extra)") {
+        Some("raise it with --max-extra")
+    } else {
+        None
+    }
+}
 pub(crate) use say;
+
+/// The report format, as an argument.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormatArg {
+    /// Plain text for a terminal.
+    Text,
+    /// LaTeX (amsmath) to paste into a paper.
+    Latex,
+    /// JSON for other tools.
+    Json,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Format {
+        match f {
+            FormatArg::Text => Format::Text,
+            FormatArg::Latex => Format::Latex,
+            FormatArg::Json => Format::Json,
+        }
+    }
+}
 
 /// gpebo: from a nonlinear model to a verified state-affine immersion, GPEBO observer and
 /// regression equation.
@@ -39,8 +81,8 @@ pub(crate) use say;
 #[command(name = "gpebo", version, about, long_about = None, after_help = "Examples:\n  gpebo models\n  gpebo design models/maglev.toml\n  gpebo design pmsm --format json\n  gpebo check remark4\n  gpebo immerse levine_marino --format latex")]
 pub struct Cli {
     /// Output format of reports.
-    #[arg(long, global = true, value_enum, default_value_t = Format::Text)]
-    pub format: Format,
+    #[arg(long, global = true, value_enum, default_value_t = FormatArg::Text)]
+    pub format: FormatArg,
     /// Print nothing but errors (the exit code tells the outcome).
     #[arg(long, short, global = true)]
     pub quiet: bool,
@@ -186,25 +228,26 @@ impl ModelArgs {
             seed: self.seed,
             structured_regression: !self.unstructured,
             implied_relations: !self.no_auto_relations,
+            max_terms: self.max_terms,
         }
     }
 }
 
-/// A model by path or bundled name (see [`crate::model::resolve`]).
+/// A model by path or bundled name (see [`gpebo::model::resolve`]).
 pub fn resolve_model(arg: &str) -> Result<Model, InputError> {
-    crate::model::resolve(arg)
+    gpebo::model::resolve(arg)
 }
 
 /// Runs the CLI with parsed arguments.
 pub fn run(cli: Cli) -> ExitCode {
-    let out = Output::new(cli.format, cli.quiet);
+    let out = Output::new(cli.format.into(), cli.quiet);
     let code = match &cli.command {
         Command::Models => models(&out),
         Command::Immerse(a) => with_model(&out, a, |m| run_design(&out, m, a, false)),
         Command::Design(a) => with_model(&out, a, |m| run_design(&out, m, a, true)),
         Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
-        Command::Simulate(a) => crate::cli::simulate::run(&out, a),
-        Command::Excitation(a) => crate::cli::simulate::excitation(&out, a),
+        Command::Simulate(a) => crate::simulate::run(&out, a),
+        Command::Excitation(a) => crate::simulate::excitation(&out, a),
         Command::New(a) => new_template(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
@@ -263,7 +306,7 @@ impl Output {
             self.stdout.set(Stdout::Failed);
             say!(
                 "error: cannot write the report to standard output: {}",
-                crate::files::describe(e)
+                gpebo::files::describe(e)
             );
         }
     }
@@ -283,7 +326,7 @@ impl Output {
 
     pub(crate) fn print(&self, text: &str) {
         if !self.quiet {
-            let mut t = crate::escape::terminal(text).into_owned();
+            let mut t = gpebo::escape::terminal(text).into_owned();
             if !t.ends_with('\n') {
                 t.push('\n');
             }
@@ -305,21 +348,23 @@ impl Output {
             self.json(&serde_json::json!({"error": e.message, "location": e.location(), "file": e.path, "line": e.line, "column": e.column, "help": e.help}));
         }
         let _ = writeln!(std::io::stderr(), "{:?}", to_report(e));
+        if let Some(h) = flag_hint(&e.message) {
+            let _ = writeln!(std::io::stderr(), "help: {h}");
+        }
         EXIT_INPUT
     }
 }
 
 fn with_model(out: &Output, a: &ModelArgs, f: impl FnOnce(&Model) -> u8) -> u8 {
-    limits::set_max_terms(a.max_terms);
-    match resolve_model(&a.model) {
+    limits::with_max_terms(a.max_terms, || match resolve_model(&a.model) {
         Ok(m) => f(&m),
         Err(e) => out.input_error(&e),
-    }
+    })
 }
 
 fn models(out: &Output) -> u8 {
     let mut rows = Vec::new();
-    for (name, text) in crate::model::bundled::MODELS {
+    for (name, text) in gpebo::model::bundled::MODELS {
         match parse_model(name, Arc::new(text.to_string())) {
             Ok(m) => rows.push((name.to_string(), m)),
             Err(e) => return out.input_error(&e),
@@ -392,7 +437,10 @@ pub(crate) fn design_error(out: &Output, m: &Model, e: ImmersionError) -> u8 {
                     if !out.quiet {
                         use std::io::Write as _;
                         let text = report::not_closed_text(m, &nc);
-                        let _ = write!(std::io::stderr(), "{}", crate::escape::terminal(&text));
+                        let _ = write!(std::io::stderr(), "{}", gpebo::escape::terminal(&text));
+                        if let Some(h) = flag_hint(&text) {
+                            let _ = writeln!(std::io::stderr(), "help: {h}");
+                        }
                     }
                 }
             }
@@ -452,7 +500,7 @@ fn new_template(out: &Output, a: &NewArgs) -> u8 {
     let scenario = a.dir.join(format!("{}.scenario.toml", a.name));
     if !a.force {
         for p in [&model, &scenario] {
-            if !matches!(crate::files::exists(p), Ok(false)) {
+            if !matches!(gpebo::files::exists(p), Ok(false)) {
                 say!(
                     "error: {} exists; pass --force to overwrite it",
                     p.display()
@@ -462,19 +510,19 @@ fn new_template(out: &Output, a: &NewArgs) -> u8 {
         }
     }
     if let Err(e) = std::fs::create_dir_all(&a.dir) {
-        say!("error: {}: {}", a.dir.display(), crate::files::describe(&e));
+        say!("error: {}: {}", a.dir.display(), gpebo::files::describe(&e));
         return EXIT_FAILED;
     }
     let model_text = include_str!("templates/model.toml").replace("NAME", &a.name);
     let scenario_text = include_str!("templates/scenario.toml").replace("NAME", &a.name);
     // Without --force the rename itself refuses an existing file (no check-then-write race).
     let mode = if a.force {
-        crate::files::Overwrite::Replace
+        gpebo::files::Overwrite::Replace
     } else {
-        crate::files::Overwrite::Refuse
+        gpebo::files::Overwrite::Refuse
     };
     for (p, text) in [(&model, model_text), (&scenario, scenario_text)] {
-        if let Err(e) = crate::files::write_atomic(p, mode, |w| w.write_all(text.as_bytes())) {
+        if let Err(e) = gpebo::files::write_atomic(p, mode, |w| w.write_all(text.as_bytes())) {
             say!("error: {e}");
             return if e.source.kind() == std::io::ErrorKind::AlreadyExists {
                 EXIT_INPUT

@@ -1,10 +1,10 @@
 //! `gpebo simulate`.
 
-use super::{say, ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
-use crate::files::{OutputSet, SetKind};
-use crate::report::Format;
-use crate::simulation::output::{write_failure, write_results, OutputError, SIMULATE_SET};
-use crate::simulation::{Columns, Monitor, Recorder, Scenario, ScenarioFile, SetupError, Summary};
+use crate::cli::{say, ExcitationArgs, Output, SimulateArgs, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
+use gpebo::files::{OutputSet, SetKind};
+use gpebo::report::Format;
+use gpebo::simulation::output::{write_failure, write_results, OutputError, SIMULATE_SET};
+use gpebo::simulation::{Columns, Monitor, Recorder, Scenario, ScenarioFile, SetupError, Summary};
 use std::io::IsTerminal;
 use std::path::Path;
 
@@ -68,7 +68,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     };
     let reg = &sc.design.regression;
     let g: Vec<String> = reg.g.iter().map(|e| e.to_text(&reg.symbols)).collect();
-    let mut exc = crate::excitation::Excitation::new(
+    let mut exc = gpebo::excitation::Excitation::new(
         g,
         reg.equations.len(),
         sc.sample,
@@ -78,7 +78,7 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
     );
     let mut progress = progress_bar(out, sc.t_end);
     let (_, result) =
-        crate::simulation::run(&sc, &mut [&mut exc as &mut dyn Monitor, &mut progress]);
+        gpebo::simulation::run(&sc, &mut [&mut exc as &mut dyn Monitor, &mut progress]);
     let rep = exc.report();
     let mut json = serde_json::to_value(&rep).unwrap_or_default();
     if let (Some(o), Err(e)) = (json.as_object_mut(), &result) {
@@ -108,8 +108,8 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
                     .filter_map(|f| f.file_name())
                     .map(|n| set.final_path(&n.to_string_lossy())),
             ),
-            Err(crate::plot::PlotError::Io { path, source }) => {
-                return write_error(&OutputError::File(crate::files::FileError { path, source }))
+            Err(gpebo::plot::PlotError::Io { path, source }) => {
+                return write_error(&OutputError::File(gpebo::files::FileError { path, source }))
             }
             Err(e) => notes.push(format!("figure excitation skipped: {e}")),
         }
@@ -172,7 +172,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         t_end: sc.t_end,
     };
     let (stats, result) =
-        crate::simulation::run(&sc, &mut [&mut rec as &mut dyn Monitor, &mut progress]);
+        gpebo::simulation::run(&sc, &mut [&mut rec as &mut dyn Monitor, &mut progress]);
     let summary = Summary::new(&sc, &rec, stats, &result);
     let cols = Columns::of(&sc.design);
     let written = match &result {
@@ -232,7 +232,7 @@ const EXCITATION_SET: SetKind = SetKind {
 
 /// Starts the output set, or reports why not: exit 2, the `--out` folder is the problem
 /// (checked before any work, so nothing was done).
-fn begin(o: &super::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
+fn begin(o: &crate::cli::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
     OutputSet::begin(&o.out, kind, o.force).map_err(|e| {
         say!("error: {e}");
         EXIT_INPUT
@@ -256,13 +256,13 @@ fn write_error(e: &OutputError) -> u8 {
 /// threshold δ drawn. Values below `1e-16 ×` the largest (the exact zero at `t = 0`, rounding
 /// noise) are drawn at that floor, so the axis shows the run, not `10⁻³⁰⁰`.
 fn excitation_figure(
-    rep: &crate::excitation::Report,
+    rep: &gpebo::excitation::Report,
     model: &str,
     window: f64,
     delta: f64,
     dir: &Path,
-) -> Result<Vec<std::path::PathBuf>, crate::plot::PlotError> {
-    use crate::plot::{Figure, Panel, Series};
+) -> Result<Vec<std::path::PathBuf>, gpebo::plot::PlotError> {
+    use gpebo::plot::{Figure, Panel, Series};
     let all = rep
         .lambda_min_cumulative
         .iter()
@@ -278,11 +278,11 @@ fn excitation_figure(
     };
     let (c, w) = (lg(&rep.lambda_min_cumulative), lg(&rep.lambda_min_window));
     let d = vec![delta.log10(); rep.time.len()];
-    let delta_label = format!("δ = {}", crate::escape::num(delta));
+    let delta_label = format!("δ = {}", gpebo::escape::num(delta));
     let fig = Figure {
         title: format!(
             "{}: excitation of the regressor",
-            crate::escape::shorten(model, 60)
+            gpebo::escape::shorten(model, 60)
         ),
         x_label: "t [s]".into(),
         time: &rep.time,
@@ -302,7 +302,7 @@ fn excitation_figure(
                 ],
             },
             Panel {
-                title: format!("over a window of {} s", crate::escape::num(window)),
+                title: format!("over a window of {} s", gpebo::escape::num(window)),
                 y_label: "log10 λmin".into(),
                 series: vec![
                     Series {
@@ -319,11 +319,11 @@ fn excitation_figure(
         width: 1200,
         height: 800,
     };
-    crate::plot::write_figure(&fig, &dir.join("excitation"))
+    gpebo::plot::write_figure(&fig, &dir.join("excitation"))
 }
 
 /// The known cause of a failure, where there is one.
-fn failure_hint(e: &crate::simulation::RunError) -> Option<&'static str> {
+fn failure_hint(e: &gpebo::simulation::RunError) -> Option<&'static str> {
     let s = e.signal()?;
     if s.starts_with("Phi") {
         Some("Φ grows without bound when the matrix W(y(t), u(t)) is not stable along the run (the paper's condition D5): the regressor ψ then grows with it; `gpebo excitation` shows how Φ grows")
