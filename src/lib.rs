@@ -5,9 +5,43 @@
 //! regression equation, following Ortega, Bobtsov, Romero and Fang, *Immersion of general
 //! nonlinear systems into state-affine ones for the design of GPEBOs*.
 //!
-//! The modules follow the pipeline: [`expr`] (symbolic core) → [`model`] (model files) →
-//! [`immersion`] → [`observer`] (GPEBO structure) → [`regression`] → [`report`].
+//! The modules follow the pipeline: [`expr`] (symbolic core) → [`model`] (model files and
+//! the bundled models) → [`immersion`] → [`observer`] (structure of `Φ`, reconstruction of
+//! each state, and the observer at run time) → [`regression`] → [`report`]; [`estimation`]
+//! holds the estimators of `θ`, [`simulation`] the closed loop of plant, observer and
+//! controller and its runner, [`verify`] the checks that share no code with what they check.
+//!
+//! A design, a scenario built in code and a simulation:
+//!
+//! ```
+//! use gpebo::simulation::{run, Recorder};
+//! use gpebo::{design, EstimatorConfig, Options, Scenario};
+//!
+//! // The pendulum measured in velocity, bundled with gpebo.
+//! let model = gpebo::model::bundled::load("pendulum_velocity").unwrap()?;
+//! let d = design(&model, &Options::default())?;
+//! assert!(d.verified());
+//! let m = d.regression.g.len();
+//! let sc = Scenario::builder(d)
+//!     .x0(&[0.5, 6.0])
+//!     .xi0(&[1.5, 0.0, 0.9975, 0.0707])
+//!     .estimator(EstimatorConfig::finite_time(m))
+//!     .controller("u", "2*sin(t) + 1.5*cos(0.7*t)")
+//!     .t_end(5.0)
+//!     .build()?;
+//! let mut rec = Recorder::default();
+//! let (_stats, result) = run(&sc, &mut [&mut rec]);
+//! result?;
+//! // The angle is delivered from the estimated sin and cos: it converges.
+//! let err = rec.column(gpebo::Columns::of(&sc.design).x_err(0));
+//! assert!(err.last().unwrap().abs() < 1e-3);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! On measured data, sample by sample, see [`Observer`]. Without its default features
+//! (`cli`, `plot`) the crate is the library alone.
 #![warn(missing_docs)]
+#![warn(missing_debug_implementations)]
 
 pub mod compile;
 pub mod design;

@@ -223,3 +223,45 @@ fn closed_loop_runs_do_not_allocate() {
     }
     assert!(checked >= 18, "{checked}");
 }
+
+/// The observer fed sample by sample (`Observer::update`) allocates nothing, for every
+/// bundled scenario's design and estimator, with RK4 and Euler, both holds, and sub-steps.
+#[test]
+fn observer_updates_do_not_allocate() {
+    use gpebo::observer::{Hold, Observer, OnlineConfig, StepMethod};
+    use gpebo::simulation::{Scenario, ScenarioFile};
+    let mut paths: Vec<_> = std::fs::read_dir("scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    for p in paths {
+        let sc = Scenario::resolve(ScenarioFile::read(&p).unwrap()).unwrap();
+        let (nu, ny) = (sc.model().inputs.len(), sc.model().outputs.len());
+        for cfg in [
+            OnlineConfig::default(),
+            OnlineConfig::default()
+                .method(StepMethod::Euler)
+                .hold(Hold::Linear)
+                .max_step(Some(2.5e-4)),
+        ] {
+            let mut obs = Observer::from_observer(sc.build_observer(), nu, ny, cfg);
+            let u = vec![0.1; nu];
+            let mut y = vec![0.2; ny];
+            obs.update(0.0, &u, &y).unwrap();
+            let n = allocations(|| {
+                for k in 1..200 {
+                    y[0] = 0.2 + 0.01 * (k as f64 * 0.1).sin();
+                    let _ = obs.update(k as f64 * 1e-3, &u, &y);
+                    std::hint::black_box(obs.x_hat());
+                }
+            });
+            assert_eq!(
+                n,
+                0,
+                "{}: Observer::update allocated {n} times",
+                p.display()
+            );
+        }
+    }
+}

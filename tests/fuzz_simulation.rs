@@ -76,7 +76,7 @@ fn mutated_scenarios_run_or_fail_cleanly() {
                 // A few hundred steps at most.
                 let step = match sc.method {
                     Method::Rk4 { dt } => dt,
-                    Method::DormandPrince { .. } => sc.sample,
+                    _ => sc.sample,
                 };
                 sc.t_end = sc.t_end.min(300.0 * step).min(20.0 * sc.sample).max(step);
                 let mut rec = Recorder::default();

@@ -152,6 +152,14 @@ impl Drem {
 }
 
 impl Estimator for Drem {
+    fn memory(&self, out: &mut Vec<f64>) {
+        self.ls.memory(out);
+    }
+
+    fn set_memory(&mut self, m: &[f64]) {
+        self.ls.set_memory(m);
+    }
+
     fn state_dim(&self) -> usize {
         self.ls_dim + self.idx.len()
     }

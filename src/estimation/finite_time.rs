@@ -75,6 +75,14 @@ impl FiniteTime {
 }
 
 impl Estimator for FiniteTime {
+    fn memory(&self, out: &mut Vec<f64>) {
+        self.eig.memory(out);
+    }
+
+    fn set_memory(&mut self, m: &[f64]) {
+        self.eig.set_memory(m);
+    }
+
     fn state_dim(&self) -> usize {
         packed_len(self.m) + self.m
     }

@@ -216,6 +216,25 @@ impl JacobiEigen {
         }
     }
 
+    /// Appends the warm-start memory (the last basis and its age) to `out`, so that a
+    /// resumed run decomposes exactly as the original would.
+    pub fn memory(&self, out: &mut Vec<f64>) {
+        out.push(if self.have_basis { 1.0 } else { 0.0 });
+        out.push(self.warm_since_ortho as f64);
+        out.extend_from_slice(&self.v);
+    }
+
+    /// Restores what [`JacobiEigen::memory`] gave; returns the entries it used.
+    pub fn set_memory(&mut self, m: &[f64]) -> usize {
+        let len = 2 + self.v.len();
+        if m.len() >= len {
+            self.have_basis = m[0] != 0.0;
+            self.warm_since_ortho = m[1] as u32;
+            self.v.copy_from_slice(&m[2..len]);
+        }
+        len
+    }
+
     /// Matrix dimension.
     pub fn dim(&self) -> usize {
         self.m

@@ -271,6 +271,14 @@ impl LeastSquares {
 }
 
 impl Estimator for LeastSquares {
+    fn memory(&self, out: &mut Vec<f64>) {
+        self.eig.memory(out);
+    }
+
+    fn set_memory(&mut self, m: &[f64]) {
+        self.eig.set_memory(m);
+    }
+
     fn state_dim(&self) -> usize {
         self.m + packed_len(self.m) + 1
     }

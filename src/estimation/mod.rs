@@ -57,6 +57,11 @@ pub trait Estimator {
     fn estimate(&mut self, s: &[f64], eta: &mut [f64]);
     /// a short name ("ls", "drem", ...)
     fn name(&self) -> &'static str;
+    /// Appends what the estimator keeps outside its state and that its results depend on
+    /// (a warm-started eigen-solver's basis), for a checkpoint.
+    fn memory(&self, _out: &mut Vec<f64>) {}
+    /// Restores what [`Estimator::memory`] gave.
+    fn set_memory(&mut self, _m: &[f64]) {}
     /// What entry `k` of the state is, for a person ("F[1,2], an entry of the gain F"), so
     /// a failure names the quantity, not an index.
     fn entry_name(&self, k: usize) -> String {

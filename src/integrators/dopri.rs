@@ -49,8 +49,13 @@ const FAC_MAX: f64 = 10.0;
 /// PI (Lund-stabilisation) exponent; 0 gives the classical controller.
 const BETA: f64 = 0.04;
 
-/// Settings of [`DormandPrince54`]. `Default` gives `rtol = 1e-6`,
-/// `atol = 1e-9`, automatic initial step, default floor, no `h_max`,
+/// Default relative tolerance (also the scenario file's default `rtol`).
+pub const DEFAULT_RTOL: f64 = 1e-8;
+/// Default absolute tolerance (also the scenario file's default `atol`).
+pub const DEFAULT_ATOL: f64 = 1e-10;
+
+/// Settings of [`DormandPrince54`]. `Default` gives `rtol =` [`DEFAULT_RTOL`],
+/// `atol =` [`DEFAULT_ATOL`], automatic initial step, default floor, no `h_max`,
 /// `max_steps = 100_000`, no total bound, stiffness detection after 10 000 steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DormandPrince54Config {
@@ -82,8 +87,8 @@ pub struct DormandPrince54Config {
 impl Default for DormandPrince54Config {
     fn default() -> Self {
         Self {
-            rtol: 1e-6,
-            atol: 1e-9,
+            rtol: DEFAULT_RTOL,
+            atol: DEFAULT_ATOL,
             h_init: None,
             h_min: None,
             h_max: f64::INFINITY,

@@ -22,9 +22,11 @@
 //! can wrap the concrete types in an enum.
 
 mod dopri;
+mod method;
 mod rk4;
 
-pub use dopri::{DormandPrince54, DormandPrince54Config};
+pub use dopri::{DormandPrince54, DormandPrince54Config, DEFAULT_ATOL, DEFAULT_RTOL};
+pub use method::{AnyIntegrator, Method};
 pub use rk4::Rk4;
 
 /// A first-order ODE system dx/dt = f(t, x). Implementations must not allocate in `rhs`.

@@ -768,12 +768,16 @@ impl StateObserver for Gpebo {
                 .filter(|r| r.period.is_some())
                 .map(|r| r.last),
         );
+        self.estimator.memory(out);
     }
 
     fn set_memory(&mut self, m: &[f64]) {
+        let mut k = 0;
         for (r, v) in self.routes.iter_mut().filter(|r| r.period.is_some()).zip(m) {
             r.last = *v;
+            k += 1;
         }
+        self.estimator.set_memory(&m[k..]);
     }
 
     fn as_gpebo(&mut self) -> Option<&mut Gpebo> {

@@ -125,7 +125,8 @@ pub struct Checkpoint {
     pub u: Vec<f64>,
     /// See `u`.
     pub y: Vec<f64>,
-    /// What the observer keeps outside its state (the last value of each unwrapped angle).
+    /// What the observer keeps outside its state, as it was before the estimates at `t`
+    /// (the last value of each unwrapped angle, a warm-started solver's basis).
     pub memory: Vec<f64>,
 }
 
@@ -299,6 +300,10 @@ impl Observer {
         self.u.copy_from_slice(u);
         self.y.copy_from_slice(y);
         self.inner.at_sample(t, &self.u, &self.y, &mut self.s);
+        // What the estimates at t start from: a checkpoint keeps it, so that a resumed run
+        // computes these estimates, and all after them, exactly (a warm-started solver).
+        self.memory.clear();
+        self.inner.memory(&mut self.memory);
         self.inner.estimate(t, &self.u, &self.y, &self.s);
         self.t = Some(t);
         Ok(())
@@ -385,9 +390,7 @@ impl Observer {
     }
 
     /// A snapshot to resume from.
-    pub fn checkpoint(&mut self) -> Checkpoint {
-        self.memory.clear();
-        self.inner.memory(&mut self.memory);
+    pub fn checkpoint(&self) -> Checkpoint {
         Checkpoint {
             observer: self.inner.name().to_string(),
             t: self.t,
@@ -423,11 +426,11 @@ impl Observer {
         self.u.copy_from_slice(&c.u);
         self.y.copy_from_slice(&c.y);
         self.t = c.t;
+        self.memory.copy_from_slice(&c.memory);
         self.inner.set_memory(&c.memory);
         if let Some(t) = self.t {
-            // The estimates at the last sample, from before the checkpoint's memory moved on.
+            // The estimates at the last sample, from the memory they were computed from.
             self.inner.estimate(t, &self.u, &self.y, &self.s);
-            self.inner.set_memory(&c.memory);
         }
         Ok(())
     }

@@ -1,6 +1,7 @@
 //! Simulation (Sec. 5): scenario files, the closed loop of plant + observer + estimator +
 //! controller as one ODE, the runner and its observers, and the summary of a run.
 
+pub mod builder;
 pub mod columns;
 #[cfg(feature = "plot")]
 mod figures;
@@ -11,6 +12,7 @@ pub mod setup;
 pub mod summary;
 pub mod system;
 
+pub use builder::ScenarioBuilder;
 pub use columns::Columns;
 pub use run::{run, Monitor, Recorder, RunError, RunStats};
 pub use scenario::ScenarioFile;

@@ -2,11 +2,9 @@
 //! observers (a recorder, a progress bar, ...). Blow-up, non-finite values and signals that
 //! leave their limits stop the run with the signal and the time.
 
-use super::setup::{Method, Scenario};
+use super::setup::Scenario;
 use super::system::ClosedLoop;
-use crate::integrators::{
-    DormandPrince54, DormandPrince54Config, IntegrationError, Integrator, Rk4, StepStats,
-};
+use crate::integrators::{IntegrationError, Integrator, StepStats};
 
 /// Something that watches the run (argmin-style: CSV writing and progress bars are just
 /// observers of the runner).
@@ -181,42 +179,24 @@ pub struct RunStats {
     pub samples: usize,
 }
 
-enum AnyIntegrator {
-    Rk4(Rk4),
-    Dopri(Box<DormandPrince54>),
-}
-
 /// Integrates `sc` from 0 to `t_end`, calling every monitor at each sample.
 pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Result<(), RunError>) {
     let mut sys = ClosedLoop::new(sc);
     let mut s = sys.initial_state(sc);
-    let mut integ = match &sc.method {
-        Method::Rk4 { dt } => match Rk4::with_dim(*dt, s.len()) {
-            // A run must not step through a singularity and report success.
-            Ok(r) => AnyIntegrator::Rk4(r.with_resolution_check(true)),
-            Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
-        },
-        Method::DormandPrince { rtol, atol } => {
-            let cfg = DormandPrince54Config {
-                rtol: *rtol,
-                atol: *atol,
-                h_max: f64::INFINITY,
-                max_steps: 10_000_000,
-                // The same bound on a whole run as for rk4.
-                max_total_steps: super::scenario::MAX_FIXED_STEPS as u64,
-                ..DormandPrince54Config::default()
-            };
-            match DormandPrince54::new(s.len(), cfg) {
-                Ok(d) => AnyIntegrator::Dopri(Box::new(d)),
-                Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
-            }
-        }
+    // The same bound on a whole run for every method.
+    let mut integ = match sc
+        .method
+        .integrator(s.len(), super::scenario::MAX_FIXED_STEPS as u64)
+    {
+        Ok(i) => i,
+        Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
     };
-    let names = super::columns(&sc.design);
+    let columns = super::Columns::of(&sc.design);
+    let names = columns.names();
     let limits: Vec<(usize, f64, f64)> = sc
         .limits
         .iter()
-        .filter_map(|(n, lo, hi)| names.iter().position(|c| c == n).map(|i| (i, *lo, *hi)))
+        .filter_map(|(n, lo, hi)| columns.position(n).map(|i| (i, *lo, *hi)))
         .collect();
     let mut stats = StepStats::default();
     let mut row = Vec::with_capacity(names.len());
@@ -232,10 +212,7 @@ pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Resul
             k as f64 * sc.sample
         };
         if k > 0 {
-            let r = match &mut integ {
-                AnyIntegrator::Rk4(i) => i.advance(&mut sys, t, &mut s, t_next, &mut stats),
-                AnyIntegrator::Dopri(i) => i.advance(&mut sys, t, &mut s, t_next, &mut stats),
-            };
+            let r = integ.advance(&mut sys, t, &mut s, t_next, &mut stats);
             if let Err(e) = r {
                 result = Err(match e {
                     IntegrationError::NonFinite { index, t, value } => RunError::NonFinite {
@@ -270,7 +247,7 @@ pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Resul
             t = t_next;
         }
         sys.row(t, &s, &sc.theta, &mut row);
-        if let Some(err) = check_row(&row, &names, &limits, sc.blow_up, t, &s, &sys, sc) {
+        if let Some(err) = check_row(&row, names, &limits, sc.blow_up, t, &s, &sys, sc) {
             result = Err(err);
             // The failing sample is recorded so that a failure report can show it.
             for o in monitors.iter_mut() {

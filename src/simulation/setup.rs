@@ -9,34 +9,29 @@ use crate::estimation::{
     LeastSquaresConfig, MatrixNorm,
 };
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
+
 use crate::immersion::{ImmersionError, Options};
 use crate::model::Model;
 use crate::observer::{Gpebo, RuntimeSymbols, StateObserver};
 use serde_spanned::Spanned;
 
+pub use super::builder::ScenarioBuilder;
 pub use crate::estimation::FINITE_TIME_DELTA;
+pub use crate::integrators::{DEFAULT_ATOL, DEFAULT_RTOL};
 
-/// How to integrate.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Method {
-    /// Classical RK4 with a fixed step.
-    Rk4 {
-        /// The step.
-        dt: f64,
-    },
-    /// Adaptive Dormand–Prince 5(4).
-    DormandPrince {
-        /// Relative tolerance.
-        rtol: f64,
-        /// Absolute tolerance.
-        atol: f64,
-    },
-}
+/// Default magnitude above which a signal counts as blown up (the scenario key `blow_up`).
+pub const DEFAULT_BLOW_UP: f64 = 1e12;
+/// Default seed of the measurement noise.
+pub const DEFAULT_SEED: u64 = 1;
+
+pub use crate::integrators::Method;
 
 /// A scenario resolved against its design.
+#[derive(Clone, Debug)]
 pub struct Scenario {
-    /// The file.
-    pub file: ScenarioFile,
+    /// Where the scenario comes from: the file's path, or a label of a scenario built in
+    /// code.
+    pub source: String,
     /// The design the observer runs.
     pub design: Design,
     /// The simulation's symbols: the regression's plus `t`, the estimates `x_i_hat` and the
@@ -173,73 +168,40 @@ fn vector(
     Ok(v.get_ref().clone())
 }
 
+/// The controller: one law per input, the constants' values, whether a law reads true states.
+pub(crate) struct Controller {
+    pub(crate) laws: Vec<Expr>,
+    pub(crate) constants: Vec<(SymId, f64)>,
+    pub(crate) uses_true_state: bool,
+}
+
+/// What a scenario says, resolved per concern; [`Scenario::assemble`] derives the rest.
+pub(crate) struct Parts {
+    pub(crate) source: String,
+    pub(crate) design: Design,
+    pub(crate) symbols: RuntimeSymbols,
+    pub(crate) plant_values: Vec<f64>,
+    pub(crate) x0: Vec<f64>,
+    pub(crate) xi0: Vec<f64>,
+    pub(crate) estimator: EstimatorConfig,
+    pub(crate) controller: Controller,
+    pub(crate) t_end: f64,
+    pub(crate) sample: f64,
+    pub(crate) method: Method,
+    pub(crate) blow_up: f64,
+    pub(crate) noise: (Vec<f64>, u64),
+    pub(crate) limits: Vec<(String, f64, f64)>,
+}
+
 impl Scenario {
     /// Resolves a scenario file: loads its model, designs the observer, checks everything.
     pub fn resolve(file: ScenarioFile) -> Result<Scenario, SetupError> {
-        let model = file.load_model().map_err(|e| {
-            let mut e2 = file.at(
-                file.raw.model.span(),
-                format!("model `{}`: {}", file.raw.model.get_ref(), e.message),
-            );
-            if let Some(h) = &e.help {
-                e2 = e2.with_help(h.clone());
-            }
-            if e.line > 0 {
-                return e;
-            }
-            e2
-        })?;
-        let raw = &file.raw;
-        let opts = Options {
-            use_proposed: !raw.design.ignore_proposed,
-            max_extra: raw.design.max_extra.unwrap_or(Options::default().max_extra),
-            max_degree: raw
-                .design
-                .max_degree
-                .unwrap_or(Options::default().max_degree),
-            structured_regression: raw.design.structured_regression.unwrap_or(true),
-            implied_relations: raw.design.auto_relations.unwrap_or(true),
-            ..Options::default()
-        };
-        let design = design(&model, &opts).map_err(SetupError::Design)?;
+        let model = resolve_model(&file)?;
+        let design = design(&model, &design_options(&file)).map_err(SetupError::Design)?;
         let n = model.n();
         let nz = design.immersion.nz();
-        let m = design.regression.g.len();
-        let cx = file.cx();
-
-        // Symbols of the run: the observer's, then the controller's constants.
-        let RuntimeSymbols {
-            table: mut symbols,
-            t: t_sym,
-            x_hat: xhat_syms,
-            z_hat: zhat_syms,
-        } = RuntimeSymbols::of(&design);
-
-        // Plant parameters.
-        let model_values_base = model.parameter_values();
-        let mut plant_values_base = model_values_base.clone();
-        for (k, v) in &raw.plant.get_ref().parameters {
-            let Some(id) = model
-                .symbols
-                .get(k.get_ref())
-                .filter(|id| matches!(model.symbols.kind(*id), SymbolKind::Parameter(_)))
-            else {
-                let names: Vec<&str> = model
-                    .parameters
-                    .iter()
-                    .map(|(s, _)| model.name_of(*s))
-                    .collect();
-                return Err(file
-                    .at(
-                        k.span(),
-                        format!("`{}` is not a parameter of the model", k.get_ref()),
-                    )
-                    .with_help(format!("the parameters are {}", names.join(", ")))
-                    .into());
-            };
-            plant_values_base[id.index()] = finite(&file, v, "a plant parameter", false)?;
-        }
-
+        let raw = &file.raw;
+        let plant_values = plant_parameters(&file, &model)?;
         let x0 = vector(
             &file,
             &raw.plant.get_ref().x0,
@@ -261,7 +223,64 @@ impl Scenario {
             "xi0",
             &format!("one value per coordinate of z = ({coords})"),
         )?;
+        let estimator = estimator_spec(&file, &design, design.regression.g.len())?;
+        let mut symbols = RuntimeSymbols::of(&design);
+        let controller = controller(&file, &model, &mut symbols.table)?;
+        let (t_end, sample, method, blow_up) = integration(&file, &design)?;
+        let noise = noise(&file, &model)?;
+        let limits = limits(&file, &design)?;
+        Scenario::assemble(Parts {
+            source: file.path.clone(),
+            design,
+            symbols,
+            plant_values,
+            x0,
+            xi0,
+            estimator,
+            controller,
+            t_end,
+            sample,
+            method,
+            blow_up,
+            noise,
+            limits,
+        })
+    }
+
+    /// A scenario built in code around `design` (see [`ScenarioBuilder`] for the defaults).
+    pub fn builder(design: Design) -> ScenarioBuilder {
+        ScenarioBuilder::new(design)
+    }
+
+    /// Derives what every scenario needs from its parts: the true `θ`, the parameter values
+    /// of the observer and the plant, and the checks that involve several parts.
+    pub(crate) fn assemble(p: Parts) -> Result<Scenario, SetupError> {
+        let Parts {
+            source,
+            design,
+            symbols,
+            plant_values: plant_values_base,
+            x0,
+            xi0,
+            estimator,
+            controller,
+            t_end,
+            sample,
+            method,
+            blow_up,
+            noise,
+            limits,
+        } = p;
+        let model = &design.model;
+        if model
+            .output_maps
+            .iter()
+            .any(|h| h.any_symbol(&mut |s| matches!(model.symbols.kind(s), SymbolKind::Input(_))))
+        {
+            return Err(InputError::file(&source, "an output map depends on an input: the simulator does not solve the algebraic loop y = h(x, u(y))").into());
+        }
         // θ = ξ(0) − z(0), z(0) = col(x(0), φ(x(0))) with the model's parameters.
+        let model_values_base = model.parameter_values();
         let mut vals = model_values_base.clone();
         for (s, v) in model.states.iter().zip(&x0) {
             vals[s.index()] = *v;
@@ -273,119 +292,17 @@ impl Scenario {
             .zip(&xi0)
             .map(|(z, xi)| xi - z.eval(&vals))
             .collect();
-
-        let estimator = estimator_spec(&file, &design, m)?;
-
-        // Controller.
-        let mut controller_values: Vec<(SymId, f64)> = Vec::new();
-        let mut controller = vec![Expr::zero(); model.inputs.len()];
-        let mut uses_true_state = false;
-        if let Some(c) = &raw.controller {
-            let laws = c.get_ref();
-            let mut consts: Vec<_> = raw.constants.iter().collect();
-            consts.sort_by_key(|(k, _)| k.span().start);
-            for (k, v) in consts {
-                let id = symbols
-                    .try_add(k.get_ref(), SymbolKind::Parameter(usize::MAX))
-                    .ok_or_else(|| {
-                        file.at(
-                            k.span(),
-                            format!(
-                                "controller constant `{}` clashes with a name of the model",
-                                k.get_ref()
-                            ),
-                        )
-                    })?;
-                let only_params = |kind: SymbolKind| matches!(kind, SymbolKind::Parameter(_));
-                let e = cx.expression(v, &symbols, &only_params, "controller constants")?;
-                let mut vv = model_values_base.clone();
-                vv.resize(symbols.len(), f64::NAN);
-                for (s, x) in &controller_values {
-                    vv[s.index()] = *x;
-                }
-                let value = e.eval(&vv);
-                if !value.is_finite() {
-                    return Err(file
-                        .at(
-                            v.span(),
-                            format!("controller constant `{}` evaluates to {value}", k.get_ref()),
-                        )
-                        .into());
-                }
-                controller_values.push((id, value));
-            }
-            for (k, v) in laws {
-                let Some(j) = model
-                    .inputs
-                    .iter()
-                    .position(|s| model.name_of(*s) == k.get_ref())
-                else {
-                    return Err(file
-                        .at(
-                            k.span(),
-                            format!("`{}` is not an input of the model", k.get_ref()),
-                        )
-                        .with_help(format!(
-                            "the inputs are {}; constants go in [constants]",
-                            names(&model, &model.inputs)
-                        ))
-                        .into());
-                };
-                let allowed = |kind: SymbolKind| {
-                    matches!(
-                        kind,
-                        SymbolKind::Output(_)
-                            | SymbolKind::Parameter(_)
-                            | SymbolKind::Signal(_)
-                            | SymbolKind::State(_)
-                    )
-                };
-                let e = cx.expression(v, &symbols, &allowed, "controller laws")?;
-                uses_true_state |=
-                    e.any_symbol(&mut |s| matches!(symbols.kind(s), SymbolKind::State(_)));
-                controller[j] = e;
-            }
-            for (j, s) in model.inputs.iter().enumerate() {
-                if !laws.keys().any(|k| k.get_ref() == model.name_of(*s)) {
-                    return Err(file
-                        .at(
-                            raw.controller.as_ref().map_or(0..0, |c| c.span()),
-                            format!(
-                                "the controller gives no law for input `{}`",
-                                model.name_of(*s)
-                            ),
-                        )
-                        .with_help(format!(
-                            "add `{} = '...'` (use '0' for none)",
-                            model.name_of(model.inputs[j])
-                        ))
-                        .into());
-                }
-            }
-        } else if !model.inputs.is_empty() {
-            return Err(InputError::file(
-                &file.path,
-                format!(
-                    "the model has inputs ({}) but the scenario has no [controller]",
-                    names(&model, &model.inputs)
-                ),
-            )
-            .with_help("add [controller] with one law per input, e.g. u = '0' or u = 'sin(t)'")
-            .into());
-        }
-        if model
-            .output_maps
-            .iter()
-            .any(|h| h.any_symbol(&mut |s| matches!(model.symbols.kind(s), SymbolKind::Input(_))))
-        {
-            return Err(InputError::file(&file.path, "an output map depends on an input: the simulator does not solve the algebraic loop y = h(x, u(y))").into());
-        }
-
+        let RuntimeSymbols {
+            table: symbols,
+            t: t_sym,
+            x_hat: xhat_syms,
+            z_hat: zhat_syms,
+        } = symbols;
         let mut model_values = model_values_base;
         model_values.resize(symbols.len(), f64::NAN);
         let mut plant_values = plant_values_base;
         plant_values.resize(symbols.len(), f64::NAN);
-        for (s, v) in &controller_values {
+        for (s, v) in &controller.constants {
             model_values[s.index()] = *v;
             plant_values[s.index()] = *v;
         }
@@ -394,134 +311,8 @@ impl Scenario {
             model_values[s.index()] = *v;
             plant_values[s.index()] = *v;
         }
-
-        // Simulation.
-        let sim = raw.simulation.get_ref();
-        let t_end = finite(&file, &sim.t_end, "t_end", true)?;
-        let sample = finite(&file, &sim.sample, "sample", true)?;
-        if sample > t_end {
-            return Err(file
-                .at(sim.sample.span(), "sample is longer than the horizon t_end")
-                .into());
-        }
-        let samples = (t_end / sample).ceil() + 1.0;
-        let columns = super::columns(&design).len();
-        if samples * columns as f64 > MAX_RECORDED_VALUES as f64 {
-            return Err(file
-                .at(sim.sample.span(), format!("t_end/sample × columns = {:.0} values, more than the limit of {MAX_RECORDED_VALUES}", samples * columns as f64))
-                .with_help("use a longer sample period or a shorter horizon")
-                .into());
-        }
-        let method = match sim.method.get_ref().as_str() {
-            "rk4" => {
-                let dt = sim.dt.as_ref().ok_or_else(|| {
-                    file.at(raw.simulation.span(), "method rk4 needs a step `dt`")
-                })?;
-                let dt_v = finite(&file, dt, "dt", true)?;
-                if t_end / dt_v > MAX_FIXED_STEPS {
-                    return Err(file.at(dt.span(), format!("t_end/dt = {:.3e} steps, more than the limit of {MAX_FIXED_STEPS:e}", t_end / dt_v)).into());
-                }
-                if dt_v > sample {
-                    return Err(file
-                        .at(dt.span(), "dt is longer than the sample period")
-                        .with_help("use dt ≤ sample")
-                        .into());
-                }
-                Method::Rk4 { dt: dt_v }
-            }
-            "dopri5" => {
-                let rtol = sim
-                    .rtol
-                    .as_ref()
-                    .map(|v| finite(&file, v, "rtol", true))
-                    .transpose()?
-                    .unwrap_or(1e-8);
-                let atol = sim
-                    .atol
-                    .as_ref()
-                    .map(|v| finite(&file, v, "atol", true))
-                    .transpose()?
-                    .unwrap_or(1e-10);
-                Method::DormandPrince { rtol, atol }
-            }
-            other => {
-                return Err(file
-                    .at(sim.method.span(), format!("unknown method `{other}`"))
-                    .with_help("use \"rk4\" (with dt) or \"dopri5\" (with rtol, atol)")
-                    .into())
-            }
-        };
-        let blow_up = sim
-            .blow_up
-            .as_ref()
-            .map(|v| finite(&file, v, "blow_up", true))
-            .transpose()?
-            .unwrap_or(1e12);
-
-        let mut noise_std = vec![0.0; model.outputs.len()];
-        let mut seed = 1;
-        if let Some(nz_tab) = &raw.noise {
-            for (k, v) in nz_tab.get_ref() {
-                if k.get_ref() == "seed" {
-                    seed = match v.get_ref() {
-                        toml::Value::Integer(i) if *i >= 0 => *i as u64,
-                        _ => {
-                            return Err(file
-                                .at(v.span(), "seed must be a non-negative integer")
-                                .into())
-                        }
-                    };
-                    continue;
-                }
-                let Some(j) = model
-                    .outputs
-                    .iter()
-                    .position(|s| model.name_of(*s) == k.get_ref())
-                else {
-                    return Err(file
-                        .at(k.span(), format!("`{}` is not an output", k.get_ref()))
-                        .with_help(format!("the outputs are {}", names(&model, &model.outputs)))
-                        .into());
-                };
-                let sd = match v.get_ref() {
-                    toml::Value::Float(f) if f.is_finite() => *f,
-                    toml::Value::Integer(i) => *i as f64,
-                    _ => {
-                        return Err(file
-                            .at(v.span(), "a noise standard deviation is a finite number")
-                            .into())
-                    }
-                };
-                if sd < 0.0 {
-                    return Err(file
-                        .at(v.span(), "a standard deviation cannot be negative")
-                        .into());
-                }
-                noise_std[j] = sd;
-            }
-        }
-        let mut limits = Vec::new();
-        for (k, v) in &raw.limits {
-            let name = k.get_ref().clone();
-            let allowed: Vec<String> = super::columns(&design).into_iter().collect();
-            if !allowed.contains(&name) {
-                return Err(file
-                    .at(k.span(), format!("`{name}` is not a recorded signal"))
-                    .with_help(format!("signals: {}", allowed.join(", ")))
-                    .into());
-            }
-            match v.get_ref().as_slice() {
-                [lo, hi] if lo < hi => limits.push((name, *lo, *hi)),
-                _ => {
-                    return Err(file
-                        .at(v.span(), "a limit is [lower, upper] with lower < upper")
-                        .into())
-                }
-            }
-        }
-
         Ok(Scenario {
-            design,
+            source,
             symbols,
             t_sym,
             xhat_syms,
@@ -532,15 +323,15 @@ impl Scenario {
             xi0,
             theta,
             estimator,
-            controller,
-            uses_true_state,
+            controller: controller.laws,
+            uses_true_state: controller.uses_true_state,
             t_end,
             sample,
             method,
             blow_up,
-            noise: (noise_std, seed),
+            noise,
             limits,
-            file,
+            design,
         })
     }
 
@@ -730,4 +521,313 @@ fn estimator_spec(
     spec.build(reg.equations.len())
         .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
     Ok(spec)
+}
+
+/// The scenario's model, its errors shown against the `model` key unless they are located in
+/// the model file itself.
+fn resolve_model(file: &ScenarioFile) -> Result<Model, InputError> {
+    file.load_model().map_err(|e| {
+        if e.line > 0 {
+            return e;
+        }
+        let mut e2 = file.at(
+            file.raw.model.span(),
+            format!("model `{}`: {}", file.raw.model.get_ref(), e.message),
+        );
+        if let Some(h) = &e.help {
+            e2 = e2.with_help(h.clone());
+        }
+        e2
+    })
+}
+
+/// The `[design]` table as design options.
+fn design_options(file: &ScenarioFile) -> Options {
+    let d = &file.raw.design;
+    let default = Options::default();
+    Options {
+        use_proposed: !d.ignore_proposed,
+        max_extra: d.max_extra.unwrap_or(default.max_extra),
+        max_degree: d.max_degree.unwrap_or(default.max_degree),
+        structured_regression: d.structured_regression.unwrap_or(true),
+        implied_relations: d.auto_relations.unwrap_or(true),
+        ..default
+    }
+}
+
+/// The plant's parameter values by symbol: the model's, overridden by `[plant.parameters]`.
+fn plant_parameters(file: &ScenarioFile, model: &Model) -> Result<Vec<f64>, InputError> {
+    let mut values = model.parameter_values();
+    for (k, v) in &file.raw.plant.get_ref().parameters {
+        let Some(id) = model
+            .symbols
+            .get(k.get_ref())
+            .filter(|id| matches!(model.symbols.kind(*id), SymbolKind::Parameter(_)))
+        else {
+            return Err(file
+                .at(
+                    k.span(),
+                    format!("`{}` is not a parameter of the model", k.get_ref()),
+                )
+                .with_help(format!(
+                    "the parameters are {}",
+                    parameter_names(model).join(", ")
+                )));
+        };
+        values[id.index()] = finite(file, v, "a plant parameter", false)?;
+    }
+    Ok(values)
+}
+
+fn parameter_names(model: &Model) -> Vec<&str> {
+    model
+        .parameters
+        .iter()
+        .map(|(s, _)| model.name_of(*s))
+        .collect()
+}
+
+/// `[constants]` and `[controller]`: the constants become symbols of the run (in file
+/// order, each may use the ones before), the laws expressions over outputs, parameters,
+/// estimates and (not realisable, said in the output) true states.
+fn controller(
+    file: &ScenarioFile,
+    model: &Model,
+    symbols: &mut SymbolTable,
+) -> Result<Controller, InputError> {
+    let raw = &file.raw;
+    let cx = file.cx();
+    let mut constants: Vec<(SymId, f64)> = Vec::new();
+    let mut laws = vec![Expr::zero(); model.inputs.len()];
+    let mut uses_true_state = false;
+    let Some(c) = &raw.controller else {
+        if !model.inputs.is_empty() {
+            return Err(InputError::file(
+                &file.path,
+                format!(
+                    "the model has inputs ({}) but the scenario has no [controller]",
+                    names(model, &model.inputs)
+                ),
+            )
+            .with_help("add [controller] with one law per input, e.g. u = '0' or u = 'sin(t)'"));
+        }
+        return Ok(Controller {
+            laws,
+            constants,
+            uses_true_state,
+        });
+    };
+    let given = c.get_ref();
+    let mut consts: Vec<_> = raw.constants.iter().collect();
+    consts.sort_by_key(|(k, _)| k.span().start);
+    for (k, v) in consts {
+        let id = symbols
+            .try_add(k.get_ref(), SymbolKind::Parameter(usize::MAX))
+            .ok_or_else(|| {
+                file.at(
+                    k.span(),
+                    format!(
+                        "controller constant `{}` clashes with a name of the model",
+                        k.get_ref()
+                    ),
+                )
+            })?;
+        let only_params = |kind: SymbolKind| matches!(kind, SymbolKind::Parameter(_));
+        let e = cx.expression(v, symbols, &only_params, "controller constants")?;
+        let mut vv = model.parameter_values();
+        vv.resize(symbols.len(), f64::NAN);
+        for (s, x) in &constants {
+            vv[s.index()] = *x;
+        }
+        let value = e.eval(&vv);
+        if !value.is_finite() {
+            return Err(file.at(
+                v.span(),
+                format!("controller constant `{}` evaluates to {value}", k.get_ref()),
+            ));
+        }
+        constants.push((id, value));
+    }
+    for (k, v) in given {
+        let Some(j) = model
+            .inputs
+            .iter()
+            .position(|s| model.name_of(*s) == k.get_ref())
+        else {
+            return Err(file
+                .at(
+                    k.span(),
+                    format!("`{}` is not an input of the model", k.get_ref()),
+                )
+                .with_help(format!(
+                    "the inputs are {}; constants go in [constants]",
+                    names(model, &model.inputs)
+                )));
+        };
+        let e = cx.expression(v, symbols, &law_symbol, "controller laws")?;
+        uses_true_state |= e.any_symbol(&mut |s| matches!(symbols.kind(s), SymbolKind::State(_)));
+        laws[j] = e;
+    }
+    for s in &model.inputs {
+        if !given.keys().any(|k| k.get_ref() == model.name_of(*s)) {
+            return Err(file
+                .at(
+                    c.span(),
+                    format!(
+                        "the controller gives no law for input `{}`",
+                        model.name_of(*s)
+                    ),
+                )
+                .with_help(format!(
+                    "add `{} = '...'` (use '0' for none)",
+                    model.name_of(*s)
+                )));
+        }
+    }
+    Ok(Controller {
+        laws,
+        constants,
+        uses_true_state,
+    })
+}
+
+/// What a controller law may read: outputs, parameters and constants, signals (`t`, the
+/// estimates) and true states.
+pub(crate) fn law_symbol(kind: SymbolKind) -> bool {
+    matches!(
+        kind,
+        SymbolKind::Output(_)
+            | SymbolKind::Parameter(_)
+            | SymbolKind::Signal(_)
+            | SymbolKind::State(_)
+    )
+}
+
+/// `[simulation]`: horizon, sample period, method, blow-up threshold.
+fn integration(
+    file: &ScenarioFile,
+    design: &Design,
+) -> Result<(f64, f64, Method, f64), InputError> {
+    let raw = &file.raw;
+    let sim = raw.simulation.get_ref();
+    let t_end = finite(file, &sim.t_end, "t_end", true)?;
+    let sample = finite(file, &sim.sample, "sample", true)?;
+    if sample > t_end {
+        return Err(file.at(sim.sample.span(), "sample is longer than the horizon t_end"));
+    }
+    let recorded = recorded_values(t_end, sample, design);
+    if recorded > MAX_RECORDED_VALUES as f64 {
+        return Err(file
+            .at(sim.sample.span(), format!("t_end/sample × columns = {recorded:.0} values, more than the limit of {MAX_RECORDED_VALUES}"))
+            .with_help("use a longer sample period or a shorter horizon"));
+    }
+    let method = match sim.method.get_ref().as_str() {
+        "rk4" => {
+            let dt = sim
+                .dt
+                .as_ref()
+                .ok_or_else(|| file.at(raw.simulation.span(), "method rk4 needs a step `dt`"))?;
+            let dt_v = finite(file, dt, "dt", true)?;
+            if t_end / dt_v > MAX_FIXED_STEPS {
+                return Err(file.at(
+                    dt.span(),
+                    format!(
+                        "t_end/dt = {:.3e} steps, more than the limit of {MAX_FIXED_STEPS:e}",
+                        t_end / dt_v
+                    ),
+                ));
+            }
+            if dt_v > sample {
+                return Err(file
+                    .at(dt.span(), "dt is longer than the sample period")
+                    .with_help("use dt ≤ sample"));
+            }
+            Method::Rk4 { dt: dt_v }
+        }
+        "dopri5" => {
+            let tol = |v: &Option<Spanned<f64>>, name, default| {
+                v.as_ref()
+                    .map(|v| finite(file, v, name, true))
+                    .transpose()
+                    .map(|x| x.unwrap_or(default))
+            };
+            Method::DormandPrince {
+                rtol: tol(&sim.rtol, "rtol", DEFAULT_RTOL)?,
+                atol: tol(&sim.atol, "atol", DEFAULT_ATOL)?,
+            }
+        }
+        other => {
+            return Err(file
+                .at(sim.method.span(), format!("unknown method `{other}`"))
+                .with_help("use \"rk4\" (with dt) or \"dopri5\" (with rtol, atol)"))
+        }
+    };
+    let blow_up = sim
+        .blow_up
+        .as_ref()
+        .map(|v| finite(file, v, "blow_up", true))
+        .transpose()?
+        .unwrap_or(DEFAULT_BLOW_UP);
+    Ok((t_end, sample, method, blow_up))
+}
+
+/// Values a run records: samples × columns.
+pub(crate) fn recorded_values(t_end: f64, sample: f64, design: &Design) -> f64 {
+    ((t_end / sample).ceil() + 1.0) * super::Columns::of(design).len() as f64
+}
+
+/// `[noise]`: one standard deviation per output (0 for the others) and the seed.
+fn noise(file: &ScenarioFile, model: &Model) -> Result<(Vec<f64>, u64), InputError> {
+    let mut std = vec![0.0; model.outputs.len()];
+    let mut seed = DEFAULT_SEED;
+    let Some(table) = &file.raw.noise else {
+        return Ok((std, seed));
+    };
+    for (k, v) in table.get_ref() {
+        if k.get_ref() == "seed" {
+            seed = match v.get_ref() {
+                toml::Value::Integer(i) if *i >= 0 => *i as u64,
+                _ => return Err(file.at(v.span(), "seed must be a non-negative integer")),
+            };
+            continue;
+        }
+        let Some(j) = model
+            .outputs
+            .iter()
+            .position(|s| model.name_of(*s) == k.get_ref())
+        else {
+            return Err(file
+                .at(k.span(), format!("`{}` is not an output", k.get_ref()))
+                .with_help(format!("the outputs are {}", names(model, &model.outputs))));
+        };
+        let sd = match v.get_ref() {
+            toml::Value::Float(f) if f.is_finite() => *f,
+            toml::Value::Integer(i) => *i as f64,
+            _ => return Err(file.at(v.span(), "a noise standard deviation is a finite number")),
+        };
+        if sd < 0.0 {
+            return Err(file.at(v.span(), "a standard deviation cannot be negative"));
+        }
+        std[j] = sd;
+    }
+    Ok((std, seed))
+}
+
+/// `[limits]`: bounds on recorded signals.
+fn limits(file: &ScenarioFile, design: &Design) -> Result<Vec<(String, f64, f64)>, InputError> {
+    let columns = super::Columns::of(design);
+    let mut out = Vec::new();
+    for (k, v) in &file.raw.limits {
+        let name = k.get_ref().clone();
+        if columns.position(&name).is_none() {
+            return Err(file
+                .at(k.span(), format!("`{name}` is not a recorded signal"))
+                .with_help(format!("signals: {}", columns.names().join(", "))));
+        }
+        match v.get_ref().as_slice() {
+            [lo, hi] if lo < hi => out.push((name, *lo, *hi)),
+            _ => return Err(file.at(v.span(), "a limit is [lower, upper] with lower < upper")),
+        }
+    }
+    Ok(out)
 }

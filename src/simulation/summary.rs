@@ -221,7 +221,7 @@ impl Summary {
             ),
         };
         Summary {
-            scenario: sc.file.path.clone(),
+            scenario: sc.source.clone(),
             model: d.model.name.clone(),
             estimator: sc.estimator.kind().name().to_string(),
             method,

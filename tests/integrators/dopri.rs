@@ -175,6 +175,9 @@ fn user_floor_and_bad_config() {
         1,
         DormandPrince54Config {
             h_min: Some(1e-3),
+            // The tolerances under which the blow-up first needs a step below the floor.
+            rtol: 1e-6,
+            atol: 1e-9,
             ..Default::default()
         },
     )

@@ -1,0 +1,210 @@
+//! The observer as a library object: fed sample by sample, it follows the closed loop's own
+//! observer; checkpoints resume bit for bit; bad samples are refused with the reason; a
+//! scenario built in code runs exactly as the same scenario from a file.
+
+use gpebo::observer::{Checkpoint, Hold, Observer, OnlineConfig, UpdateError};
+use gpebo::simulation::{run, Columns, Recorder, Scenario, ScenarioFile};
+use gpebo::{design, EstimatorConfig, Options};
+use std::path::Path;
+
+fn scenario(path: &str) -> Scenario {
+    Scenario::resolve(ScenarioFile::read(Path::new(path)).unwrap()).unwrap()
+}
+
+/// Runs `sc` recording every `sample`, then feeds the recorded `u`, `y` to an `Observer`
+/// built from the same scenario, with linear interpolation and the scenario's step; returns
+/// the largest deviation of `x̂` from the closed loop's `x̂`, relative to each state's peak,
+/// over the delivered states, and the same for `x̂` against the true `x` at the end.
+fn follow(path: &str, t_end: f64, skip: f64) -> (f64, f64) {
+    let mut sc = scenario(path);
+    sc.t_end = t_end;
+    let dt = match sc.method {
+        gpebo::integrators::Method::Rk4 { dt } => dt,
+        _ => 1e-3,
+    };
+    // Samples at every step, so interpolating them is accurate to O(dt²).
+    sc.sample = dt;
+    let mut rec = Recorder::default();
+    let (_, r) = run(&sc, &mut [&mut rec]);
+    r.unwrap();
+    let c = Columns::of(&sc.design);
+    let m = sc.model();
+    let (n, nu, ny) = (m.n(), m.inputs.len(), m.outputs.len());
+    let mut obs = Observer::from_observer(
+        sc.build_observer(),
+        nu,
+        ny,
+        OnlineConfig::default().hold(Hold::Linear),
+    );
+    let delivered = sc.design.reconstruction.delivered();
+    let peak: Vec<f64> = (0..n)
+        .map(|i| {
+            rec.column(c.x(i))
+                .iter()
+                .fold(0.0f64, |a, v| a.max(v.abs()))
+                .max(1e-12)
+        })
+        .collect();
+    let mut worst = 0.0f64;
+    let mut last = 0.0;
+    for row in rec.data.chunks(rec.width) {
+        let u: Vec<f64> = (0..nu).map(|j| row[c.u(j)]).collect();
+        let y: Vec<f64> = (0..ny).map(|j| row[c.y(j)]).collect();
+        obs.update(row[0], &u, &y).unwrap();
+        // Before the regressor is exciting the estimate solves an ill-conditioned system,
+        // which amplifies the O(dt²) difference of the inputs: compared from `skip` on.
+        if row[0] >= skip {
+            for &i in &delivered {
+                worst = worst.max((obs.x_hat()[i] - row[c.x_hat(i)]).abs() / peak[i]);
+            }
+        }
+        last = delivered
+            .iter()
+            .map(|&i| (obs.x_hat()[i] - row[c.x(i)]).abs() / peak[i])
+            .fold(0.0, f64::max);
+    }
+    (worst, last)
+}
+
+#[test]
+fn fed_with_the_loop_s_measurements_the_observer_follows_the_loop_s_observer() {
+    // The closed loop integrates the observer with y(t) from the plant at every RK4 stage;
+    // the Observer sees y only at the steps and interpolates linearly: O(dt²) apart.
+    for (path, t_end, skip, tol) in [
+        ("scenarios/levine_marino.toml", 5.0, 0.0, 1e-5),
+        ("scenarios/pendulum_velocity.toml", 5.0, 0.5, 1e-4),
+        ("scenarios/prismatic_robot.toml", 2.0, 0.0, 1e-4),
+    ] {
+        let (worst, last) = follow(path, t_end, skip);
+        assert!(worst < tol, "{path}: x̂ deviates by {worst:.3e} of the peak");
+        assert!(
+            worst > 0.0,
+            "{path}: identical to the last bit is not expected"
+        );
+        eprintln!("{path}: deviation {worst:.2e}, final error {last:.2e}");
+    }
+}
+
+#[test]
+fn a_checkpoint_resumes_bit_for_bit() {
+    let sc = scenario("scenarios/pendulum_velocity.toml");
+    let m = sc.model();
+    let (nu, ny) = (m.inputs.len(), m.outputs.len());
+    let cfg = OnlineConfig::default();
+    let mut a = Observer::from_observer(sc.build_observer(), nu, ny, cfg.clone());
+    let sig = |k: usize| {
+        let t = k as f64 * 1e-3;
+        (t, vec![(2.0 * t).sin()], vec![6.0 * (0.9 * t).cos()])
+    };
+    for k in 0..1500 {
+        let (t, u, y) = sig(k);
+        a.update(t, &u, &y).unwrap();
+    }
+    let json = serde_json::to_string(&a.checkpoint()).unwrap();
+    let c: Checkpoint = serde_json::from_str(&json).unwrap();
+    let mut b = Observer::from_observer(sc.build_observer(), nu, ny, cfg);
+    b.resume(&c).unwrap();
+    assert_eq!(a.checkpoint(), c);
+    assert_eq!(a.x_hat(), b.x_hat());
+    for k in 1500..3000 {
+        let (t, u, y) = sig(k);
+        a.update(t, &u, &y).unwrap();
+        b.update(t, &u, &y).unwrap();
+        assert_eq!(a.x_hat(), b.x_hat(), "at t = {t}");
+        assert_eq!(a.theta_hat(), b.theta_hat());
+        assert_eq!(a.state(), b.state());
+    }
+    // A checkpoint of another observer does not fit.
+    let other = scenario("scenarios/levine_marino.toml");
+    let mut o = Observer::from_observer(other.build_observer(), 1, 1, OnlineConfig::default());
+    assert!(matches!(o.resume(&c), Err(UpdateError::Length { .. })));
+}
+
+#[test]
+fn bad_samples_are_refused_with_the_reason_and_change_nothing() {
+    let model = gpebo::model::bundled::load("levine_marino")
+        .unwrap()
+        .unwrap();
+    let d = design(&model, &Options::default()).unwrap();
+    let m = d.regression.g.len();
+    let mut obs = Observer::new(&d, &EstimatorConfig::finite_time(m)).unwrap();
+    let (nu, ny) = (model.inputs.len(), model.outputs.len());
+    obs.update(0.0, &vec![0.0; nu], &vec![1.0; ny]).unwrap();
+    obs.update(0.1, &vec![0.0; nu], &vec![1.0; ny]).unwrap();
+    let before = obs.state().to_vec();
+    let e = obs.update(0.1, &vec![0.0; nu], &vec![1.0; ny]).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "time does not advance: t = 0.1 after t = 0.1"
+    );
+    let e = obs
+        .update(0.2, &vec![0.0; nu], &vec![f64::NAN; ny])
+        .unwrap_err();
+    assert_eq!(e.to_string(), "y1 is NaN at t = 0.2");
+    let e = obs
+        .update(0.2, &vec![0.0; nu + 1], &vec![1.0; ny])
+        .unwrap_err();
+    assert!(e.to_string().starts_with("u has"), "{e}");
+    assert_eq!(obs.state(), &before[..]);
+    assert_eq!(obs.time(), Some(0.1));
+}
+
+#[test]
+fn a_scenario_built_in_code_runs_as_the_same_scenario_from_a_file() {
+    let file = scenario("scenarios/pendulum_velocity.toml");
+    let built = Scenario::builder(file.design.clone())
+        .x0(&file.x0)
+        .xi0(&file.xi0)
+        .estimator(file.estimator.clone())
+        .controller("u", "2*sin(t) + 1.5*cos(0.7*t)")
+        .t_end(file.t_end)
+        .sample(file.sample)
+        .method(file.method.clone())
+        .build()
+        .unwrap();
+    let (mut a, mut b) = (Recorder::default(), Recorder::default());
+    run(&file, &mut [&mut a]).1.unwrap();
+    run(&built, &mut [&mut b]).1.unwrap();
+    assert_eq!(a.data.len(), b.data.len());
+    assert!(a
+        .data
+        .iter()
+        .zip(&b.data)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+}
+
+#[test]
+fn a_built_scenario_names_what_is_wrong() {
+    let model = gpebo::model::bundled::load("pendulum_velocity")
+        .unwrap()
+        .unwrap();
+    let d = design(&model, &Options::default()).unwrap();
+    let err = |b: gpebo::simulation::ScenarioBuilder| b.build().unwrap_err().to_string();
+    let b = || Scenario::builder(d.clone());
+    assert_eq!(err(b().x0(&[1.0])), "x0 has 1 entries, expected 2");
+    assert_eq!(
+        err(b().controller("v", "0")),
+        "`v` is not an input of the model"
+    );
+    assert!(err(b().controller("u", "2*")).starts_with("the law of `u` (`2*`)"));
+    assert!(err(b().controller("u", "zz")).contains("zz"));
+    assert_eq!(
+        err(b().t_end(-1.0)),
+        "t_end must be a positive number, got -1"
+    );
+    assert_eq!(err(b().noise("q", 0.1)), "`q` is not an output");
+    assert_eq!(
+        err(b().limit("x9", 0.0, 1.0)),
+        "`x9` is not a recorded signal"
+    );
+    assert_eq!(
+        err(b().plant_parameter("zeta", 1.0)),
+        "`zeta` is not a parameter of the model"
+    );
+    assert!(err(b().method(gpebo::integrators::Method::Rk4 { dt: 1.0 })).contains("rk4 step"));
+    // The defaults run.
+    let sc = b().x0(&[0.5, 0.0]).t_end(1.0).build().unwrap();
+    let mut rec = Recorder::default();
+    run(&sc, &mut [&mut rec]).1.unwrap();
+    assert_eq!(rec.rows(), 101);
+}
