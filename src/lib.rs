@@ -11,6 +11,7 @@
 
 pub mod cli;
 pub mod compile;
+pub mod data;
 pub mod design;
 pub mod diagnostics;
 pub mod escape;
