@@ -468,7 +468,8 @@ impl<R: Read> LogReader<R> {
         for (k, (col, what)) in wanted.iter().enumerate() {
             let mut found = names.iter().enumerate().filter(|(_, (n, _))| n == col);
             let Some((j, _)) = found.next() else {
-                return Err(self.missing(k, col, what, spec, &names));
+                let cols: Vec<&str> = wanted.iter().map(|(c, _)| c.as_str()).collect();
+                return Err(self.missing(k, col, what, spec, &names, &cols));
             };
             if let Some((j2, (_, span))) = found.next() {
                 return Err(self
@@ -508,8 +509,20 @@ impl<R: Read> LogReader<R> {
         what: &str,
         spec: &LogSpec,
         names: &[(String, Range<usize>)],
+        wanted: &[&str],
     ) -> InputError {
         let list: Vec<&str> = names.iter().map(|(n, _)| n.as_str()).collect();
+        // Suggest among the columns no other signal reads, a difference of case first.
+        let free: Vec<&str> = list
+            .iter()
+            .copied()
+            .filter(|n| !wanted.iter().any(|w| w == n))
+            .collect();
+        let close = free
+            .iter()
+            .copied()
+            .find(|n| n.eq_ignore_ascii_case(col))
+            .or_else(|| suggest(col, free.iter().copied()));
         let mapped = spec.map.iter().find(|(_, c)| c == col && k > 0);
         let message = match (k, mapped) {
             (0, _) if spec.time == "t" => format!("no time column `{col}` in the header"),
@@ -520,7 +533,7 @@ impl<R: Read> LogReader<R> {
             _ => format!("no column `{col}` in the header (for the model's {what})"),
         };
         let shown = crate::escape::shorten(&list.join(", "), 200).into_owned();
-        let help = match suggest(col, list.iter().copied()) {
+        let help = match close {
             Some(s) if k == 0 => {
                 format!("did you mean `{s}`? (--time {s}) the columns are {shown}")
             }
@@ -543,35 +556,30 @@ impl<R: Read> LogReader<R> {
             return Ok(false);
         }
         let width = self.roles.len();
+        // First the shape of the row (quotes and the number of fields), then its cells: a
+        // row cut by another delimiter is a wrong number of fields, not a bad number.
         let mut pos = Some(0);
         let mut j = 0;
-        let mut t_span = 0..0;
+        let mut extra_from = None;
         while let Some(p) = pos {
-            let bytes = &self.buf;
-            let f = field(bytes, p, self.delim).map_err(|(span, msg)| self.err(span, msg))?;
-            if j >= width {
-                let n = count_fields(bytes, self.delim);
-                return Err(self
-                    .err(
-                        f.span.start..bytes.len(),
-                        format!("the row has {n} fields; the header has {width}"),
-                    )
-                    .with_label("extra fields")
-                    .with_help(self.delimiter_help()));
-            }
-            let role = self.roles[j];
-            if role != Role::Ignored {
-                let v = self.cell(&f, j)?;
-                self.store(j, v);
-                if role == Role::Time {
-                    t_span = f.span.clone();
-                }
+            let f = field(&self.buf, p, self.delim).map_err(|(span, msg)| self.err(span, msg))?;
+            if j == width {
+                extra_from = Some(f.span.start);
             }
             pos = f.next;
             j += 1;
         }
+        let len = self.buf.len();
+        if let Some(start) = extra_from {
+            return Err(self
+                .err(
+                    start..len,
+                    format!("the row has {j} fields; the header has {width}"),
+                )
+                .with_label("extra fields")
+                .with_help(self.delimiter_help()));
+        }
         if j < width {
-            let len = self.buf.len();
             let missing: Vec<&str> = self.columns[j..]
                 .iter()
                 .take(5)
@@ -588,6 +596,22 @@ impl<R: Read> LogReader<R> {
                 )
                 .with_label("the row ends here")
                 .with_help(self.delimiter_help()));
+        }
+        let mut pos = Some(0);
+        let mut j = 0;
+        let mut t_span = 0..0;
+        while let Some(p) = pos {
+            let f = field(&self.buf, p, self.delim).map_err(|(span, msg)| self.err(span, msg))?;
+            let role = self.roles[j];
+            if role != Role::Ignored {
+                let v = self.cell(&f, j)?;
+                self.store(j, v);
+                if role == Role::Time {
+                    t_span = f.span.clone();
+                }
+            }
+            pos = f.next;
+            j += 1;
         }
         self.step(t_span)?;
         Ok(true)
@@ -841,21 +865,6 @@ fn field(line: &[u8], pos: usize, delim: u8) -> Result<Field, (Range<usize>, Str
         escaped: false,
         next: (end < n).then_some(end + 1),
     })
-}
-
-/// The number of fields of a line (for a message; quoted fields counted as one when well
-/// formed).
-fn count_fields(line: &[u8], delim: u8) -> usize {
-    let mut n = 0;
-    let mut pos = Some(0);
-    while let Some(p) = pos {
-        n += 1;
-        pos = match field(line, p, delim) {
-            Ok(f) => f.next,
-            Err(_) => None,
-        };
-    }
-    n
 }
 
 /// Bins per octave of the step histogram.
