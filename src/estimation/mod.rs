@@ -24,8 +24,10 @@
 //! Members: [`Gradient`], [`LeastSquares`] ("ls"), [`Drem`] ("ls+drem"),
 //! [`KreisselmeierDrem`] ("kreisselmeier+drem") and [`FiniteTime`] ("finite-time", least
 //! squares over the growing window). The eigen-solver behind the
-//! spectral norm and the division-free adjugates is [`JacobiEigen`].
+//! spectral norm and the division-free adjugates is [`JacobiEigen`]. Over a whole log, in
+//! batch: [`NormalEquations`] (least squares from the normal equations, one pass).
 
+mod batch;
 mod drem;
 mod finite_time;
 mod gradient;
@@ -33,6 +35,10 @@ mod jacobi;
 mod kreisselmeier;
 mod least_squares;
 
+pub use batch::{
+    BatchError, BatchFit, BatchOptions, NormalEquations, ResidualPass, RssSource,
+    UnexcitedDirection,
+};
 pub use drem::{Drem, DremConfig};
 pub use finite_time::{FiniteTime, FiniteTimeConfig};
 pub use gradient::Gradient;
