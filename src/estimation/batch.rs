@@ -447,10 +447,10 @@ impl NormalEquations {
             }
             let mut v: Vec<f64> = (0..m).map(|i| d[i] * q[i * m + jj]).collect();
             let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let big =
-                v.iter()
-                    .copied()
-                    .fold(0.0f64, |acc, x| if x.abs() > acc.abs() { x } else { acc });
+            let big = v
+                .iter()
+                .copied()
+                .fold(0.0f64, |acc, x| if x.abs() > acc.abs() { x } else { acc });
             let s = if big < 0.0 { -1.0 } else { 1.0 } / norm;
             v.iter_mut().for_each(|x| *x *= s);
             for (i, x) in v.iter().enumerate() {

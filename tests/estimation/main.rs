@@ -1,5 +1,6 @@
 //! Tests of `src/estimation/` (one test binary, one module per source file).
 
+mod batch;
 mod common;
 mod config;
 mod drem;
