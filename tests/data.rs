@@ -461,7 +461,7 @@ fn wrong_number_of_fields() {
     has(&e, "the row has 5 fields; the header has 3");
     assert_eq!(e.snippet(), Some("3,4"));
     let e = error("t;u;y\n0;1;2\n0.1,1,2\n", 3, 8);
-    has(&e, "the row has 1 fields; the header has 3");
+    has(&e, "the row has 1 field; the header has 3");
     help_has(&e, "separated by `;`");
 }
 

@@ -574,7 +574,10 @@ impl<R: Read> LogReader<R> {
             return Err(self
                 .err(
                     start..len,
-                    format!("the row has {j} fields; the header has {width}"),
+                    format!(
+                        "the row has {j} field{}; the header has {width}",
+                        if j == 1 { "" } else { "s" }
+                    ),
                 )
                 .with_label("extra fields")
                 .with_help(self.delimiter_help()));
@@ -589,7 +592,8 @@ impl<R: Read> LogReader<R> {
                 .err(
                     len..len,
                     format!(
-                        "the row has {j} fields; the header has {width} (missing: {}{})",
+                        "the row has {j} field{}; the header has {width} (missing: {}{})",
+                        if j == 1 { "" } else { "s" },
                         missing.join(", "),
                         if width - j > 5 { ", …" } else { "" }
                     ),
