@@ -52,7 +52,7 @@ pub struct LogReader<R: Read = File> {
     path: String,
     src: BufReader<R>,
     /// The current line, without its line break.
-    buf: Vec<u8>,
+    text: String,
     /// 1-based number of the line in `buf`.
     line: usize,
     delim: u8,
@@ -158,7 +158,7 @@ impl<R: Read> LogReader<R> {
         let mut r = LogReader {
             path: name.to_string(),
             src: BufReader::with_capacity(1 << 16, reader),
-            buf: Vec::new(),
+            text: String::new(),
             line: 0,
             delim: b',',
             roles: Vec::new(),
@@ -291,9 +291,11 @@ impl<R: Read> LogReader<R> {
 
     // -----------------------------------------------------------------------------------
 
-    /// Reads the next line into `buf` (without its line break); `false` at the end.
+    /// Reads the next line into `text` (without its line break); `false` at the end. The
+    /// line's buffer is reused from line to line (no allocation once it is large enough).
     fn read_line(&mut self) -> Result<bool, InputError> {
-        self.buf.clear();
+        let mut buf = std::mem::take(&mut self.text).into_bytes();
+        buf.clear();
         let mut any = false;
         loop {
             let chunk = match self.src.fill_buf() {
@@ -318,10 +320,10 @@ impl<R: Read> LogReader<R> {
                 Some(i) => (i, true),
                 None => (chunk.len(), false),
             };
-            if self.buf.len() + take > MAX_LINE_BYTES {
+            if buf.len() + take > MAX_LINE_BYTES {
                 let line = self.line + 1;
-                let shown = self.buf.len().min(200);
-                let mut text = String::from_utf8_lossy(&self.buf[..shown]).into_owned();
+                let shown = buf.len().min(200);
+                let mut text = String::from_utf8_lossy(&buf[..shown]).into_owned();
                 text.push('…');
                 return Err(at(
                     &self.path,
@@ -332,7 +334,7 @@ impl<R: Read> LogReader<R> {
                 )
                 .with_help("is this a log of one sample per line? a binary file?"));
             }
-            self.buf.extend_from_slice(&chunk[..take]);
+            buf.extend_from_slice(&chunk[..take]);
             self.src.consume(take + usize::from(newline));
             if newline {
                 break;
@@ -342,46 +344,51 @@ impl<R: Read> LogReader<R> {
             return Ok(false);
         }
         self.line += 1;
-        if self.buf.last() == Some(&b'\r') {
-            self.buf.pop();
+        if buf.last() == Some(&b'\r') {
+            buf.pop();
         }
-        if self.line == 1 && self.buf.starts_with(b"\xEF\xBB\xBF") {
-            self.buf.drain(..3);
+        if self.line == 1 && buf.starts_with(b"\xEF\xBB\xBF") {
+            buf.drain(..3);
         }
-        if let Err(e) = std::str::from_utf8(&self.buf) {
-            let good = e.valid_up_to();
-            let text = String::from_utf8_lossy(&self.buf).into_owned();
-            // The lossy text has the same bytes up to the first bad one.
-            return Err(at(
-                &self.path,
-                &text,
-                self.line,
-                good..good + 1,
-                format!(
-                    "line {} is not UTF-8 text (invalid byte at column {})",
+        match String::from_utf8(buf) {
+            Ok(text) => {
+                self.text = text;
+                Ok(true)
+            }
+            Err(e) => {
+                let good = e.utf8_error().valid_up_to();
+                // The lossy text has the same bytes up to the first bad one.
+                let text = String::from_utf8_lossy(e.as_bytes()).into_owned();
+                Err(at(
+                    &self.path,
+                    &text,
                     self.line,
-                    good + 1
-                ),
-            )
-            .with_help("a log is a text file; is this the right file?"));
+                    good..good + 1,
+                    format!(
+                        "line {} is not UTF-8 text (invalid byte at column {})",
+                        self.line,
+                        good + 1
+                    ),
+                )
+                .with_help("a log is a text file; is this the right file?"))
+            }
         }
-        Ok(true)
     }
 
     /// Reads the next line that is neither blank nor a `#` comment.
     fn next_content_line(&mut self) -> Result<bool, InputError> {
         while self.read_line()? {
-            let first = self.buf.iter().find(|b| !b.is_ascii_whitespace());
-            if first.is_some_and(|&b| b != b'#') {
+            let first = self.text.bytes().find(|b| !b.is_ascii_whitespace());
+            if first.is_some_and(|b| b != b'#') {
                 return Ok(true);
             }
         }
         Ok(false)
     }
 
-    /// The current line as text (checked UTF-8 by `read_line`).
+    /// The current line.
     fn text(&self) -> &str {
-        std::str::from_utf8(&self.buf).unwrap_or("")
+        &self.text
     }
 
     fn err(&self, span: Range<usize>, message: impl Into<String>) -> InputError {
@@ -396,7 +403,9 @@ impl<R: Read> LogReader<R> {
     ) -> Result<(), InputError> {
         self.header_line = self.line;
         self.header_text = self.text().to_string();
-        self.delim = spec.delimiter.unwrap_or_else(|| detect(&self.buf));
+        self.delim = spec
+            .delimiter
+            .unwrap_or_else(|| detect(self.text.as_bytes()));
         let mut names: Vec<(String, Range<usize>)> = Vec::new();
         {
             let text = self.text();
@@ -562,14 +571,15 @@ impl<R: Read> LogReader<R> {
         let mut j = 0;
         let mut extra_from = None;
         while let Some(p) = pos {
-            let f = field(&self.buf, p, self.delim).map_err(|(span, msg)| self.err(span, msg))?;
+            let f = field(self.text.as_bytes(), p, self.delim)
+                .map_err(|(span, msg)| self.err(span, msg))?;
             if j == width {
                 extra_from = Some(f.span.start);
             }
             pos = f.next;
             j += 1;
         }
-        let len = self.buf.len();
+        let len = self.text.len();
         if let Some(start) = extra_from {
             return Err(self
                 .err(
@@ -605,7 +615,8 @@ impl<R: Read> LogReader<R> {
         let mut j = 0;
         let mut t_span = 0..0;
         while let Some(p) = pos {
-            let f = field(&self.buf, p, self.delim).map_err(|(span, msg)| self.err(span, msg))?;
+            let f = field(self.text.as_bytes(), p, self.delim)
+                .map_err(|(span, msg)| self.err(span, msg))?;
             let role = self.roles[j];
             if role != Role::Ignored {
                 let v = self.cell(&f, j)?;
@@ -703,9 +714,7 @@ impl<R: Read> LogReader<R> {
             let h = t - self.prev_t;
             if self.steps.add(h, self.line) {
                 self.steps.max_text.clear();
-                self.steps
-                    .max_text
-                    .push_str(std::str::from_utf8(&self.buf).unwrap_or(""));
+                self.steps.max_text.push_str(&self.text);
                 self.steps.max_span = t_span;
                 self.steps.max_from = (self.prev_t, self.prev_line);
             }
