@@ -44,6 +44,7 @@
 #![warn(missing_debug_implementations)]
 
 pub mod compile;
+pub mod data;
 pub mod design;
 pub mod diagnostics;
 pub mod escape;

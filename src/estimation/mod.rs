@@ -24,8 +24,10 @@
 //! Members: [`Gradient`], [`LeastSquares`] ("ls"), [`Drem`] ("ls+drem"),
 //! [`KreisselmeierDrem`] ("kreisselmeier+drem") and [`FiniteTime`] ("finite-time", least
 //! squares over the growing window). The eigen-solver behind the
-//! spectral norm and the division-free adjugates is [`JacobiEigen`].
+//! spectral norm and the division-free adjugates is [`JacobiEigen`]. Over a whole log, in
+//! batch: [`NormalEquations`] (least squares from the normal equations, one pass).
 
+mod batch;
 mod config;
 mod drem;
 mod finite_time;
@@ -34,6 +36,10 @@ mod jacobi;
 mod kreisselmeier;
 mod least_squares;
 
+pub use batch::{
+    BatchError, BatchFit, BatchOptions, NormalEquations, ResidualPass, RssSource,
+    UnexcitedDirection,
+};
 pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};
 pub use finite_time::{FiniteTime, FiniteTimeConfig};
