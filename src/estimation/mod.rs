@@ -44,9 +44,13 @@ pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};
 pub use finite_time::{FiniteTime, FiniteTimeConfig};
 pub use gradient::Gradient;
+pub use jacobi::{JacobiEigen, JacobiStats, JacobiThreshold};
+// Helpers of the estimators' packed symmetric matrices, reachable for the tests that check
+// them against dense formulas; not part of the documented API.
+#[doc(hidden)]
 pub use jacobi::{
     adjugate_apply, adjugate_from_eigen, eigen_cofactors, pack_upper, packed_index, packed_len,
-    unpack_symmetric, JacobiEigen, JacobiStats, JacobiThreshold,
+    unpack_symmetric,
 };
 pub use kreisselmeier::{KreisselmeierDrem, KreisselmeierDremConfig};
 pub use least_squares::{LeastSquares, LeastSquaresConfig};
@@ -68,7 +72,7 @@ pub trait Estimator {
     fn memory(&self, _out: &mut Vec<f64>) {}
     /// Restores what [`Estimator::memory`] gave.
     fn set_memory(&mut self, _m: &[f64]) {}
-    /// What entry `k` of the state is, for a person ("F[1,2], an entry of the gain F"), so
+    /// What entry `k` of the state is, for a person (`F[1,2]`, "an entry of the gain F"), so
     /// a failure names the quantity, not an index.
     fn entry_name(&self, k: usize) -> String {
         format!("state entry {}", k + 1)
@@ -159,6 +163,7 @@ impl Gain {
 
 /// Invalid estimator settings, detected at construction.
 #[derive(thiserror::Error, Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum EstimatorConfigError {
     /// A setting is NaN or infinite.
     #[error("`{name}` must be finite, got {value}")]

@@ -62,7 +62,8 @@ pub struct Report {
     pub lambda_min_window: Vec<f64>,
 }
 
-/// The observer that accumulates the Gramians during a run.
+/// The monitor that accumulates the Gramians during a run.
+#[derive(Debug)]
 pub struct Excitation {
     m: usize,
     p: usize,

@@ -97,6 +97,7 @@ pub(crate) fn check_exponent(n: i64) -> Result<(), SymError> {
 
 /// What can go wrong inside the symbolic core.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum SymError {
     /// An expansion would produce more terms than allowed.
     #[error("expanding this expression needs {needed} terms, more than the limit of {limit} (raise the term limit)")]

@@ -61,6 +61,7 @@ pub struct NotClosed {
 
 /// Failure of [`immerse`].
 #[derive(Clone, Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ImmersionError {
     /// No closure within the bounds.
     #[error("no immersion found: {}", .0.reason)]

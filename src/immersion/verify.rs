@@ -30,6 +30,7 @@ pub struct Verification {
 }
 
 /// Random points: a value for every symbol, with outputs computed as `y = h(x,u)`.
+#[derive(Debug)]
 pub struct Sampler<'a> {
     model: &'a Model,
     rng: ChaCha8Rng,
@@ -87,6 +88,7 @@ pub fn true_derivative(model: &Model, z_r: &Expr) -> Result<Expr, SymError> {
 }
 
 /// Per-row comparison of `lhs_r` with `Σ_c W_rc z_c + L_r` at random points.
+#[derive(Debug)]
 pub struct RowCheck {
     /// Symbolic residual with `y := h` (zero when proved).
     pub symbolic_residual: Expr,

@@ -67,6 +67,7 @@ pub struct StepStats {
 /// On every error the state slice holds the last accepted, finite state (the
 /// failing candidate is never written back), so the caller can inspect it.
 #[derive(thiserror::Error, Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum IntegrationError {
     /// a state component became NaN/Inf; `index` is the component, `t` the time of the step that produced it
     #[error("state component {index} became non-finite ({value}) in the step ending at t = {t}")]
@@ -137,6 +138,7 @@ pub enum IntegrationError {
 
 /// Invalid integrator settings, detected at construction.
 #[derive(thiserror::Error, Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum IntegratorConfigError {
     /// A setting that must be finite and strictly positive is not.
     #[error("integrator setting `{name}` must be finite and > 0, got {value}")]

@@ -2,13 +2,13 @@
 //!
 //! An output `y2 = Eq·V·sin(δ)/X'd` is transcendental in the states, but when `sin δ` is a
 //! coordinate `z5` it is the polynomial `V·z3·z5/X'd` in `z`, and `z = ξ − Φθ` makes it a
-//! separable regression equation. [`to_z`] does this rewriting for any equation: every factor
+//! separable regression equation. [`Coordinates::to_z`] does this rewriting for any equation: every factor
 //! of a term that a coordinate's monomial divides becomes that coordinate (largest first), and
 //! positive powers of states become `z_i`. What cannot be written in `z` (a function of a state
 //! that is not a coordinate, a negative power) stays in `x` and makes the equation
 //! non-separable later, with the reason.
 //!
-//! [`implied_relations`] finds the identities the coordinates satisfy by themselves:
+//! [`Coordinates::implied_relations`] finds the identities the coordinates satisfy by themselves:
 //! `sin²a + cos²a = 1` for a sine and a cosine of the same argument, `exp(a)·exp(−a) = 1`, and
 //! a coordinate that is a product or power of others (`x1²` next to `x1`). Each is a
 //! polynomial equation in `z`, so a separable regression equation.
@@ -27,6 +27,7 @@ pub struct ImpliedRelation {
 }
 
 /// One coordinate of `z` as a monomial to look for: `z_k = scale · monomial`.
+#[derive(Debug)]
 struct Pattern {
     k: usize,
     monomial: Monomial,
@@ -34,6 +35,7 @@ struct Pattern {
 }
 
 /// The coordinates of `z` and their symbols, for rewriting equations into `z`.
+#[derive(Debug)]
 pub struct Coordinates<'a> {
     kinds: &'a Kinds,
     z: &'a [SymId],

@@ -14,7 +14,7 @@ pub mod system;
 
 pub use builder::ScenarioBuilder;
 pub use columns::Columns;
-pub use run::{run, Monitor, Recorder, RunError, RunStats};
+pub use run::{run, run_with, Monitor, Recorder, RunError, RunStats};
 pub use scenario::ScenarioFile;
 pub use setup::{Scenario, SetupError};
 pub use summary::Summary;

@@ -5,11 +5,12 @@
 use super::setup::Scenario;
 use super::system::ClosedLoop;
 use crate::integrators::{IntegrationError, Integrator, StepStats};
+use crate::observer::StateObserver;
 
 /// Something that watches the run (argmin-style: CSV writing and progress bars are just
 /// observers of the runner).
 pub trait Monitor {
-    /// Called with every recorded sample (the row follows [`super::columns`]).
+    /// Called with every recorded sample (the row follows [`super::Columns`]).
     fn sample(&mut self, t: f64, row: &[f64]);
     /// Called with every sample's full state and the system, for observers that need more
     /// than the recorded columns (the excitation analysis evaluates ψ here).
@@ -19,7 +20,7 @@ pub trait Monitor {
 }
 
 /// Keeps every sample in memory.
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct Recorder {
     /// Row-major samples.
     pub data: Vec<f64>,
@@ -48,6 +49,7 @@ impl Monitor for Recorder {
 
 /// Why a run stopped early.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum RunError {
     /// A signal became NaN or infinite.
     #[error("{signal} became {value} at t = {t:.6} s")]
@@ -181,16 +183,29 @@ pub struct RunStats {
 
 /// Integrates `sc` from 0 to `t_end`, calling every monitor at each sample.
 pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Result<(), RunError>) {
-    let mut sys = ClosedLoop::new(sc);
-    let mut s = sys.initial_state(sc);
+    let observer = sc.build_observer();
+    let dim = sc.design.model.n() + observer.state_dim();
     // The same bound on a whole run for every method.
-    let mut integ = match sc
+    match sc
         .method
-        .integrator(s.len(), super::scenario::MAX_FIXED_STEPS as u64)
+        .integrator(dim, super::scenario::MAX_FIXED_STEPS as u64)
     {
-        Ok(i) => i,
-        Err(e) => return (RunStats::default(), Err(RunError::Config(e.to_string()))),
-    };
+        Ok(integ) => run_with(sc, observer, integ, monitors),
+        Err(e) => (RunStats::default(), Err(RunError::Config(e.to_string()))),
+    }
+}
+
+/// Integrates `sc` from 0 to `t_end` with the observer `observer` in the loop and the
+/// integrator `integ` (sized for the plant's and the observer's states), calling every
+/// monitor at each sample. [`run`] is this with the scenario's own observer and method.
+pub fn run_with(
+    sc: &Scenario,
+    observer: Box<dyn StateObserver>,
+    mut integ: impl Integrator,
+    monitors: &mut [&mut dyn Monitor],
+) -> (RunStats, Result<(), RunError>) {
+    let mut sys = ClosedLoop::with_observer(sc, observer);
+    let mut s = sys.initial_state(sc);
     let columns = super::Columns::of(&sc.design);
     let names = columns.names();
     let limits: Vec<(usize, f64, f64)> = sc

@@ -140,6 +140,7 @@ fn default_method() -> Spanned<String> {
 }
 
 /// A scenario file read from disk, before it is resolved against its design.
+#[derive(Debug)]
 pub struct ScenarioFile {
     /// Path as given.
     pub path: String,

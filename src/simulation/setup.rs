@@ -76,6 +76,7 @@ pub struct Scenario {
 
 /// Why a scenario could not be set up.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SetupError {
     /// Bad input, located.
     #[error("{}", .0.message)]

@@ -37,6 +37,10 @@ fn load(out: &Output, path: &str) -> Result<Scenario, u8> {
             say!("error: {path}: the scenario's model has no design: {e}");
             Err(EXIT_FAILED)
         }
+        Err(e) => {
+            say!("error: {path}: {e}");
+            Err(EXIT_FAILED)
+        }
     }
 }
 
