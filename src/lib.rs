@@ -9,6 +9,7 @@
 //! [`immersion`] → [`observer`] (GPEBO structure) → [`regression`] → [`report`].
 #![warn(missing_docs)]
 
+pub mod codegen;
 pub mod compile;
 pub mod design;
 pub mod diagnostics;

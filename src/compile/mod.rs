@@ -35,7 +35,7 @@ mod op;
 mod tests;
 
 use crate::expr::{Expr, SymId};
-use op::Op;
+pub(crate) use op::Op;
 use std::fmt;
 
 /// A compiled group of expressions sharing one register file ("tape").
@@ -205,5 +205,18 @@ impl fmt::Display for Tape {
         }
         let outs: Vec<String> = self.outputs.iter().map(|r| format!("r{r}")).collect();
         writeln!(f, "out = [{}]", outs.join(", "))
+    }
+}
+
+/// What code generation reads of a tape (crate-internal).
+impl Tape {
+    /// The instructions, in SSA order (instruction `i` writes register `i`).
+    pub(crate) fn ops(&self) -> &[Op] {
+        &self.ops
+    }
+
+    /// The register of each output.
+    pub(crate) fn output_regs(&self) -> &[u32] {
+        &self.outputs
     }
 }

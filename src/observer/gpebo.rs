@@ -780,3 +780,98 @@ impl StateObserver for Gpebo {
         Some(self)
     }
 }
+
+/// Where an entry of `Φ` comes from, for code generation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum PhiSource {
+    /// Structurally constant (NaN in rows nobody reads).
+    Const(f64),
+    /// Integrated, at this offset of the observer's state.
+    State(usize),
+}
+
+/// The layout of a built runtime, read by code generation ([`crate::codegen`]) so that the
+/// generated step computes exactly what [`Gpebo`] computes. Nothing here is used at run time.
+#[derive(Clone, Debug)]
+pub(crate) struct GpeboLayout {
+    pub n: usize,
+    pub nz: usize,
+    pub p: usize,
+    pub m: usize,
+    pub off_phi: usize,
+    pub off_est: usize,
+    pub dim: usize,
+    pub phi_var: Vec<(usize, usize)>,
+    pub phi_slot: Vec<PhiSource>,
+    pub w_entries: Vec<(usize, usize)>,
+    pub w_rows: Vec<std::ops::Range<usize>>,
+    pub z_hat_rows: Vec<(usize, Vec<usize>)>,
+    /// `(state, period, has a map)` in evaluation order.
+    pub routes: Vec<(usize, Option<f64>, bool)>,
+    pub recovery: Vec<(usize, Vec<(usize, usize)>)>,
+    /// `(k, entry of G, symbol of z_k(0))`.
+    pub initial: Vec<(usize, usize, usize)>,
+    pub theta_in_g: Vec<Option<usize>>,
+    pub t_sym: usize,
+    pub y_syms: Vec<usize>,
+    pub u_syms: Vec<usize>,
+    pub xi_syms: Vec<usize>,
+    pub phi_syms: Vec<usize>,
+    pub x_hat_syms: Vec<usize>,
+    pub theta_syms: Vec<usize>,
+    pub z_syms: Vec<usize>,
+    pub z_hat_syms: Vec<(usize, usize)>,
+    pub extra_rows: Vec<usize>,
+    /// The runtime's own tapes (constants folded), to check generated code against.
+    pub tape: Tape,
+    pub recovery_tape: Tape,
+    pub route_tapes: Vec<Option<Tape>>,
+}
+
+impl Gpebo {
+    /// The layout code generation mirrors.
+    pub(crate) fn layout(&self) -> GpeboLayout {
+        GpeboLayout {
+            n: self.n,
+            nz: self.nz,
+            p: self.p,
+            m: self.m,
+            off_phi: self.off_phi,
+            off_est: self.off_est,
+            dim: self.dim,
+            phi_var: self.phi_var.clone(),
+            phi_slot: self
+                .phi_slot
+                .iter()
+                .map(|s| match s {
+                    Slot::Const(c) => PhiSource::Const(*c),
+                    Slot::State(o) => PhiSource::State(*o),
+                })
+                .collect(),
+            w_entries: self.w_entries.clone(),
+            w_rows: self.w_rows.clone(),
+            z_hat_rows: self.z_hat_rows.clone(),
+            routes: self
+                .routes
+                .iter()
+                .map(|r| (r.state, r.period, r.tape.is_some()))
+                .collect(),
+            recovery: self.recovery.clone(),
+            initial: self.initial.iter().map(|&(k, g, c, _)| (k, g, c)).collect(),
+            theta_in_g: self.theta_in_g.clone(),
+            t_sym: self.t_sym,
+            y_syms: self.y_syms.clone(),
+            u_syms: self.u_syms.clone(),
+            xi_syms: self.xi_syms.clone(),
+            phi_syms: self.phi_syms.clone(),
+            x_hat_syms: self.x_hat_syms.clone(),
+            theta_syms: self.theta_syms.clone(),
+            z_syms: self.z_syms.clone(),
+            z_hat_syms: self.z_hat_syms.clone(),
+            extra_rows: self.extra_rows.clone(),
+            tape: self.tape.clone(),
+            recovery_tape: self.recovery_tape.clone(),
+            route_tapes: self.routes.iter().map(|r| r.tape.clone()).collect(),
+        }
+    }
+}

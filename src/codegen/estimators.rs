@@ -1,0 +1,670 @@
+//! The estimators' code: the runtime's [`crate::estimation`] members, unrolled for the sizes
+//! of a design, in the runtime's order of operations (sums left to right as its loops add).
+//!
+//! Supported: `ls+drem` (spectral or Frobenius norm), `ls`, `gradient`. The Jacobi eigen
+//! solver behind the spectral norm and DREM's adjugate is the runtime's
+//! [`crate::estimation::JacobiEigen`] with the absolute threshold: warm-started from the last
+//! call's eigenvectors (kept in the generated state), round-robin pivot order,
+//! re-orthonormalised every 64 warm starts, at most 60 sweeps.
+
+use super::emit::{Em, V};
+use super::CodegenError;
+use crate::estimation::{packed_index, packed_len, EstimatorConfig, Gain, MatrixNorm};
+
+/// Sweeps at most (the runtime's `MAX_SWEEPS`).
+const MAX_SWEEPS: u32 = 60;
+/// Warm starts between re-orthonormalisations (the runtime's `REORTHO_EVERY`).
+const REORTHO_EVERY: u32 = 64;
+
+/// Least-squares settings, resolved as [`crate::estimation::LeastSquares::try_new`] does.
+#[derive(Clone, Debug)]
+pub(crate) struct Ls {
+    pub m: usize,
+    pub gamma: f64,
+    pub chi0: f64,
+    pub f0: f64,
+    pub k: f64,
+    pub eta0: Vec<f64>,
+    pub norm: MatrixNorm,
+}
+
+/// A supported estimator.
+#[derive(Clone, Debug)]
+pub(crate) enum Est {
+    Gradient { gamma: Vec<f64>, eta0: Vec<f64> },
+    Ls(Ls),
+    Drem { ls: Ls, idx: Vec<usize>, gammas: Vec<f64> },
+}
+
+fn ls_of(c: &crate::estimation::LeastSquaresConfig) -> Ls {
+    let m = c.eta0.len();
+    let min_k = match c.norm {
+        MatrixNorm::Spectral => 1.0 / c.f0,
+        MatrixNorm::Frobenius => (m as f64).sqrt() / c.f0,
+    };
+    Ls {
+        m,
+        gamma: c.gamma,
+        chi0: c.chi0,
+        f0: c.f0,
+        k: c.k.unwrap_or(min_k),
+        eta0: c.eta0.clone(),
+        norm: c.norm,
+    }
+}
+
+impl Est {
+    /// The estimator of a validated configuration (DREM's indices filled in).
+    pub(crate) fn of(cfg: &EstimatorConfig) -> Result<Est, CodegenError> {
+        match cfg {
+            EstimatorConfig::Gradient { gamma, eta0 } => Ok(Est::Gradient {
+                gamma: gamma.expand("gamma", eta0.len()).map_err(observer_err)?,
+                eta0: eta0.clone(),
+            }),
+            EstimatorConfig::LeastSquares(c) => Ok(Est::Ls(ls_of(c))),
+            EstimatorConfig::LsDrem(c, d) => {
+                let ls = ls_of(c);
+                let idx = d
+                    .indices
+                    .clone()
+                    .unwrap_or_else(|| (0..ls.m).collect::<Vec<_>>());
+                let gammas = match &d.gamma {
+                    Gain::Scalar(g) => vec![*g; idx.len()],
+                    Gain::PerEntry(v) => v.clone(),
+                };
+                Ok(Est::Drem { ls, idx, gammas })
+            }
+            other => Err(CodegenError::Unsupported(format!(
+                "the estimator \"{}\" (code generation supports \"ls+drem\", \"ls\" and \"gradient\")",
+                other.kind().name()
+            ))),
+        }
+    }
+
+    /// A short description for the header.
+    pub(crate) fn describe(&self) -> String {
+        let ls_text = |ls: &Ls| {
+            format!(
+                "gamma = {}, chi0 = {}, f0 = {}, k = {}, norm = {}, eta0 = {:?}",
+                ls.gamma,
+                ls.chi0,
+                ls.f0,
+                ls.k,
+                match ls.norm {
+                    MatrixNorm::Spectral => "spectral",
+                    MatrixNorm::Frobenius => "frobenius",
+                },
+                ls.eta0
+            )
+        };
+        match self {
+            Est::Gradient { gamma, eta0 } => format!("gradient: gamma = {gamma:?}, eta0 = {eta0:?}"),
+            Est::Ls(ls) => format!("ls: {}", ls_text(ls)),
+            Est::Drem { ls, idx, gammas } => format!(
+                "ls+drem: {}; DREM indices {:?} (0-based entries of G), gamma_i = {:?}",
+                ls_text(ls),
+                idx,
+                gammas
+            ),
+        }
+    }
+
+    /// Entries of the estimator's state.
+    pub(crate) fn state_dim(&self) -> usize {
+        match self {
+            Est::Gradient { eta0, .. } => eta0.len(),
+            Est::Ls(ls) => ls.m + packed_len(ls.m) + 1,
+            Est::Drem { ls, idx, .. } => ls.m + packed_len(ls.m) + 1 + idx.len(),
+        }
+    }
+
+    /// Size of the Jacobi solver's matrix, if it has one.
+    pub(crate) fn jacobi_dim(&self) -> Option<usize> {
+        match self {
+            Est::Ls(ls) if ls.norm == MatrixNorm::Spectral => Some(ls.m),
+            Est::Drem { ls, .. } => Some(ls.m),
+            _ => None,
+        }
+    }
+
+    /// The initial state, entry by entry.
+    pub(crate) fn init_values(&self) -> Vec<f64> {
+        let ls_init = |ls: &Ls| {
+            let m = ls.m;
+            let np = packed_len(m);
+            let mut s = ls.eta0.clone();
+            s.extend(std::iter::repeat_n(0.0, np));
+            for i in 0..m {
+                s[m + packed_index(m, i, i)] = 1.0 / ls.f0;
+            }
+            s.push(1.0);
+            s
+        };
+        match self {
+            Est::Gradient { eta0, .. } => eta0.clone(),
+            Est::Ls(ls) => ls_init(ls),
+            Est::Drem { ls, idx, .. } => {
+                let mut s = ls_init(ls);
+                s.extend(idx.iter().map(|&i| ls.eta0[i]));
+                s
+            }
+        }
+    }
+
+    /// `η̂` from the state: `eta(j)` is the place to write entry `j`.
+    pub(crate) fn estimate(&self, em: &mut Em, s: &dyn Fn(usize) -> String, eta: &dyn Fn(usize) -> String) {
+        match self {
+            Est::Gradient { eta0, .. } => {
+                for j in 0..eta0.len() {
+                    em.set(&eta(j), &s(j));
+                }
+            }
+            Est::Ls(ls) => {
+                for j in 0..ls.m {
+                    em.set(&eta(j), &s(j));
+                }
+            }
+            Est::Drem { ls, idx, .. } => {
+                let n = ls.m + packed_len(ls.m) + 1;
+                for j in 0..ls.m {
+                    match idx.iter().position(|&i| i == j) {
+                        Some(k) => em.set(&eta(j), &s(n + k)),
+                        None => em.set(&eta(j), &s(j)),
+                    }
+                }
+            }
+        }
+    }
+
+    /// The derivative of the estimator's state from `Y` (p) and `ψ` (p × m, row-major).
+    pub(crate) fn derivative(
+        &self,
+        em: &mut Em,
+        s: &dyn Fn(usize) -> String,
+        y: &[V],
+        psi: &[V],
+        ds: &dyn Fn(usize) -> String,
+    ) {
+        match self {
+            Est::Gradient { gamma, .. } => {
+                let m = gamma.len();
+                let p = y.len();
+                let err = errors(em, "gr_e", y, psi, m, &|k| V::n(s(k)));
+                for (j, g) in gamma.iter().enumerate() {
+                    let terms: Vec<Option<V>> =
+                        (0..p).map(|r| em.mul(&psi[r * m + j], &err[r])).collect();
+                    let acc = em.sum(&terms);
+                    let d = em.mul(&V::Lit(*g), &acc).unwrap_or(V::Lit(0.0));
+                    let d = em.v(&d);
+                    em.set(&ds(j), &d);
+                }
+            }
+            Est::Ls(ls) => {
+                ls_core(em, ls, s, y, psi, ds, false);
+            }
+            Est::Drem { ls, idx, gammas } => {
+                let eig = ls_core(em, ls, s, y, psi, ds, true).expect("DREM decomposes F");
+                drem(em, ls, idx, gammas, s, ds, &eig);
+            }
+        }
+    }
+}
+
+fn observer_err(e: crate::estimation::EstimatorConfigError) -> CodegenError {
+    CodegenError::Observer(crate::observer::ObserverError::Estimator(e))
+}
+
+/// `e_r = Y_r − Σ_k ψ_rk x_k` as locals.
+fn errors(em: &mut Em, stem: &str, y: &[V], psi: &[V], m: usize, x: &dyn Fn(usize) -> V) -> Vec<V> {
+    let mut out = Vec::new();
+    for (r, yr) in y.iter().enumerate() {
+        let terms: Vec<Option<V>> = (0..m).map(|k| em.mul(&psi[r * m + k], &x(k))).collect();
+        let sum = em.sum(&terms);
+        let e = match sum {
+            V::Lit(z) if z == 0.0 => yr.clone(),
+            _ => V::N(format!("{} - {}", em.atom(yr), em.atom(&sum))),
+        };
+        let name = format!("{stem}{r}");
+        let text = em.v(&e);
+        em.decl(&name, &text);
+        out.push(V::N(name));
+    }
+    out
+}
+
+/// The eigendecomposition the Jacobi code leaves: eigenvalues and `Q` (column j belongs to
+/// eigenvalue j), as names.
+pub(crate) struct Eigen {
+    lambda: Vec<String>,
+    /// `q[i][j]`.
+    q: Vec<Vec<String>>,
+}
+
+/// The least-squares derivative (the runtime's `LeastSquares::derivative_core`); returns the
+/// eigendecomposition of `F` when it was computed.
+fn ls_core(
+    em: &mut Em,
+    ls: &Ls,
+    s: &dyn Fn(usize) -> String,
+    y: &[V],
+    psi: &[V],
+    ds: &dyn Fn(usize) -> String,
+    need_eigen: bool,
+) -> Option<Eigen> {
+    let m = ls.m;
+    let p = y.len();
+    let np = packed_len(m);
+    let f = |i: usize, j: usize| V::n(s(m + packed_index(m, i, j)));
+    let z = s(m + np);
+    // e = Y − ψ η̂
+    let err = errors(em, "ls_e", y, psi, m, &|k| V::n(s(k)));
+    // B = ψ F
+    let mut b = vec![V::Lit(0.0); p * m];
+    for r in 0..p {
+        for j in 0..m {
+            let terms: Vec<Option<V>> = (0..m).map(|k| em.mul(&psi[r * m + k], &f(k, j))).collect();
+            let v = em.sum(&terms);
+            b[r * m + j] = match v {
+                V::Lit(_) => v,
+                V::N(text) => {
+                    let name = format!("ls_b{r}_{j}");
+                    em.decl(&name, &text);
+                    V::N(name)
+                }
+            };
+        }
+    }
+    // η̂' = γ Bᵀ e
+    for j in 0..m {
+        let terms: Vec<Option<V>> = (0..p).map(|r| em.mul(&b[r * m + j], &err[r])).collect();
+        let acc = em.sum(&terms);
+        let d = em.mul(&V::Lit(ls.gamma), &acc).unwrap_or(V::Lit(0.0));
+        let d = em.v(&d);
+        em.set(&ds(j), &d);
+    }
+    let eig = if need_eigen || ls.norm == MatrixNorm::Spectral {
+        Some(jacobi(em, m, &f))
+    } else {
+        None
+    };
+    let norm = match ls.norm {
+        MatrixNorm::Spectral => {
+            let lambda = &eig.as_ref().expect("decomposed").lambda;
+            let mut acc = lambda[0].clone();
+            for l in &lambda[1..] {
+                acc = em.call("fmax", &[&acc, l]);
+            }
+            acc
+        }
+        MatrixNorm::Frobenius => {
+            let mut terms = Vec::new();
+            for i in 0..m {
+                for j in 0..m {
+                    terms.push(em.mul(&f(i, j), &f(i, j)));
+                }
+            }
+            let sum = em.sum(&terms);
+            em.call("sqrt", &[&em.v(&sum)])
+        }
+    };
+    em.decl("ls_norm", &norm);
+    let chi = format!(
+        "{} * ({} - ls_norm / {})",
+        em.lit(ls.chi0),
+        em.lit(1.0),
+        em.lit(ls.k)
+    );
+    em.decl("ls_chi", &chi);
+    // F' = −γ Bᵀ B + χ F, upper triangle.
+    for i in 0..m {
+        for j in i..m {
+            let terms: Vec<Option<V>> = (0..p).map(|r| em.mul(&b[r * m + i], &b[r * m + j])).collect();
+            let acc = em.sum(&terms);
+            let chif = format!("ls_chi * {}", em.atom(&f(i, j)));
+            let rhs = match em.mul(&V::Lit(-ls.gamma), &acc) {
+                None => chif,
+                Some(g) => format!("{} + {chif}", em.v(&g)),
+            };
+            em.set(&ds(m + packed_index(m, i, j)), &rhs);
+        }
+    }
+    em.set(&ds(m + np), &format!("-ls_chi * {z}"));
+    eig
+}
+
+/// DREM on the LS state (the runtime's `Drem::regression_from_eigen` and derivative).
+fn drem(
+    em: &mut Em,
+    ls: &Ls,
+    idx: &[usize],
+    gammas: &[f64],
+    s: &dyn Fn(usize) -> String,
+    ds: &dyn Fn(usize) -> String,
+    eig: &Eigen,
+) {
+    let m = ls.m;
+    let np = packed_len(m);
+    let n = m + np + 1;
+    let f = |i: usize, j: usize| V::n(s(m + packed_index(m, i, j)));
+    em.decl("dr_zf0", &format!("{} * {}", s(m + np), em.lit(ls.f0)));
+    let zf0 = V::n("dr_zf0");
+    let mut a = Vec::new();
+    for j in 0..m {
+        let name = format!("dr_a{j}");
+        em.decl(&name, &format!("{} - dr_zf0 * {}", em.lit(1.0), eig.lambda[j]));
+        a.push(V::N(name));
+    }
+    // Cofactor weights by prefix and suffix products (the runtime's eigen_cofactors).
+    let mut pre = vec![V::Lit(1.0)];
+    for j in 0..m {
+        let v = em.mul(&pre[j], &a[j]).expect("non-zero");
+        let v = match v {
+            V::N(t) if t.contains(' ') => {
+                let name = format!("dr_pre{}", j + 1);
+                em.decl(&name, &t);
+                V::N(name)
+            }
+            v => v,
+        };
+        pre.push(v);
+    }
+    let delta = pre[m].clone();
+    let mut suf = V::Lit(1.0);
+    let mut cof = vec![V::Lit(0.0); m];
+    for j in (0..m).rev() {
+        let c = em.mul(&pre[j], &suf).expect("non-zero");
+        cof[j] = match c {
+            V::N(t) if t.contains(' ') => {
+                let name = format!("dr_cof{j}");
+                em.decl(&name, &t);
+                V::N(name)
+            }
+            v => v,
+        };
+        if j > 0 {
+            let sv = em.mul(&suf, &a[j]).expect("non-zero");
+            suf = match sv {
+                V::N(t) if t.contains(' ') => {
+                    let name = format!("dr_suf{j}");
+                    em.decl(&name, &t);
+                    V::N(name)
+                }
+                v => v,
+            };
+        }
+    }
+    // v = η̂ − z f0 F η0
+    let mut v = Vec::new();
+    for i in 0..m {
+        let terms: Vec<Option<V>> = (0..m).map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j]))).collect();
+        let fe = em.sum(&terms);
+        let name = format!("dr_v{i}");
+        let rhs = match em.mul(&zf0, &fe) {
+            None => s(i),
+            Some(p) => format!("{} - {}", s(i), em.atom(&p)),
+        };
+        em.decl(&name, &rhs);
+        v.push(V::N(name));
+    }
+    // 𝐘 = Q diag(cof) Qᵀ v
+    let mut w = Vec::new();
+    for (k, ck) in cof.iter().enumerate() {
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|i| em.mul(&V::n(eig.q[i][k].clone()), &v[i]))
+            .collect();
+        let sum = em.sum(&terms);
+        let name = format!("dr_w{k}");
+        let rhs = em.mul(&sum, ck).unwrap_or(V::Lit(0.0));
+        let rhs = em.v(&rhs);
+        em.decl(&name, &rhs);
+        w.push(V::N(name));
+    }
+    let delta_t = em.atom(&delta);
+    for (k, (&i, g)) in idx.iter().zip(gammas).enumerate() {
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|kk| em.mul(&V::n(eig.q[i][kk].clone()), &w[kk]))
+            .collect();
+        let ycal = em.sum(&terms);
+        let name = format!("dr_y{i}");
+        let t = em.v(&ycal);
+        em.decl(&name, &t);
+        let rhs = format!(
+            "{} * {delta_t} * ({name} - {delta_t} * {})",
+            em.lit(*g),
+            s(n + k)
+        );
+        em.set(&ds(n + k), &rhs);
+    }
+}
+
+/// Round-robin pivot pairs (the runtime's `round_robin_pairs`).
+fn round_robin_pairs(m: usize) -> Vec<(usize, usize)> {
+    let n = m + (m % 2);
+    let mut pairs = Vec::new();
+    if n < 2 {
+        return pairs;
+    }
+    let mut ring: Vec<usize> = (1..n).collect();
+    for _ in 0..n - 1 {
+        let mut round = vec![(0, ring[0])];
+        for k in 1..n / 2 {
+            round.push((ring[k], ring[n - 1 - k]));
+        }
+        for (a, b) in round {
+            if a < m && b < m {
+                pairs.push((a.min(b), a.max(b)));
+            }
+        }
+        ring.rotate_right(1);
+    }
+    pairs
+}
+
+/// The warm-started Jacobi decomposition of the symmetric `f` (the runtime's
+/// `JacobiEigen::decompose` with the absolute threshold), on locals `ja_i_j` (upper triangle
+/// of the working matrix) and `jv_i_j` (rows of `V = Qᵀ`), with the basis kept in
+/// `st.jv`, `st.jhave`, `st.jwarm`.
+fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
+    let a = |i: usize, j: usize| format!("ja_{}_{}", i.min(j), i.max(j));
+    let v = |i: usize, j: usize| format!("jv_{i}_{j}");
+    let full = |em: &Em, i: usize, j: usize| em.atom(&f(i.min(j), i.max(j)));
+    for i in 0..m {
+        for j in i..m {
+            let t = full(em, i, j);
+            em.decl_mut(&a(i, j), &t);
+        }
+    }
+    for i in 0..m {
+        for j in 0..m {
+            let t = em.st(&format!("jv[{}]", i * m + j));
+            em.decl_mut(&v(i, j), &t);
+        }
+    }
+    let have = em.st("jhave");
+    let warm = em.st("jwarm");
+    if em.c() {
+        em.if_(&format!("{have} != 0"));
+    } else {
+        em.if_(&have);
+    }
+    em.set(&warm, &format!("{warm} + 1"));
+    em.if_(&format!("{warm} >= {REORTHO_EVERY}"));
+    em.set(&warm, "0");
+    // Modified Gram–Schmidt on the rows of V.
+    for j in 0..m {
+        for i in 0..j {
+            em.open("");
+            let terms: Vec<Option<V>> = (0..m)
+                .map(|k| em.mul(&V::n(v(i, k)), &V::n(v(j, k))))
+                .collect();
+            let d = em.sum(&terms);
+            let d = em.v(&d);
+            em.decl("jd", &d);
+            for k in 0..m {
+                em.set(&v(j, k), &format!("{} - jd * {}", v(j, k), v(i, k)));
+            }
+            em.close();
+        }
+        em.open("");
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|k| em.mul(&V::n(v(j, k)), &V::n(v(j, k))))
+            .collect();
+        let sq = em.sum(&terms);
+        let nrm = em.call("sqrt", &[&em.v(&sq)]);
+        em.decl("jn", &nrm);
+        em.if_(&format!("jn > {}", em.lit(0.0)));
+        for k in 0..m {
+            em.set(&v(j, k), &format!("{} / jn", v(j, k)));
+        }
+        em.close();
+        em.close();
+    }
+    em.close();
+    // a ← V a Vᵀ (upper triangle): T = V A, then (T Vᵀ)_ij.
+    for i in 0..m {
+        for j in 0..m {
+            let terms: Vec<Option<V>> = (0..m)
+                .map(|k| em.mul(&V::n(v(i, k)), &V::n(full(em, k, j))))
+                .collect();
+            let t = em.sum(&terms);
+            let t = em.v(&t);
+            em.decl(&format!("jt_{i}_{j}"), &t);
+        }
+    }
+    for i in 0..m {
+        for j in i..m {
+            let terms: Vec<Option<V>> = (0..m)
+                .map(|k| em.mul(&V::n(format!("jt_{i}_{k}")), &V::n(v(j, k))))
+                .collect();
+            let t = em.sum(&terms);
+            let t = em.v(&t);
+            em.set(&a(i, j), &t);
+        }
+    }
+    em.else_();
+    for i in 0..m {
+        for j in 0..m {
+            let one = em.lit(if i == j { 1.0 } else { 0.0 });
+            em.set(&v(i, j), &one);
+        }
+    }
+    em.close();
+    // Sweeps.
+    let (int, uint) = if em.c() { ("int", "int") } else { ("u32", "u32") };
+    if em.c() {
+        em.line(format!("{int} j_sweeps = 0;"));
+    } else {
+        em.line(format!("let mut j_sweeps: {uint} = 0;"));
+    }
+    em.open(if em.c() {
+        format!("while (j_sweeps < {MAX_SWEEPS})")
+    } else {
+        format!("while j_sweeps < {MAX_SWEEPS}")
+    });
+    let mut tol = em.call("fabs", &[&a(0, 0)]);
+    for k in 1..m {
+        tol = em.call("fmax", &[&tol, &em.call("fabs", &[&a(k, k)])]);
+    }
+    let eps = em.eps();
+    em.decl("j_tol", &format!("{eps} * {tol}"));
+    if em.c() {
+        em.line(format!("{int} j_rot = 0;"));
+    } else {
+        em.line(format!("let mut j_rot: {uint} = 0;"));
+    }
+    let one = em.lit(1.0);
+    let two = em.lit(2.0);
+    let four = em.lit(4.0);
+    for (p, r) in round_robin_pairs(m) {
+        em.if_(&format!("{} > j_tol", em.call("fabs", &[&a(p, r)])));
+        em.decl("apr", &a(p, r));
+        em.decl("app", &a(p, p));
+        em.decl("arr", &a(r, r));
+        em.decl("jdd", "arr - app");
+        let tiny = format!("jdd * jdd * {eps} > {four} * apr * apr");
+        let sign = em.call("copysign", &[&one, "th"]);
+        let big_t = format!(
+            "{sign} / ({} + {})",
+            em.call("fabs", &["th"]),
+            em.call("sqrt", &[&format!("th * th + {one}")])
+        );
+        let big_c = format!("{one} / {}", em.call("sqrt", &[&format!("tt * tt + {one}")]));
+        if em.c() {
+            let ty = em.ty();
+            em.line(format!("{ty} jt, jc, js;"));
+            em.if_(&tiny);
+            em.set("jt", "apr / jdd");
+            em.set("jc", &one);
+            em.set("js", "jt");
+            em.else_();
+            em.decl("th", &format!("jdd / ({two} * apr)"));
+            em.decl("tt", &big_t);
+            em.set("jt", "tt");
+            em.set("jc", &big_c);
+            em.set("js", "jt * jc");
+            em.close();
+        } else {
+            let ty = em.ty();
+            em.line(format!("let (jt, jc, js): ({ty}, {ty}, {ty}) = if {tiny} {{"));
+            em.line(format!("    let tt: {ty} = apr / jdd;"));
+            em.line(format!("    (tt, {one}, tt)"));
+            em.line("} else {");
+            em.line(format!("    let th: {ty} = jdd / ({two} * apr);"));
+            em.line(format!("    let tt: {ty} = {big_t};"));
+            em.line(format!("    let cc: {ty} = {big_c};"));
+            em.line("    (tt, cc, tt * cc)");
+            em.line("};");
+        }
+        em.set(&a(p, p), "app - jt * apr");
+        em.set(&a(r, r), "arr + jt * apr");
+        em.set(&a(p, r), &em.lit(0.0));
+        let mut rot = |em: &mut Em, x: String, y: String| {
+            em.open("");
+            em.decl("akp", &x);
+            em.decl("akr", &y);
+            em.set(&x, "jc * akp - js * akr");
+            em.set(&y, "js * akp + jc * akr");
+            em.close();
+        };
+        for k in 0..p {
+            rot(em, a(k, p), a(k, r));
+        }
+        for k in p + 1..r {
+            rot(em, a(p, k), a(k, r));
+        }
+        for k in r + 1..m {
+            rot(em, a(p, k), a(r, k));
+        }
+        for k in 0..m {
+            rot(em, v(p, k), v(r, k));
+        }
+        em.set("j_rot", "j_rot + 1");
+        em.close();
+    }
+    em.if_("j_rot == 0");
+    em.line("break;");
+    em.close();
+    em.set("j_sweeps", "j_sweeps + 1");
+    em.close();
+    for i in 0..m {
+        for j in 0..m {
+            let lhs = em.st(&format!("jv[{}]", i * m + j));
+            em.set(&lhs, &v(i, j));
+        }
+    }
+    let fin: Vec<String> = (0..m).map(|i| em.isfinite(&a(i, i))).collect();
+    let all = fin.join(" && ");
+    let have_rhs = if em.c() {
+        format!("({all}) ? 1 : 0")
+    } else {
+        all
+    };
+    em.set(&have, &have_rhs);
+    let _ = uint;
+    Eigen {
+        lambda: (0..m).map(|i| a(i, i)).collect(),
+        q: (0..m)
+            .map(|i| (0..m).map(|j| v(j, i)).collect())
+            .collect(),
+    }
+}

@@ -1,0 +1,275 @@
+//! The generated C and Rust steps against the runtime observer: for every bundled scenario
+//! whose estimator code generation supports, the measured (u, y) of a simulated run drive
+//! both the runtime `Observer` (zero-order hold, one RK4 step per sample) and the generated
+//! `example_main`, and x̂, θ̂ must agree to 1e-12 relative to each signal's peak.
+//!
+//! The step is a power of two near the scenario's integration step (so that the sample times
+//! `k·dt` are exact and the runtime's step `t_k − t_{k−1}` is exactly `dt`, as in the
+//! generated code); runs are cut at 4 s. Rust is built for two scenarios (cargo is slow).
+#![allow(clippy::needless_range_loop)]
+
+use gpebo::codegen::{self, CodegenOptions, Float, Lang, SUPPORTED_ESTIMATORS};
+use gpebo::observer::{OnlineConfig, StepMethod};
+use gpebo::simulation::setup::Method;
+use gpebo::simulation::{run, Columns, Recorder, Scenario, ScenarioFile};
+use gpebo::Observer;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+const T_MAX: f64 = 4.0;
+const TOL: f64 = 1e-12;
+
+struct Case {
+    name: String,
+    sc: Scenario,
+    dt: f64,
+    /// Rows `t, u…, y…`.
+    samples: Vec<Vec<f64>>,
+    /// The runtime's `x̂…, θ̂…` per row.
+    expected: Vec<Vec<f64>>,
+}
+
+fn scenario_paths() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn case(path: &Path) -> Option<Case> {
+    let mut sc = Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap();
+    if !SUPPORTED_ESTIMATORS.contains(&sc.estimator.kind()) {
+        return None;
+    }
+    let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+    let h = match sc.method {
+        Method::Rk4 { dt } => dt,
+        _ => sc.sample,
+    };
+    let dt = 2f64.powi(h.log2().round() as i32);
+    sc.method = Method::Rk4 { dt };
+    sc.sample = dt;
+    sc.t_end = sc.t_end.min(T_MAX);
+    let mut rec = Recorder::default();
+    let (_, result) = run(&sc, &mut [&mut rec]);
+    let _ = result; // a run that stops early still gives its samples
+    let cols = Columns::of(&sc.design);
+    let (nu, ny) = (sc.design.model.inputs.len(), sc.design.model.outputs.len());
+    let mut samples = Vec::new();
+    for r in 0..rec.rows() {
+        let row = &rec.data[r * rec.width..(r + 1) * rec.width];
+        let mut s = vec![r as f64 * dt];
+        s.extend((0..nu).map(|j| row[cols.u(j)]));
+        s.extend((0..ny).map(|j| row[cols.y(j)]));
+        if s.iter().any(|v| !v.is_finite()) {
+            break;
+        }
+        samples.push(s);
+    }
+    let mut obs = Observer::with_xi0(&sc.design, &sc.estimator, &sc.xi0)
+        .unwrap()
+        .with_config(OnlineConfig::default().method(StepMethod::Rk4));
+    let mut expected = Vec::new();
+    for s in &samples {
+        if obs.update(s[0], &s[1..1 + nu], &s[1 + nu..]).is_err() {
+            break;
+        }
+        let mut e = obs.x_hat().to_vec();
+        e.extend_from_slice(obs.theta_hat());
+        expected.push(e);
+    }
+    samples.truncate(expected.len());
+    Some(Case {
+        name,
+        sc,
+        dt,
+        samples,
+        expected,
+    })
+}
+
+fn options(c: &Case, lang: Lang, float: Float) -> CodegenOptions {
+    let mut o = CodegenOptions::new(lang, c.dt);
+    o.float = float;
+    o.prefix = "obs".into();
+    o
+}
+
+fn input_text(c: &Case) -> String {
+    let mut s = String::from("t,u,y\n");
+    for row in &c.samples {
+        let v: Vec<String> = row.iter().map(|x| format!("{x:?}")).collect();
+        s.push_str(&v.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+fn run_program(cmd: &mut Command, input: &str) -> String {
+    let mut child = cmd
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let input = input.to_string();
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(input.as_bytes());
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    assert!(
+        out.status.success(),
+        "program failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Largest deviation relative to each signal's peak over the run.
+fn deviation(c: &Case, output: &str) -> (f64, String) {
+    let rows: Vec<Vec<f64>> = output
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), c.expected.len(), "{}: one output line per sample", c.name);
+    let width = c.expected[0].len();
+    let mut worst = (0.0, String::new());
+    for k in 0..width {
+        let peak = c
+            .expected
+            .iter()
+            .map(|r| r[k].abs())
+            .fold(0.0, f64::max)
+            .max(1e-300);
+        for (i, (r, e)) in rows.iter().zip(&c.expected).enumerate() {
+            let d = (r[1 + k] - e[k]).abs() / peak;
+            let d = if d.is_nan() { f64::INFINITY } else { d };
+            if d > worst.0 {
+                worst = (d, format!("column {k} at row {i}: {} vs {}", r[1 + k], e[k]));
+            }
+        }
+    }
+    worst
+}
+
+fn generate_into(c: &Case, lang: Lang, float: Float, dir: &Path) {
+    let files = codegen::generate(&c.sc.design, &c.sc.estimator, &c.sc.xi0, &options(c, lang, float))
+        .unwrap_or_else(|e| panic!("{}: {e}", c.name));
+    std::fs::create_dir_all(dir).unwrap();
+    for f in files {
+        std::fs::write(dir.join(&f.name), f.text).unwrap();
+    }
+}
+
+fn compile_c(dir: &Path, name: &str) -> PathBuf {
+    let out = Command::new("cc")
+        .current_dir(dir)
+        .args([
+            "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic",
+            "-c", "obs.c", "-o", "obs.o",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{name}: cc obs.c: {}", String::from_utf8_lossy(&out.stderr));
+    let nm = Command::new("nm").current_dir(dir).args(["-u", "obs.o"]).output().unwrap();
+    let undefined = String::from_utf8_lossy(&nm.stdout);
+    for sym in ["malloc", "free", "calloc", "realloc"] {
+        assert!(
+            !undefined.split_whitespace().any(|w| w == sym),
+            "{name}: the object uses {sym}: {undefined}"
+        );
+    }
+    let out = Command::new("cc")
+        .current_dir(dir)
+        .args([
+            "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic",
+            "example_main.c", "obs.o", "-o", "observer", "-lm",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{name}: cc example_main.c: {}", String::from_utf8_lossy(&out.stderr));
+    dir.join("observer")
+}
+
+#[test]
+fn generated_c_equals_the_runtime_for_every_supported_scenario() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut checked = Vec::new();
+    for path in scenario_paths() {
+        let Some(c) = case(&path) else { continue };
+        assert!(c.samples.len() > 100, "{}: only {} samples", c.name, c.samples.len());
+        let dir = tmp.path().join(&c.name);
+        generate_into(&c, Lang::C, Float::F64, &dir);
+        let exe = compile_c(&dir, &c.name);
+        let out = run_program(&mut Command::new(exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        eprintln!("{}: {} samples, C f64 deviation {dev:.2e}", c.name, c.samples.len());
+        assert!(dev <= TOL, "{}: generated C deviates by {dev:.3e} ({at})", c.name);
+        checked.push(c.name);
+    }
+    assert!(checked.len() >= 9, "only {checked:?}");
+}
+
+#[test]
+fn generated_rust_equals_the_runtime() {
+    let tmp = tempfile::tempdir().unwrap();
+    let target = tmp.path().join("target");
+    for name in ["prismatic_robot", "pmsm"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"));
+        let c = case(&path).unwrap();
+        let dir = tmp.path().join(name);
+        generate_into(&c, Lang::Rust, Float::F64, &dir);
+        let lib = std::fs::read_to_string(dir.join("lib.rs")).unwrap();
+        assert!(lib.contains("#![no_std]") && lib.contains("#![forbid(unsafe_code)]"));
+        let out = Command::new("cargo")
+            .current_dir(&dir)
+            .env("CARGO_TARGET_DIR", &target)
+            .args(["build", "--offline", "--release", "--quiet", "--example", "main"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{name}: cargo build: {}", String::from_utf8_lossy(&out.stderr));
+        let exe = target.join("release/examples/main");
+        let out = run_program(&mut Command::new(exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        eprintln!("{name}: Rust f64 deviation {dev:.2e}");
+        assert!(dev <= TOL, "{name}: generated Rust deviates by {dev:.3e} ({at})");
+    }
+}
+
+#[test]
+fn generated_f32_c_deviation_is_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
+    let c = case(&path).unwrap();
+    let dir = tmp.path().join("f32");
+    generate_into(&c, Lang::C, Float::F32, &dir);
+    let exe = compile_c(&dir, "prismatic_robot f32");
+    let out = run_program(&mut Command::new(exe), &input_text(&c));
+    let (dev, at) = deviation(&c, &out);
+    // Not asserted tight: single precision.
+    eprintln!("prismatic_robot: C f32 deviation {dev:.2e} relative to each signal's peak ({at})");
+    assert!(dev.is_finite());
+}
+
+#[test]
+fn unsupported_estimators_and_bad_options_are_clear_errors() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sir.toml");
+    let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
+    let e = codegen::generate(&sc.design, &sc.estimator, &sc.xi0, &CodegenOptions::new(Lang::C, 1e-3))
+        .unwrap_err();
+    assert!(e.to_string().contains("finite-time"), "{e}");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
+    let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
+    let mut o = CodegenOptions::new(Lang::C, 1e-3);
+    o.prefix = "1bad".into();
+    assert!(codegen::generate(&sc.design, &sc.estimator, &sc.xi0, &o).is_err());
+    let o = CodegenOptions::new(Lang::C, -1.0);
+    assert!(codegen::generate(&sc.design, &sc.estimator, &sc.xi0, &o).is_err());
+}
