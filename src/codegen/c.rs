@@ -47,7 +47,9 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
         lay.dim,
         plan.opts.dt
     ));
-    h.push_str("/* The model's parameters (a family of plants shares one build). */\ntypedef struct {\n");
+    h.push_str(
+        "/* The model's parameters (a family of plants shares one build). */\ntypedef struct {\n",
+    );
     if plan.params.is_empty() {
         h.push_str(if plan.opts.fold_parameters {
             "    char unused_; /* parameters folded into the code (--fold-parameters) */\n"
@@ -142,9 +144,7 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     em.line(format!("{ty} k1[{up}_DIM];"));
     let stage = |em: &mut Em, t: &str, s: &str, k: &str| {
         em.line(format!("{p}_estimate(st, {t}, st->u, st->y, {s});"));
-        em.line(format!(
-            "{p}_derivative(st, {t}, st->u, st->y, {s}, {k});"
-        ));
+        em.line(format!("{p}_derivative(st, {t}, st->u, st->y, {s}, {k});"));
     };
     match plan.opts.method {
         StepMethod::Rk4 => {

@@ -37,13 +37,13 @@ pub(crate) fn is_keyword(s: &str) -> bool {
     const WORDS: &[&str] = &[
         "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
         "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
-        "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
-        "typedef", "union", "unsigned", "void", "volatile", "while", "as", "async", "await",
-        "crate", "dyn", "false", "fn", "impl", "in", "let", "loop", "match", "mod", "move", "mut",
-        "pub", "ref", "self", "Self", "super", "trait", "true", "type", "unsafe", "use", "where",
-        "abstract", "become", "box", "final", "macro", "override", "priv", "typeof", "unsized",
-        "virtual", "yield", "try", "gen", "main", "st", "t", "u", "y", "s", "ds", "p", "f64",
-        "f32", "libm", "core", "std", "NAN", "INFINITY",
+        "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef",
+        "union", "unsigned", "void", "volatile", "while", "as", "async", "await", "crate", "dyn",
+        "false", "fn", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref",
+        "self", "Self", "super", "trait", "true", "type", "unsafe", "use", "where", "abstract",
+        "become", "box", "final", "macro", "override", "priv", "typeof", "unsized", "virtual",
+        "yield", "try", "gen", "main", "st", "t", "u", "y", "s", "ds", "p", "f64", "f32", "libm",
+        "core", "std", "NAN", "INFINITY",
     ];
     WORDS.contains(&s)
 }

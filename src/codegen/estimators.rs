@@ -31,9 +31,16 @@ pub(crate) struct Ls {
 /// A supported estimator.
 #[derive(Clone, Debug)]
 pub(crate) enum Est {
-    Gradient { gamma: Vec<f64>, eta0: Vec<f64> },
+    Gradient {
+        gamma: Vec<f64>,
+        eta0: Vec<f64>,
+    },
     Ls(Ls),
-    Drem { ls: Ls, idx: Vec<usize>, gammas: Vec<f64> },
+    Drem {
+        ls: Ls,
+        idx: Vec<usize>,
+        gammas: Vec<f64>,
+    },
 }
 
 fn ls_of(c: &crate::estimation::LeastSquaresConfig) -> Ls {
@@ -98,7 +105,9 @@ impl Est {
             )
         };
         match self {
-            Est::Gradient { gamma, eta0 } => format!("gradient: gamma = {gamma:?}, eta0 = {eta0:?}"),
+            Est::Gradient { gamma, eta0 } => {
+                format!("gradient: gamma = {gamma:?}, eta0 = {eta0:?}")
+            }
             Est::Ls(ls) => format!("ls: {}", ls_text(ls)),
             Est::Drem { ls, idx, gammas } => format!(
                 "ls+drem: {}; DREM indices {:?} (0-based entries of G), gamma_i = {:?}",
@@ -152,7 +161,12 @@ impl Est {
     }
 
     /// `η̂` from the state: `eta(j)` is the place to write entry `j`.
-    pub(crate) fn estimate(&self, em: &mut Em, s: &dyn Fn(usize) -> String, eta: &dyn Fn(usize) -> String) {
+    pub(crate) fn estimate(
+        &self,
+        em: &mut Em,
+        s: &dyn Fn(usize) -> String,
+        eta: &dyn Fn(usize) -> String,
+    ) {
         match self {
             Est::Gradient { eta0, .. } => {
                 for j in 0..eta0.len() {
@@ -318,7 +332,9 @@ fn ls_core(
     // F' = −γ Bᵀ B + χ F, upper triangle.
     for i in 0..m {
         for j in i..m {
-            let terms: Vec<Option<V>> = (0..p).map(|r| em.mul(&b[r * m + i], &b[r * m + j])).collect();
+            let terms: Vec<Option<V>> = (0..p)
+                .map(|r| em.mul(&b[r * m + i], &b[r * m + j]))
+                .collect();
             let acc = em.sum(&terms);
             let chif = format!("ls_chi * {}", em.atom(&f(i, j)));
             let rhs = match em.mul(&V::Lit(-ls.gamma), &acc) {
@@ -351,7 +367,10 @@ fn drem(
     let mut a = Vec::new();
     for j in 0..m {
         let name = format!("dr_a{j}");
-        em.decl(&name, &format!("{} - dr_zf0 * {}", em.lit(1.0), eig.lambda[j]));
+        em.decl(
+            &name,
+            &format!("{} - dr_zf0 * {}", em.lit(1.0), eig.lambda[j]),
+        );
         a.push(V::N(name));
     }
     // Cofactor weights by prefix and suffix products (the runtime's eigen_cofactors).
@@ -396,7 +415,9 @@ fn drem(
     // v = η̂ − z f0 F η0
     let mut v = Vec::new();
     for i in 0..m {
-        let terms: Vec<Option<V>> = (0..m).map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j]))).collect();
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j])))
+            .collect();
         let fe = em.sum(&terms);
         let name = format!("dr_v{i}");
         let rhs = match em.mul(&zf0, &fe) {
@@ -550,7 +571,11 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
     }
     em.close();
     // Sweeps.
-    let (int, uint) = if em.c() { ("int", "int") } else { ("u32", "u32") };
+    let (int, uint) = if em.c() {
+        ("int", "int")
+    } else {
+        ("u32", "u32")
+    };
     if em.c() {
         em.line(format!("{int} j_sweeps = 0;"));
     } else {
@@ -588,7 +613,10 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
             em.call("fabs", &["th"]),
             em.call("sqrt", &[&format!("th * th + {one}")])
         );
-        let big_c = format!("{one} / {}", em.call("sqrt", &[&format!("tt * tt + {one}")]));
+        let big_c = format!(
+            "{one} / {}",
+            em.call("sqrt", &[&format!("tt * tt + {one}")])
+        );
         if em.c() {
             let ty = em.ty();
             em.line(format!("{ty} jt, jc, js;"));
@@ -605,7 +633,9 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
             em.close();
         } else {
             let ty = em.ty();
-            em.line(format!("let (jt, jc, js): ({ty}, {ty}, {ty}) = if {tiny} {{"));
+            em.line(format!(
+                "let (jt, jc, js): ({ty}, {ty}, {ty}) = if {tiny} {{"
+            ));
             em.line(format!("    let tt: {ty} = apr / jdd;"));
             em.line(format!("    (tt, {one}, tt)"));
             em.line("} else {");
@@ -663,8 +693,6 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
     let _ = uint;
     Eigen {
         lambda: (0..m).map(|i| a(i, i)).collect(),
-        q: (0..m)
-            .map(|i| (0..m).map(|j| v(j, i)).collect())
-            .collect(),
+        q: (0..m).map(|i| (0..m).map(|j| v(j, i)).collect()).collect(),
     }
 }

@@ -67,7 +67,13 @@ pub(crate) struct Plan<'a> {
 pub(crate) fn ident(name: &str) -> String {
     let mut s: String = name
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     if !s.starts_with(|c: char| c.is_ascii_alphabetic()) || super::emit::is_keyword(&s) {
         s = format!("p_{s}");
@@ -708,8 +714,20 @@ pub(crate) fn count_ops(text: &str) -> (usize, usize) {
         }
         arith += rhs.matches("(-").count() + rhs.matches("= -").count();
         for f in [
-            "sin(", "cos(", "tan(", "exp(", "log(", "sqrt(", "fabs(", "tanh(", "atan(", "atan2(",
-            "fmin(", "fmax(", "round(", "copysign(",
+            "sin(",
+            "cos(",
+            "tan(",
+            "exp(",
+            "log(",
+            "sqrt(",
+            "fabs(",
+            "tanh(",
+            "atan(",
+            "atan2(",
+            "fmin(",
+            "fmax(",
+            "round(",
+            "copysign(",
         ] {
             calls += rhs.matches(f).count();
         }

@@ -17,7 +17,8 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
          autobins = false\nautoexamples = false\nautotests = false\nautobenches = false\n\n\
          [lib]\npath = \"lib.rs\"\n\n[[example]]\nname = \"main\"\npath = \"example_main.rs\"\n\n\
          [dependencies]\n{}\n\
-         [profile.release]\nopt-level = 3\n\n\
+         # opt-level 3 crashes rustc 1.95 (LLVM's SLP vectorizer) on long straight-line code.\n\
+         [profile.release]\nopt-level = 2\n\n\
          # A crate of its own, also when generated inside another workspace.\n[workspace]\n",
         env!("CARGO_PKG_VERSION"),
         if libm { "libm = \"0.2\"\n" } else { "" }
@@ -128,7 +129,9 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     em.line("Ok(st)");
     em.close();
     em.line("");
-    em.line("/// Takes in one sample, `DT` after the last one (the first only sets the estimates).");
+    em.line(
+        "/// Takes in one sample, `DT` after the last one (the first only sets the estimates).",
+    );
     em.open(format!(
         "pub fn step(&mut self, u: &[{ty}; NU], y: &[{ty}; NY]) -> Result<(), NonFinite>"
     ));
@@ -157,11 +160,17 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
                 "let (mut k2, mut k3, mut k4, mut tmp) = ([{zero}; DIM], [{zero}; DIM], [{zero}; DIM], [{zero}; DIM]);"
             ));
             stage(&mut em, "t0", "s0", "k1");
-            em.line(format!("for i in 0..DIM {{ tmp[i] = s0[i] + {hh} * k1[i]; }}"));
+            em.line(format!(
+                "for i in 0..DIM {{ tmp[i] = s0[i] + {hh} * k1[i]; }}"
+            ));
             stage(&mut em, &format!("t0 + {hh}"), "tmp", "k2");
-            em.line(format!("for i in 0..DIM {{ tmp[i] = s0[i] + {hh} * k2[i]; }}"));
+            em.line(format!(
+                "for i in 0..DIM {{ tmp[i] = s0[i] + {hh} * k2[i]; }}"
+            ));
             stage(&mut em, &format!("t0 + {hh}"), "tmp", "k3");
-            em.line(format!("for i in 0..DIM {{ tmp[i] = s0[i] + {h1} * k3[i]; }}"));
+            em.line(format!(
+                "for i in 0..DIM {{ tmp[i] = s0[i] + {h1} * k3[i]; }}"
+            ));
             stage(&mut em, &format!("t0 + {h1}"), "tmp", "k4");
             em.line(format!(
                 "for i in 0..DIM {{ st.s[i] = s0[i] + {h6} * (k1[i] + {two} * k2[i] + {two} * k3[i] + k4[i]); }}"
@@ -169,7 +178,9 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
         }
         StepMethod::Euler => {
             stage(&mut em, "t0", "s0", "k1");
-            em.line(format!("for i in 0..DIM {{ st.s[i] = s0[i] + {h1} * k1[i]; }}"));
+            em.line(format!(
+                "for i in 0..DIM {{ st.s[i] = s0[i] + {h1} * k1[i]; }}"
+            ));
         }
     }
     em.open("if st.s.iter().any(|v| !v.is_finite())");
@@ -184,7 +195,9 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     em.close();
     em.line("");
     em.line("/// x̂ at the last sample.");
-    em.line(format!("pub fn x_hat(&self) -> &[{ty}; N] {{ &self.x_hat }}"));
+    em.line(format!(
+        "pub fn x_hat(&self) -> &[{ty}; N] {{ &self.x_hat }}"
+    ));
     em.line("/// θ̂ at the last sample.");
     em.line(format!(
         "pub fn theta_hat(&self) -> &[{ty}; NZ] {{ &self.theta_hat }}"
@@ -197,11 +210,7 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
 fn example(plan: &Plan) -> String {
     let name = &plan.opts.prefix;
     let ty = Em::new(Lang::Rust, plan.opts.float).ty();
-    let xi0: Vec<String> = plan
-        .xi0
-        .iter()
-        .map(|v| format!("{v:?}_{ty}"))
-        .collect();
+    let xi0: Vec<String> = plan.xi0.iter().map(|v| format!("{v:?}_{ty}")).collect();
     let mut head = vec!["t".to_string()];
     head.extend(plan.state_names.iter().map(|s| format!("{s}_hat")));
     head.extend((1..=plan.lay.nz).map(|j| format!("theta{j}_hat")));

@@ -131,6 +131,11 @@ pub enum Command {
         after_help = "Example:\n  gpebo excitation scenarios/prismatic_robot.toml --window 1 --delta 1e-3 --out out/robot"
     )]
     Excitation(ExcitationArgs),
+    /// Generate the observer's step as C99 or no_std Rust (verified equal to the runtime).
+    #[command(
+        after_help = "Examples:\n  gpebo codegen scenarios/prismatic_robot.toml --lang c --out out/robot_c --dt 1e-4\n  gpebo codegen maglev --lang rust --out out/maglev_rs --dt 1e-3 --estimator ls+drem:gamma=100"
+    )]
+    Codegen(crate::codegen::CodegenArgs),
 }
 
 /// Arguments of `new`.
@@ -249,6 +254,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Simulate(a) => crate::simulate::run(&out, a),
         Command::Excitation(a) => crate::simulate::excitation(&out, a),
         Command::New(a) => new_template(&out, a),
+        Command::Codegen(a) => crate::codegen::run(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             let mut script = Vec::new();
