@@ -239,6 +239,10 @@ fn example_main(plan: &Plan) -> String {
  *
  * The observer starts from xi(0) as given below (the design's or the scenario's).
  */
+#if defined(__unix__) || defined(__APPLE__)
+#define _POSIX_C_SOURCE 199309L
+#define HAVE_MONOTONIC 1
+#endif
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -247,6 +251,18 @@ fn example_main(plan: &Plan) -> String {
 #include "{p}.h"
 
 static const {ty} xi0[{up}_NZ] = {{ {xi0} }};
+
+/* Wall-clock seconds (CLOCK_MONOTONIC where there is one, as the CasADi peer's driver). */
+static double now_s(void)
+{{
+#ifdef HAVE_MONOTONIC
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+#else
+    return (double)clock() / CLOCKS_PER_SEC;
+#endif
+}}
 
 static void print_row(double t, const {p}_state *st)
 {{
@@ -278,24 +294,24 @@ int main(int argc, char **argv)
         enum {{ K = 4096 }};
         static {ty} tab_u[K][{nu1}], tab_y[K][{ny1}];
         long n = atol(argv[2]), k;
-        clock_t c0, c1;
+        double c0, c1;
         volatile double sink = 0.0;
         for (k = 0; k < K; ++k) {{
             double w = 6.283185307179586 * (double)k / (double)K;
             for (i = 0; i < {nu1}; ++i) tab_u[k][i] = ({ty})(0.5 * cos(w + i));
             for (i = 0; i < {ny1}; ++i) tab_y[k][i] = ({ty})(0.1 * (i + 1) * sin(w + 0.5 * i) + 0.05 * sin(3.0 * w));
         }}
-        c0 = clock();
+        c0 = now_s();
         for (k = 0; k < n; ++k) {{
             if ({p}_step(&st, tab_u[k % K], tab_y[k % K]) != 0) {{
                 fprintf(stderr, "the observer state became non-finite at step %ld\n", k);
                 return 1;
             }}
         }}
-        c1 = clock();
+        c1 = now_s();
         for (i = 0; i < {up}_N; ++i) sink += {p}_x_hat(&st)[i];
         printf("steps=%ld\nus_per_step=%.4f\nx_hat_sum=%.6g\n", n,
-               1e6 * (double)(c1 - c0) / CLOCKS_PER_SEC / (double)(n > 0 ? n : 1), (double)sink);
+               1e6 * (c1 - c0) / (double)(n > 0 ? n : 1), (double)sink);
         return 0;
     }}
     if (!fgets(line, sizeof line, stdin)) return 0; /* the header line */

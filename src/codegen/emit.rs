@@ -28,8 +28,6 @@ pub(crate) struct Em {
     pub float: Float,
     pub out: String,
     ind: usize,
-    /// Counter for fresh names.
-    fresh: usize,
 }
 
 /// Words neither language allows as a name.
@@ -55,14 +53,7 @@ impl Em {
             float,
             out: String::new(),
             ind: 0,
-            fresh: 0,
         }
-    }
-
-    /// A fresh local name with `stem`.
-    pub(crate) fn fresh(&mut self, stem: &str) -> String {
-        self.fresh += 1;
-        format!("{stem}{}", self.fresh)
     }
 
     pub(crate) fn c(&self) -> bool {
@@ -195,22 +186,6 @@ impl Em {
             self.line(format!("{ty} {name} = {expr};"));
         } else {
             self.line(format!("let mut {name}: {ty} = {expr};"));
-        }
-    }
-
-    /// A local array of the float type, filled with `init`.
-    pub(crate) fn decl_array(&mut self, name: &str, len: usize, init: f64) {
-        let ty = self.ty();
-        let lit = self.lit(init);
-        let len = len.max(1);
-        if self.c() {
-            self.line(format!("{ty} {name}[{len}];"));
-            self.line(format!("int {name}_i;"));
-            self.line(format!(
-                "for ({name}_i = 0; {name}_i < {len}; ++{name}_i) {name}[{name}_i] = {lit};"
-            ));
-        } else {
-            self.line(format!("let mut {name}: [{ty}; {len}] = [{lit}; {len}];"));
         }
     }
 

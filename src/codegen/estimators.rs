@@ -142,7 +142,7 @@ impl Est {
             let m = ls.m;
             let np = packed_len(m);
             let mut s = ls.eta0.clone();
-            s.extend(std::iter::repeat_n(0.0, np));
+            s.extend(std::iter::repeat(0.0).take(np));
             for i in 0..m {
                 s[m + packed_index(m, i, i)] = 1.0 / ls.f0;
             }
@@ -235,7 +235,7 @@ fn errors(em: &mut Em, stem: &str, y: &[V], psi: &[V], m: usize, x: &dyn Fn(usiz
         let terms: Vec<Option<V>> = (0..m).map(|k| em.mul(&psi[r * m + k], &x(k))).collect();
         let sum = em.sum(&terms);
         let e = match sum {
-            V::Lit(z) if z == 0.0 => yr.clone(),
+            V::Lit(0.0) => yr.clone(),
             _ => V::N(format!("{} - {}", em.atom(yr), em.atom(&sum))),
         };
         let name = format!("{stem}{r}");
@@ -648,7 +648,7 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
         em.set(&a(p, p), "app - jt * apr");
         em.set(&a(r, r), "arr + jt * apr");
         em.set(&a(p, r), &em.lit(0.0));
-        let mut rot = |em: &mut Em, x: String, y: String| {
+        let rot = |em: &mut Em, x: String, y: String| {
             em.open("");
             em.decl("akp", &x);
             em.decl("akr", &y);

@@ -515,8 +515,7 @@ impl<'a> Plan<'a> {
         let zero = em.lit(0.0);
         let nan = em.lit(f64::NAN);
         if !self.params.is_empty() {
-            let rhs = if em.c() { "*p" } else { "*p" };
-            em.set(&em.st("p"), rhs);
+            em.set(&em.st("p"), "*p");
         }
         for i in 0..lay.nz {
             em.set(&em.st(&format!("xi0[{i}]")), &format!("xi0[{i}]"));

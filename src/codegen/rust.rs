@@ -121,7 +121,7 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     em.close();
     em.line("let mut st = State {");
     for l in zero_init.lines() {
-        em.line(l.trim_start().to_string());
+        em.line(l.trim_start());
     }
     em.line("};");
     em.line("let _ = p;");

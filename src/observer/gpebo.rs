@@ -821,11 +821,6 @@ pub(crate) struct GpeboLayout {
     pub theta_syms: Vec<usize>,
     pub z_syms: Vec<usize>,
     pub z_hat_syms: Vec<(usize, usize)>,
-    pub extra_rows: Vec<usize>,
-    /// The runtime's own tapes (constants folded), to check generated code against.
-    pub tape: Tape,
-    pub recovery_tape: Tape,
-    pub route_tapes: Vec<Option<Tape>>,
 }
 
 impl Gpebo {
@@ -868,10 +863,6 @@ impl Gpebo {
             theta_syms: self.theta_syms.clone(),
             z_syms: self.z_syms.clone(),
             z_hat_syms: self.z_hat_syms.clone(),
-            extra_rows: self.extra_rows.clone(),
-            tape: self.tape.clone(),
-            recovery_tape: self.recovery_tape.clone(),
-            route_tapes: self.routes.iter().map(|r| r.tape.clone()).collect(),
         }
     }
 }

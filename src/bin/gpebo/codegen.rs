@@ -272,8 +272,9 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
         return fail(e);
     }
     let names: Vec<&str> = files.iter().map(|f| f.name.as_str()).collect();
+    let ops = codegen::operation_counts(&design, &estimator, &xi0, &opts).unwrap_or_default();
     out.print(&format!(
-        "generated the observer of {source} ({}, dt = {dt:?} s) into {}: {}\ndt must equal the sample period of the data the step is fed with.",
+        "generated the observer of {source} ({}, dt = {dt:?} s) into {}: {}\ndt must equal the sample period of the data the step is fed with.\noperations:\n{ops}",
         design.model.name,
         a.out.display(),
         names.join(", ")
