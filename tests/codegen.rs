@@ -368,4 +368,16 @@ fn unsupported_estimators_and_bad_options_are_clear_errors() {
     assert!(codegen::generate(&sc.design, &sc.estimator, &sc.xi0, &o).is_err());
     let o = CodegenOptions::new(Lang::C, -1.0);
     assert!(codegen::generate(&sc.design, &sc.estimator, &sc.xi0, &o).is_err());
+    // A non-separable regression (the PMSM without its relation).
+    let mut m = gpebo::model::resolve("pmsm").unwrap();
+    m.relations.clear();
+    let d = gpebo::design(&m, &gpebo::Options::default()).unwrap();
+    let e = codegen::generate(
+        &d,
+        &sc.estimator,
+        &vec![0.0; d.immersion.nz()],
+        &CodegenOptions::new(Lang::C, 1e-3),
+    )
+    .unwrap_err();
+    assert!(matches!(e, codegen::CodegenError::NonSeparable), "{e}");
 }
