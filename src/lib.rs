@@ -43,6 +43,7 @@
 #![warn(missing_docs)]
 #![warn(missing_debug_implementations)]
 
+pub mod codegen;
 pub mod compile;
 pub mod data;
 pub mod design;
