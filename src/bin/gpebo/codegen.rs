@@ -181,6 +181,10 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
                 );
                 return EXIT_INPUT;
             }
+            Err(e) => {
+                say!("error: {}: {e}", a.input);
+                return EXIT_INPUT;
+            }
         };
         let sample = scenario.sample;
         dt = match a.dt {
