@@ -56,6 +56,7 @@ pub mod immersion;
 pub mod integrators;
 pub mod model;
 pub mod observer;
+pub mod offline;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod regression;

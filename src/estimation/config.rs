@@ -2,7 +2,7 @@
 //! [`Estimator`] by the constructors' `try_new`.
 
 use super::{
-    Drem, DremConfig, Estimator, EstimatorConfigError, FiniteTime, FiniteTimeConfig, Gain,
+    Drem, DremConfig, Estimator, EstimatorConfigError, FiniteTime, FiniteTimeConfig, Fixed, Gain,
     Gradient, KreisselmeierDrem, KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig,
 };
 
@@ -24,6 +24,9 @@ pub enum EstimatorKind {
     KreisselmeierDrem,
     /// `"finite-time"`.
     FiniteTime,
+    /// `"fixed"`: a given `η̂` (a batch fit's), not estimated. Not a scenario's choice, so
+    /// not in [`EstimatorKind::ALL`].
+    Fixed,
 }
 
 impl EstimatorKind {
@@ -44,6 +47,7 @@ impl EstimatorKind {
             EstimatorKind::LsDrem => "ls+drem",
             EstimatorKind::KreisselmeierDrem => "kreisselmeier+drem",
             EstimatorKind::FiniteTime => "finite-time",
+            EstimatorKind::Fixed => "fixed",
         }
     }
 
@@ -57,6 +61,7 @@ impl EstimatorKind {
             EstimatorKind::LsDrem => "LS + DREM: the LS keys and `gamma_i`",
             EstimatorKind::KreisselmeierDrem => "Kreisselmeier extension + DREM: `a`, `gamma_i`",
             EstimatorKind::FiniteTime => "least squares over the growing window: optional `delta`",
+            EstimatorKind::Fixed => "a given estimate, held (after a batch fit)",
         }
     }
 
@@ -97,6 +102,9 @@ pub enum EstimatorConfig {
     KreisselmeierDrem(KreisselmeierDremConfig),
     /// Least squares over the growing window.
     FiniteTime(FiniteTimeConfig),
+    /// A given `η̂` (length m), held: the GPEBO's reconstruction with an `η` fitted
+    /// elsewhere (a batch fit over a log).
+    Fixed(Vec<f64>),
 }
 
 impl EstimatorConfig {
@@ -108,6 +116,7 @@ impl EstimatorConfig {
             EstimatorConfig::LsDrem(..) => EstimatorKind::LsDrem,
             EstimatorConfig::KreisselmeierDrem(_) => EstimatorKind::KreisselmeierDrem,
             EstimatorConfig::FiniteTime(_) => EstimatorKind::FiniteTime,
+            EstimatorConfig::Fixed(_) => EstimatorKind::Fixed,
         }
     }
 
@@ -150,6 +159,7 @@ impl EstimatorConfig {
                 Box::new(KreisselmeierDrem::try_new(p, c.clone())?)
             }
             EstimatorConfig::FiniteTime(c) => Box::new(FiniteTime::try_new(p, c.clone())?),
+            EstimatorConfig::Fixed(eta) => Box::new(Fixed::try_new(eta.clone())?),
         })
     }
 }

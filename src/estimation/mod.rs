@@ -23,7 +23,7 @@
 //!
 //! Members: [`Gradient`], [`LeastSquares`] ("ls"), [`Drem`] ("ls+drem"),
 //! [`KreisselmeierDrem`] ("kreisselmeier+drem") and [`FiniteTime`] ("finite-time", least
-//! squares over the growing window). The eigen-solver behind the
+//! squares over the growing window), and [`Fixed`] (a given η̂, for the reconstruction after a batch fit). The eigen-solver behind the
 //! spectral norm and the division-free adjugates is [`JacobiEigen`]. Over a whole log, in
 //! batch: [`NormalEquations`] (least squares from the normal equations, one pass).
 
@@ -31,6 +31,7 @@ mod batch;
 mod config;
 mod drem;
 mod finite_time;
+mod fixed;
 mod gradient;
 mod jacobi;
 mod kreisselmeier;
@@ -43,6 +44,7 @@ pub use batch::{
 pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};
 pub use finite_time::{FiniteTime, FiniteTimeConfig};
+pub use fixed::Fixed;
 pub use gradient::Gradient;
 pub use jacobi::{
     adjugate_apply, adjugate_from_eigen, eigen_cofactors, pack_upper, packed_index, packed_len,

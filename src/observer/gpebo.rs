@@ -310,6 +310,15 @@ impl Gpebo {
         {
             return Err(ObserverError::NothingForDrem);
         }
+        if let EstimatorConfig::Fixed(eta) = estimator {
+            if eta.len() != reg.g.len() {
+                return Err(ObserverError::Length {
+                    what: "the fixed η",
+                    got: eta.len(),
+                    expected: reg.g.len(),
+                });
+            }
+        }
         let cfg = estimator.clone().with_default_indices(&indices);
         let built = cfg.build(reg.equations.len())?;
         // Parameter values and ξ(0) (homogeneous rows of nonlinear equations use it) are the
@@ -585,55 +594,10 @@ impl Gpebo {
         self.tape.len()
     }
 
-    /// Sets the values of the symbols the tapes read (the observer's own values and the
-    /// estimates), from `t, u, y` and the state.
-    fn load(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+    /// The estimates at the loaded point from `self.eta`: `θ̂` (the θ entries of `G`, the
+    /// initial values, the recovered entries), `ẑ = ξ − Φθ̂`, the routes.
+    fn reconstruct(&mut self, s: &[f64]) {
         let v = &mut self.values;
-        v[self.t_sym] = t;
-        for (j, &sym) in self.y_syms.iter().enumerate() {
-            v[sym] = y[j];
-        }
-        for (j, &sym) in self.u_syms.iter().enumerate() {
-            v[sym] = u[j];
-        }
-        for (i, &sym) in self.xi_syms.iter().enumerate() {
-            v[sym] = s[i];
-        }
-        for (q, slot) in self.phi_slot.iter().enumerate() {
-            let x = match slot {
-                Slot::Const(c) => *c,
-                Slot::State(o) => s[*o],
-            };
-            self.phi_now[q] = x;
-            v[self.phi_syms[q]] = x;
-        }
-    }
-}
-
-impl StateObserver for Gpebo {
-    fn name(&self) -> &'static str {
-        "gpebo"
-    }
-
-    fn state_dim(&self) -> usize {
-        self.dim
-    }
-
-    fn init(&mut self, s: &mut [f64]) {
-        s[..self.nz].copy_from_slice(&self.xi0);
-        for (k, (i, j)) in self.phi_var.iter().enumerate() {
-            s[self.off_phi + k] = if i == j { 1.0 } else { 0.0 };
-        }
-        self.estimator.init(&mut s[self.off_est..]);
-        for r in &mut self.routes {
-            r.last = r.first;
-        }
-    }
-
-    fn estimate(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
-        self.load(t, u, y, s);
-        let v = &mut self.values;
-        self.estimator.estimate(&s[self.off_est..], &mut self.eta);
         for (j, g) in self.theta_in_g.iter().enumerate() {
             self.theta_hat[j] = g.map_or(0.0, |g| self.eta[g]);
             v[self.theta_syms[j]] = self.theta_hat[j];
@@ -694,6 +658,77 @@ impl StateObserver for Gpebo {
             self.x_hat[r.state] = x;
             v[self.x_hat_syms[r.state]] = x;
         }
+    }
+
+    /// The estimates at `(t, u, y, s)` with `η̂ = eta` instead of the estimator's (what a
+    /// state's estimate would be with another `η`: the batch fit's error band propagates
+    /// through this). Allocation-free; afterwards [`StateObserver::x_hat`] and
+    /// [`Gpebo::theta_hat`] are those of `eta` (call it again with the estimator's `η̂`, or
+    /// [`StateObserver::estimate`], to go back).
+    ///
+    /// # Panics
+    ///
+    /// If `eta` does not have the `m` entries of `G`.
+    pub fn estimate_at_eta(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64], eta: &[f64]) {
+        self.load(t, u, y, s);
+        self.eta.copy_from_slice(eta);
+        self.reconstruct(s);
+    }
+
+    /// The current `η̂` (the estimate of `G(θ)`, length `m`).
+    pub fn eta(&self) -> &[f64] {
+        &self.eta
+    }
+
+    /// Sets the values of the symbols the tapes read (the observer's own values and the
+    /// estimates), from `t, u, y` and the state.
+    fn load(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        let v = &mut self.values;
+        v[self.t_sym] = t;
+        for (j, &sym) in self.y_syms.iter().enumerate() {
+            v[sym] = y[j];
+        }
+        for (j, &sym) in self.u_syms.iter().enumerate() {
+            v[sym] = u[j];
+        }
+        for (i, &sym) in self.xi_syms.iter().enumerate() {
+            v[sym] = s[i];
+        }
+        for (q, slot) in self.phi_slot.iter().enumerate() {
+            let x = match slot {
+                Slot::Const(c) => *c,
+                Slot::State(o) => s[*o],
+            };
+            self.phi_now[q] = x;
+            v[self.phi_syms[q]] = x;
+        }
+    }
+}
+
+impl StateObserver for Gpebo {
+    fn name(&self) -> &'static str {
+        "gpebo"
+    }
+
+    fn state_dim(&self) -> usize {
+        self.dim
+    }
+
+    fn init(&mut self, s: &mut [f64]) {
+        s[..self.nz].copy_from_slice(&self.xi0);
+        for (k, (i, j)) in self.phi_var.iter().enumerate() {
+            s[self.off_phi + k] = if i == j { 1.0 } else { 0.0 };
+        }
+        self.estimator.init(&mut s[self.off_est..]);
+        for r in &mut self.routes {
+            r.last = r.first;
+        }
+    }
+
+    fn estimate(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        self.load(t, u, y, s);
+        self.estimator.estimate(&s[self.off_est..], &mut self.eta);
+        self.reconstruct(s);
     }
 
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {

@@ -16,7 +16,7 @@ pub use builder::ScenarioBuilder;
 pub use columns::Columns;
 pub use run::{run, Monitor, Recorder, RunError, RunStats};
 pub use scenario::ScenarioFile;
-pub use setup::{Scenario, SetupError};
+pub use setup::{estimator_from_toml, Scenario, SetupError};
 pub use summary::Summary;
 
 use crate::design::Design;

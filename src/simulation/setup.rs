@@ -91,8 +91,25 @@ impl From<InputError> for SetupError {
     }
 }
 
+/// What locates an error in a TOML text: a scenario file, or a `--config` file.
+trait Locate {
+    fn at(&self, span: std::ops::Range<usize>, msg: impl Into<String>) -> InputError;
+}
+
+impl Locate for ScenarioFile {
+    fn at(&self, span: std::ops::Range<usize>, msg: impl Into<String>) -> InputError {
+        ScenarioFile::at(self, span, msg)
+    }
+}
+
+impl Locate for crate::model::load::Cx<'_> {
+    fn at(&self, span: std::ops::Range<usize>, msg: impl Into<String>) -> InputError {
+        crate::model::load::Cx::at(self, span, msg)
+    }
+}
+
 fn number_or_list(
-    file: &ScenarioFile,
+    file: &impl Locate,
     v: &SpannedValue,
     len: usize,
     what: &str,
@@ -130,7 +147,7 @@ fn number_or_list(
 }
 
 fn finite(
-    file: &ScenarioFile,
+    file: &impl Locate,
     v: &Spanned<f64>,
     what: &str,
     positive: bool,
@@ -223,7 +240,12 @@ impl Scenario {
             "xi0",
             &format!("one value per coordinate of z = ({coords})"),
         )?;
-        let estimator = estimator_spec(&file, &design, design.regression.g.len())?;
+        let estimator = estimator_spec(
+            &file,
+            &file.raw.estimator,
+            &design,
+            design.regression.g.len(),
+        )?;
         let mut symbols = RuntimeSymbols::of(&design);
         let controller = controller(&file, &model, &mut symbols.table)?;
         let (t_end, sample, method, blow_up) = integration(&file, &design)?;
@@ -370,13 +392,43 @@ fn names(m: &Model, syms: &[SymId]) -> String {
         .join(", ")
 }
 
+/// A file that holds an `[estimator]` table (other tables, e.g. a whole scenario's, are
+/// ignored).
+#[derive(serde::Deserialize)]
+struct EstimatorTable {
+    estimator: Spanned<super::scenario::RawEstimator>,
+}
+
+/// The estimator of an `[estimator]` table in the TOML text `src` (read from `path`), with
+/// the keys and defaults of a scenario's `[estimator]` (see docs/scenario-files.md), for
+/// `design`. Every other table of the text is ignored, so a scenario file serves as well.
+///
+/// # Errors
+///
+/// A located [`InputError`]: bad TOML, no `[estimator]`, an unknown kind or key, a
+/// missing or bad gain.
+pub fn estimator_from_toml(
+    path: &str,
+    src: &std::sync::Arc<String>,
+    design: &Design,
+) -> Result<EstimatorConfig, InputError> {
+    let cx = crate::model::load::Cx { path, src };
+    let t: EstimatorTable = toml::from_str(src).map_err(|e| {
+        cx.toml_error(&e).with_help(
+            "an estimator file holds an [estimator] table with the keys of a scenario's (kind = \"finite-time\", ...; see docs/scenario-files.md)",
+        )
+    })?;
+    estimator_spec(&cx, &t.estimator, design, design.regression.g.len())
+}
+
 fn estimator_spec(
-    file: &ScenarioFile,
+    file: &impl Locate,
+    table: &Spanned<super::scenario::RawEstimator>,
     design: &Design,
     m: usize,
 ) -> Result<EstimatorConfig, InputError> {
-    let e = file.raw.estimator.get_ref();
-    let span = file.raw.estimator.span();
+    let e = table.get_ref();
+    let span = table.span();
     let reg = &design.regression;
     if reg.equations.is_empty() {
         return Err(file
@@ -506,6 +558,12 @@ fn estimator_spec(
                 indices: Some(indices),
                 eta0: eta0.clone(),
             })
+        }
+        EstimatorKind::Fixed => {
+            return Err(file.at(
+                e.kind.span(),
+                "the fixed estimator holds a given η and is not a choice of a file",
+            ))
         }
         EstimatorKind::FiniteTime => EstimatorConfig::FiniteTime(FiniteTimeConfig {
             delta: e

@@ -126,6 +126,12 @@ pub enum Command {
         /// The shell.
         shell: clap_complete::Shell,
     },
+    /// Estimate the states (and θ) of MODEL from a logged CSV of t, inputs, outputs: online
+    /// (causal) or, with --batch, from the whole log with ±2σ bands.
+    #[command(
+        after_help = "Examples:\n  gpebo estimate levine_marino --data rig.csv --out out/est\n  gpebo estimate models/maglev.toml --data log.csv --batch --out out/batch --map y=coil_current\n\nExit codes: 0 done; 1 the estimation ran and failed (a state became non-finite, a non-separable regression with --batch); 2 bad input (bad data in the log, with file, line and column; bad flags; the --out folder)."
+    )]
+    Estimate(EstimateArgs),
     /// Excitation along a simulated trajectory: Gramian, interval excitation, identifiability.
     #[command(
         after_help = "Example:\n  gpebo excitation scenarios/prismatic_robot.toml --window 1 --delta 1e-3 --out out/robot"
@@ -167,9 +173,65 @@ pub struct ExcitationArgs {
 pub struct SimulateArgs {
     /// Scenario file (TOML).
     pub scenario: String,
+    /// Also write the measured signals as a log (t, inputs, outputs with the scenario's
+    /// noise, then the true states x1_true, ... that `gpebo estimate` ignores) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub log: Option<std::path::PathBuf>,
     /// Where results go.
     #[command(flatten)]
     pub output: OutputDir,
+}
+
+/// Arguments of `estimate`.
+#[derive(Args, Debug, Clone)]
+pub struct EstimateArgs {
+    /// The model and the design's options.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// The log: CSV with a header, a time column and one column per model input and output.
+    #[arg(long, value_name = "FILE")]
+    pub data: std::path::PathBuf,
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
+    /// A TOML file with an [estimator] table (the keys of a scenario's).
+    #[arg(long, value_name = "TOML", conflicts_with = "estimator")]
+    pub config: Option<std::path::PathBuf>,
+    /// The online estimator, with default gains (finite-time when neither this nor --config).
+    #[arg(long, value_name = "KIND")]
+    pub estimator: Option<String>,
+    /// ξ(0), one value per coordinate of z, comma-separated (default: zeros).
+    #[arg(long, value_name = "a,b,...", allow_hyphen_values = true)]
+    pub xi0: Option<String>,
+    /// Name of the time column.
+    #[arg(long, default_value = "t", value_name = "NAME")]
+    pub time: String,
+    /// Read a model signal from another column: --map y=coil_current (repeatable).
+    #[arg(long = "map", value_name = "SIGNAL=COLUMN")]
+    pub map: Vec<String>,
+    /// The delimiter: `,`, `;` or `tab` (default: detected from the header).
+    #[arg(long)]
+    pub delimiter: Option<String>,
+    /// The signals between samples: `zoh` (zero-order hold) or `linear`.
+    #[arg(long, default_value = "zoh")]
+    pub interp: String,
+    /// Accept steps more than 10 times the median step.
+    #[arg(long)]
+    pub allow_gaps: bool,
+    /// Fit θ over the whole log (constant θ), then x̂(t) from the first sample, with ±2σ bands.
+    #[arg(long)]
+    pub batch: bool,
+    /// With --batch: only samples with t0 <= t <= t1 enter the fit.
+    #[arg(
+        long,
+        value_name = "t0,t1",
+        allow_hyphen_values = true,
+        requires = "batch"
+    )]
+    pub window: Option<String>,
+    /// The longest integration step between samples (default: one RK4 step per interval).
+    #[arg(long, value_name = "H")]
+    pub max_step: Option<f64>,
 }
 
 /// The output directory of a command that writes files.
@@ -219,7 +281,7 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    fn options(&self) -> Options {
+    pub(crate) fn options(&self) -> Options {
         Options {
             max_extra: self.max_extra,
             max_degree: self.max_degree,
@@ -248,6 +310,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Check(a) => with_model(&out, a, |m| run_check(&out, m, a)),
         Command::Simulate(a) => crate::simulate::run(&out, a),
         Command::Excitation(a) => crate::simulate::excitation(&out, a),
+        Command::Estimate(a) => crate::estimate::run(&out, a),
         Command::New(a) => new_template(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
@@ -355,7 +418,7 @@ impl Output {
     }
 }
 
-fn with_model(out: &Output, a: &ModelArgs, f: impl FnOnce(&Model) -> u8) -> u8 {
+pub(crate) fn with_model(out: &Output, a: &ModelArgs, f: impl FnOnce(&Model) -> u8) -> u8 {
     limits::with_max_terms(a.max_terms, || match resolve_model(&a.model) {
         Ok(m) => f(&m),
         Err(e) => out.input_error(&e),

@@ -2,6 +2,7 @@
 //! validated here, once; everything else is library code.
 
 mod cli;
+mod estimate;
 mod simulate;
 
 use clap::Parser;

@@ -153,6 +153,15 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         Ok(s) => s,
         Err(code) => return code,
     };
+    if let Some(log) = &a.log {
+        if !a.output.force && !matches!(gpebo::files::exists(log), Ok(false)) {
+            say!(
+                "error: {} exists; pass --force to replace it",
+                log.display()
+            );
+            return EXIT_INPUT;
+        }
+    }
     // The folder is checked and locked before the run, not after it.
     let set = match begin(&a.output, SIMULATE_SET) {
         Ok(s) => s,
@@ -187,7 +196,19 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         say!("note: {n}");
     }
     let notes = written.notes;
-    let written = written.files;
+    let mut written = written.files;
+    if let (Some(log), Ok(())) = (&a.log, &result) {
+        match write_log(log, &sc, &cols, &rec, a.output.force) {
+            Ok(()) => written.push(log.clone()),
+            Err(e) => {
+                say!("error: {e}");
+                say!("note: the results in the output folder were written; the log was not");
+                return EXIT_FAILED;
+            }
+        }
+    } else if a.log.is_some() {
+        say!("note: the run failed, so no log was written");
+    }
     match out.format {
         Format::Json => {
             let mut v = serde_json::to_value(&summary).unwrap_or_default();
@@ -218,8 +239,52 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     EXIT_OK
 }
 
+/// The log of a run: `t`, the inputs, the outputs as measured (with the scenario's noise),
+/// then the true states `x1_true`, ... (which `gpebo estimate` ignores), one row per sample,
+/// written atomically.
+fn write_log(
+    path: &Path,
+    sc: &Scenario,
+    cols: &Columns,
+    rec: &Recorder,
+    force: bool,
+) -> Result<(), gpebo::files::FileError> {
+    let m = sc.model();
+    let inputs: Vec<&str> = m.inputs.iter().map(|s| m.name_of(*s)).collect();
+    let outputs: Vec<&str> = m.outputs.iter().map(|s| m.name_of(*s)).collect();
+    let truth: Vec<String> = m
+        .states
+        .iter()
+        .map(|s| format!("{}_true", m.name_of(*s)))
+        .collect();
+    let truth_ref: Vec<&str> = truth.iter().map(String::as_str).collect();
+    let header = gpebo::data::LogHeader::new(&inputs, &outputs).with_extra(&truth_ref);
+    let mode = if force {
+        gpebo::files::Overwrite::Replace
+    } else {
+        gpebo::files::Overwrite::Refuse
+    };
+    let (nu, ny, n) = (inputs.len(), outputs.len(), m.n());
+    gpebo::data::write_log(path, mode, &header, |w| {
+        let (mut u, mut y, mut x) = (vec![0.0; nu], vec![0.0; ny], vec![0.0; n]);
+        for row in rec.data.chunks(rec.width.max(1)) {
+            for (j, v) in u.iter_mut().enumerate() {
+                *v = row[cols.u(j)];
+            }
+            for (j, v) in y.iter_mut().enumerate() {
+                *v = row[cols.y(j)];
+            }
+            for (i, v) in x.iter_mut().enumerate() {
+                *v = row[cols.x(i)];
+            }
+            w.row(row[0], &u, &y, &x)?;
+        }
+        Ok(())
+    })
+}
+
 /// "wrote a, b, c" for the terminal.
-fn wrote(paths: &[std::path::PathBuf]) -> String {
+pub(crate) fn wrote(paths: &[std::path::PathBuf]) -> String {
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     format!("wrote {}\n", names.join(", "))
 }
@@ -232,7 +297,7 @@ const EXCITATION_SET: SetKind = SetKind {
 
 /// Starts the output set, or reports why not: exit 2, the `--out` folder is the problem
 /// (checked before any work, so nothing was done).
-fn begin(o: &crate::cli::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
+pub(crate) fn begin(o: &crate::cli::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
     OutputSet::begin(&o.out, kind, o.force).map_err(|e| {
         say!("error: {e}");
         EXIT_INPUT
@@ -240,7 +305,7 @@ fn begin(o: &crate::cli::OutputDir, kind: SetKind) -> Result<OutputSet, u8> {
 }
 
 /// A write that failed after the run: the previous results stay as they were.
-fn write_error(e: &OutputError) -> u8 {
+pub(crate) fn write_error(e: &OutputError) -> u8 {
     let full = matches!(e, OutputError::File(f) if f.is_full())
         || matches!(e, OutputError::Set(s) if s.is_full());
     say!("error: {e}");

@@ -1,0 +1,502 @@
+//! Estimation from logged data, in batch: `θ` is a constant, so the whole log constrains one
+//! vector.
+//!
+//! 1. [`fit`] (pass 1): the GPEBO's `ξ`, `Φ` run over the log (an [`Observer`] with the
+//!    [`Fixed`](crate::estimation::Fixed) estimator: the regression `Y`, `ψ` depends on
+//!    measured signals only, not on any estimate) and every sample inside the window adds
+//!    `Y = ψ η` to the [`NormalEquations`] (weight 1 per sample); the solve gives `η̂` (the
+//!    estimate of `G(θ)`), its covariance and the unexcited directions. Memory: `O(m²)`.
+//! 2. [`Reconstructor`] (pass 2, over the log again): the same GPEBO with `η` fixed at `η̂`
+//!    gives `x̂(t)` from the first sample, by the one reconstruction code the online observer
+//!    runs (`θ̂` from `η̂` as the runtime does: the θ entries of `G`, initial values, the
+//!    entries recovered from products), and the `±2σ` band of each state: `x̂` is a function
+//!    of `η`, so `σ²_x̂i = a_iᵀ cov(η̂) a_i` with `a_i = ∂x̂_i/∂η` by forward differences
+//!    through [`Gpebo::estimate_at_eta`] (`m + 1` evaluations of the reconstruction per
+//!    sample; exact up to rounding where `x̂_i` is affine in `η`, the theta route of a linear
+//!    regression).
+//!
+//! A separable regression `Y = ψ G(θ)` is solved for the over-parameterised `G` the same way,
+//! then `θ` from it as the runtime does; there is no Gauss–Newton refinement on `θ` itself
+//! (yet). A non-separable one is refused ([`OfflineError::NotSupported`]).
+//!
+//! ```
+//! use gpebo::{design, Model, Options};
+//! use gpebo::offline::{fit, BatchConfig, Reconstructor, Samples};
+//!
+//! // x1' = x2, x2' = 0, y = x1: x2 is a constant slope, estimated from the whole log.
+//! let model = Model::from_toml_str(r#"
+//!     name = "ramp"
+//!     states = ["x1", "x2"]
+//!     outputs = ["y"]
+//!     [dynamics]
+//!     x1 = "x2"
+//!     x2 = "0"
+//!     [output]
+//!     y = "x1"
+//! "#, "ramp.toml")?;
+//! let d = design(&model, &Options::default())?;
+//! let t: Vec<f64> = (0..=100).map(|k| 0.01 * k as f64).collect();
+//! let y: Vec<f64> = t.iter().map(|t| 1.0 + 2.0 * t).collect();
+//! let xi0 = vec![0.0; d.immersion.nz()];
+//! let cfg = BatchConfig::default();
+//! let f = fit(&d, &xi0, &cfg, &mut Samples::new(&t, &[], &y))?;
+//! let mut rec = Reconstructor::new(&d, &xi0, &cfg, &f.fit)?;
+//! let mut src = Samples::new(&t, &[], &y);
+//! let (mut u, mut yk) = (vec![], vec![0.0]);
+//! use gpebo::offline::SampleSource;
+//! let t0 = src.next_sample(&mut u, &mut yk)?.unwrap();
+//! rec.update(t0, &u, &yk)?;
+//! assert!((rec.x_hat()[1] - 2.0).abs() < 1e-9, "{:?}", rec.x_hat());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use crate::data::LogReader;
+use crate::design::Design;
+use crate::diagnostics::InputError;
+use crate::estimation::{BatchError, BatchFit, BatchOptions, EstimatorConfig, NormalEquations};
+use crate::observer::{Gpebo, Observer, ObserverError, OnlineConfig, StateObserver, UpdateError};
+use crate::regression::Kind;
+
+/// Where samples come from: a log being read, or samples in memory.
+pub trait SampleSource {
+    /// The next sample into `u`, `y`, and its time; `Ok(None)` at the end.
+    ///
+    /// # Errors
+    ///
+    /// Bad data, located ([`InputError`]).
+    fn next_sample(&mut self, u: &mut [f64], y: &mut [f64]) -> Result<Option<f64>, InputError>;
+}
+
+impl<R: std::io::Read> SampleSource for LogReader<R> {
+    fn next_sample(&mut self, u: &mut [f64], y: &mut [f64]) -> Result<Option<f64>, InputError> {
+        self.next_into(u, y)
+    }
+}
+
+/// Samples held in memory: times `t`, inputs `u` and outputs `y` row-major (`t.len()` rows).
+#[derive(Debug, Clone)]
+pub struct Samples<'a> {
+    t: &'a [f64],
+    u: &'a [f64],
+    y: &'a [f64],
+    k: usize,
+}
+
+impl<'a> Samples<'a> {
+    /// The samples `(t[k], u[k·nu..], y[k·ny..])`.
+    pub fn new(t: &'a [f64], u: &'a [f64], y: &'a [f64]) -> Self {
+        Samples { t, u, y, k: 0 }
+    }
+}
+
+impl SampleSource for Samples<'_> {
+    fn next_sample(&mut self, u: &mut [f64], y: &mut [f64]) -> Result<Option<f64>, InputError> {
+        let Some(&t) = self.t.get(self.k) else {
+            return Ok(None);
+        };
+        let (nu, ny) = (u.len(), y.len());
+        u.copy_from_slice(&self.u[self.k * nu..(self.k + 1) * nu]);
+        y.copy_from_slice(&self.y[self.k * ny..(self.k + 1) * ny]);
+        self.k += 1;
+        Ok(Some(t))
+    }
+}
+
+/// Why an estimation from data failed.
+#[derive(Debug, Clone, thiserror::Error)]
+#[non_exhaustive]
+pub enum OfflineError {
+    /// Bad data (located in the log).
+    #[error("{}", .0.message)]
+    Input(InputError),
+    /// The observer could not be built (a wrong `ξ(0)`).
+    #[error("observer: {0}")]
+    Observer(#[from] ObserverError),
+    /// An update failed (the observer's state became non-finite).
+    #[error("at the sample t = {t}: {source}")]
+    Update {
+        /// The sample's time.
+        t: f64,
+        /// Why.
+        source: UpdateError,
+    },
+    /// The fit failed (no sample in the window).
+    #[error("batch fit: {0}")]
+    Batch(#[from] BatchError),
+    /// The design's regression does not allow a batch fit.
+    #[error("{0}")]
+    NotSupported(String),
+}
+
+impl From<InputError> for OfflineError {
+    fn from(e: InputError) -> Self {
+        OfflineError::Input(e)
+    }
+}
+
+/// Settings of a batch fit.
+#[derive(Debug, Clone, Default)]
+#[non_exhaustive]
+pub struct BatchConfig {
+    /// How the observer integrates between samples (hold, step).
+    pub online: OnlineConfig,
+    /// Only samples with `t0 ≤ t ≤ t1` enter the fit (the observer still runs from the first
+    /// sample of the log). `None`: every sample.
+    pub window: Option<(f64, f64)>,
+    /// Options of the solve.
+    pub options: BatchOptions,
+}
+
+impl BatchConfig {
+    /// With `online`.
+    pub fn online(mut self, online: OnlineConfig) -> Self {
+        self.online = online;
+        self
+    }
+
+    /// With a window.
+    pub fn window(mut self, window: Option<(f64, f64)>) -> Self {
+        self.window = window;
+        self
+    }
+}
+
+/// The outcome of [`fit`].
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct Fit {
+    /// The fit of `η = G(θ)`.
+    pub fit: BatchFit,
+    /// Rows read.
+    pub rows: u64,
+    /// Rows inside the window (that entered the fit).
+    pub used: u64,
+}
+
+/// Whether a batch fit is possible for `design`: `Ok` for a linear or separable regression.
+///
+/// # Errors
+///
+/// [`OfflineError::NotSupported`], saying why.
+pub fn check_batch(design: &Design) -> Result<(), OfflineError> {
+    match design.regression.kind {
+        Kind::Linear | Kind::Separable => Ok(()),
+        Kind::NonSeparable => Err(OfflineError::NotSupported(
+            "the regression of this design is non-separable (Y = φ(t, θ) is transcendental in θ): there is no least-squares problem linear in G(θ) to solve over the log, and a nonlinear fit on θ is not implemented; run without --batch for the online estimate".into(),
+        )),
+        Kind::None => Err(OfflineError::NotSupported(
+            "the design has no regression equation (no output or relation to regress on): nothing determines θ".into(),
+        )),
+    }
+}
+
+fn gpebo_of(obs: &mut Observer) -> &mut Gpebo {
+    obs.inner()
+        .as_gpebo()
+        .unwrap_or_else(|| unreachable!("the observer was built as a GPEBO"))
+}
+
+fn observer(
+    d: &Design,
+    xi0: &[f64],
+    online: &OnlineConfig,
+    eta: Vec<f64>,
+) -> Result<Observer, OfflineError> {
+    let g = Gpebo::new(d, &EstimatorConfig::Fixed(eta), xi0)?;
+    Ok(Observer::from_observer(
+        Box::new(g),
+        d.model.inputs.len(),
+        d.model.outputs.len(),
+        online.clone(),
+    ))
+}
+
+/// Pass 1: the normal equations of `Y = ψ η` over the samples of `src` inside the window, and
+/// their solution (see the module documentation).
+///
+/// # Errors
+///
+/// [`OfflineError`]: not a linear or separable regression, a bad `ξ(0)`, bad data, a failed
+/// update, no sample in the window.
+pub fn fit(
+    d: &Design,
+    xi0: &[f64],
+    cfg: &BatchConfig,
+    src: &mut dyn SampleSource,
+) -> Result<Fit, OfflineError> {
+    check_batch(d)?;
+    let m = d.regression.g.len();
+    let mut obs = observer(d, xi0, &cfg.online, vec![0.0; m])?;
+    let (p, m) = gpebo_of(&mut obs).regression_size();
+    let (mut yv, mut psi) = (vec![0.0; p], vec![0.0; p * m]);
+    let (mut u, mut y) = (
+        vec![0.0; d.model.inputs.len()],
+        vec![0.0; d.model.outputs.len()],
+    );
+    let mut ne = NormalEquations::new(m);
+    let (mut rows, mut used) = (0, 0);
+    while let Some(t) = src.next_sample(&mut u, &mut y)? {
+        obs.update(t, &u, &y)
+            .map_err(|source| OfflineError::Update { t, source })?;
+        rows += 1;
+        if cfg.window.map_or(true, |(a, b)| a <= t && t <= b) {
+            gpebo_of(&mut obs).regression(&mut yv, &mut psi);
+            ne.add(&yv, &psi, 1.0)?;
+            used += 1;
+        }
+    }
+    let fit = ne.solve_with(&cfg.options)?;
+    Ok(Fit { fit, rows, used })
+}
+
+/// Pass 2: `x̂(t)` with `η` fixed at a fit's `η̂`, and its `±2σ` band, sample by sample
+/// (allocation-free per update).
+#[derive(Debug)]
+pub struct Reconstructor {
+    obs: Observer,
+    n: usize,
+    nz: usize,
+    m: usize,
+    eta: Vec<f64>,
+    eta_k: Vec<f64>,
+    step: Vec<f64>,
+    cov: Option<Vec<f64>>,
+    undetermined: Vec<bool>,
+    s: Vec<f64>,
+    x0: Vec<f64>,
+    theta0: Vec<f64>,
+    a: Vec<f64>,
+    half: Vec<f64>,
+    theta_jac: Option<Vec<f64>>,
+    dep: Vec<bool>,
+}
+
+impl Reconstructor {
+    /// The GPEBO of `d` with `ξ(0) = xi0` and `η = fit.eta`, integrated as `cfg.online` says
+    /// (use the settings of the fit).
+    ///
+    /// # Errors
+    ///
+    /// [`OfflineError::Observer`] for a bad `ξ(0)` or an `η` of the wrong length.
+    pub fn new(
+        d: &Design,
+        xi0: &[f64],
+        cfg: &BatchConfig,
+        fit: &BatchFit,
+    ) -> Result<Reconstructor, OfflineError> {
+        let obs = observer(d, xi0, &cfg.online, fit.eta.clone())?;
+        let (n, nz, m) = (d.model.n(), d.immersion.nz(), fit.eta.len());
+        let mut undetermined = vec![false; m];
+        for &k in &fit.undetermined {
+            undetermined[k] = true;
+        }
+        let step = fit.eta.iter().map(|e| 1e-6 * e.abs().max(1.0)).collect();
+        Ok(Reconstructor {
+            n,
+            nz,
+            m,
+            eta: fit.eta.clone(),
+            eta_k: fit.eta.clone(),
+            step,
+            cov: fit.cov.clone(),
+            undetermined,
+            s: vec![0.0; obs.state().len()],
+            x0: vec![0.0; n],
+            theta0: vec![0.0; nz],
+            a: vec![0.0; n * m],
+            half: vec![f64::NAN; n],
+            theta_jac: None,
+            dep: vec![false; n * m],
+            obs,
+        })
+    }
+
+    /// Takes in the sample `(t, u, y)` (see [`Observer::update`]) and computes `x̂(t)` and
+    /// its band.
+    ///
+    /// # Errors
+    ///
+    /// [`OfflineError::Update`].
+    pub fn update(&mut self, t: f64, u: &[f64], y: &[f64]) -> Result<(), OfflineError> {
+        self.obs
+            .update(t, u, y)
+            .map_err(|source| OfflineError::Update { t, source })?;
+        self.x0.copy_from_slice(self.obs.x_hat());
+        self.theta0.copy_from_slice(self.obs.theta_hat());
+        self.s.copy_from_slice(self.obs.state());
+        let (n, m, nz) = (self.n, self.m, self.nz);
+        let first = self.theta_jac.is_none();
+        let mut jac = if first { vec![0.0; nz * m] } else { Vec::new() };
+        let g = self
+            .obs
+            .inner()
+            .as_gpebo()
+            .unwrap_or_else(|| unreachable!("built as a GPEBO"));
+        for k in 0..m {
+            let h = self.step[k];
+            self.eta_k[k] = self.eta[k] + h;
+            g.estimate_at_eta(t, u, y, &self.s, &self.eta_k);
+            self.eta_k[k] = self.eta[k];
+            let x = g.x_hat();
+            for i in 0..n {
+                let dx = x[i] - self.x0[i];
+                self.a[i * m + k] = dx / h;
+                if self.undetermined[k] && dx.abs() > 1e-10 * self.x0[i].abs() {
+                    self.dep[i * m + k] = true;
+                }
+            }
+            if first {
+                let th = g.theta_hat();
+                for j in 0..nz {
+                    jac[j * m + k] = (th[j] - self.theta0[j]) / h;
+                }
+            }
+        }
+        // Back to η̂ (the same values the update computed).
+        g.estimate_at_eta(t, u, y, &self.s, &self.eta);
+        if first {
+            self.theta_jac = Some(jac);
+        }
+        for i in 0..n {
+            let a = &self.a[i * m..(i + 1) * m];
+            let blind = (0..m).any(|k| {
+                self.undetermined[k] && (a[k] * self.step[k]).abs() > 1e-10 * self.x0[i].abs()
+            });
+            self.half[i] = if blind {
+                f64::INFINITY
+            } else {
+                match &self.cov {
+                    Some(c) => 2.0 * quad(a, c, m).max(0.0).sqrt(),
+                    None => f64::NAN,
+                }
+            };
+        }
+        Ok(())
+    }
+
+    /// `x̂` at the last sample.
+    pub fn x_hat(&self) -> &[f64] {
+        self.obs.x_hat()
+    }
+
+    /// `θ̂` (from the fixed `η̂`, as the runtime maps it).
+    pub fn theta_hat(&self) -> &[f64] {
+        self.obs.theta_hat()
+    }
+
+    /// `2σ` of each state's estimate at the last sample: infinite where the estimate depends
+    /// on an entry of `η` the log does not determine, NaN when the fit has no degree of
+    /// freedom for `σ̂²`.
+    pub fn half_width(&self) -> &[f64] {
+        &self.half
+    }
+
+    /// `∂x̂_i/∂η_k` at the last sample, row-major `n × m`.
+    pub fn sensitivity(&self) -> &[f64] {
+        &self.a
+    }
+
+    /// `∂θ̂_j/∂η_k`, row-major `n_z × m` (after the first update).
+    pub fn theta_jacobian(&self) -> Option<&[f64]> {
+        self.theta_jac.as_deref()
+    }
+
+    /// `cov(θ̂) = J cov(η̂) Jᵀ` (row-major `n_z × n_z`) and `2σ` per entry (infinite for an
+    /// entry that depends on an undetermined entry of `η`), after the first update; `None`
+    /// before or when the fit has no covariance.
+    pub fn theta_covariance(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let (j, c) = (self.theta_jac.as_ref()?, self.cov.as_ref()?);
+        let (nz, m) = (self.nz, self.m);
+        let mut cov = vec![0.0; nz * nz];
+        for p in 0..nz {
+            for q in 0..nz {
+                let mut acc = 0.0;
+                for k in 0..m {
+                    for l in 0..m {
+                        acc += j[p * m + k] * c[k * m + l] * j[q * m + l];
+                    }
+                }
+                cov[p * nz + q] = acc;
+            }
+        }
+        let half = (0..nz)
+            .map(|p| {
+                let blind = (0..m).any(|k| self.undetermined[k] && j[p * m + k].abs() > 1e-9);
+                if blind {
+                    f64::INFINITY
+                } else {
+                    2.0 * cov[p * nz + p].max(0.0).sqrt()
+                }
+            })
+            .collect();
+        Some((cov, half))
+    }
+
+    /// For each state, the undetermined entries of `η` its estimate depended on at some
+    /// sample so far (0-based, increasing).
+    pub fn undetermined_dependence(&self) -> Vec<Vec<usize>> {
+        (0..self.n)
+            .map(|i| (0..self.m).filter(|&k| self.dep[i * self.m + k]).collect())
+            .collect()
+    }
+}
+
+fn quad(a: &[f64], c: &[f64], m: usize) -> f64 {
+    let mut acc = 0.0;
+    for k in 0..m {
+        for l in 0..m {
+            acc += a[k] * c[k * m + l] * a[l];
+        }
+    }
+    acc
+}
+
+/// The name of entry `k` of `G` for a person: `theta3`, or the product it is
+/// (`theta1*theta2`).
+pub fn g_entry_name(d: &Design, k: usize) -> String {
+    let reg = &d.regression;
+    reg.g
+        .get(k)
+        .map_or_else(|| format!("G{}", k + 1), |e| e.to_text(&reg.symbols))
+}
+
+/// What the log does not determine, in words: for each state whose estimate depends on an
+/// undetermined entry of `η` ("x3 is not determined by this log: it needs theta3, which no
+/// sample excites"), then each undetermined entry no state depends on.
+pub fn undetermined_statements(
+    d: &Design,
+    fit: &BatchFit,
+    dependence: &[Vec<usize>],
+) -> Vec<String> {
+    let m = &d.model;
+    let mut out = Vec::new();
+    let mut used = vec![false; fit.eta.len()];
+    for (i, deps) in dependence.iter().enumerate() {
+        if deps.is_empty() {
+            continue;
+        }
+        let names: Vec<String> = deps.iter().map(|&k| g_entry_name(d, k)).collect();
+        for &k in deps {
+            used[k] = true;
+        }
+        let verb = if names.len() == 1 {
+            "which no sample excites"
+        } else {
+            "which the samples do not excite (not all of them, or not independently)"
+        };
+        out.push(format!(
+            "{} is not determined by this log: it needs {}, {verb}",
+            m.name_of(m.states[i]),
+            names.join(", ")
+        ));
+    }
+    for &k in &fit.undetermined {
+        if !used[k] {
+            out.push(format!(
+                "{} is not determined by this log (no sample excites it); no delivered state depends on it",
+                g_entry_name(d, k)
+            ));
+        }
+    }
+    out
+}

@@ -1,0 +1,465 @@
+//! `gpebo estimate` and `gpebo simulate --log` as a user runs them, and the library's
+//! batch fit (`gpebo::offline`) where many runs are needed.
+
+use assert_cmd::Command;
+use gpebo::data::{LogReader, LogSpec};
+use gpebo::simulation::{Scenario, ScenarioFile};
+use std::path::{Path, PathBuf};
+
+fn gpebo() -> Command {
+    Command::cargo_bin("gpebo").unwrap()
+}
+
+/// A bundled scenario with its model path made absolute and `[simulation]`'s `dt` and
+/// `sample` replaced, written into `dir`.
+fn scenario_copy(dir: &Path, name: &str, dt: f64, sample: f64) -> PathBuf {
+    let src = std::fs::read_to_string(format!("scenarios/{name}.toml")).unwrap();
+    let root = std::env::current_dir().unwrap();
+    let mut out = String::new();
+    for line in src.lines() {
+        let l = line.trim_start();
+        if l.starts_with("model =") {
+            let rel = l.split('"').nth(1).unwrap();
+            let abs = root.join("scenarios").join(rel);
+            out.push_str(&format!("model = {:?}\n", abs.display().to_string()));
+        } else if l.starts_with("dt =") {
+            out.push_str(&format!("dt = {dt:e}\n"));
+        } else if l.starts_with("sample =") {
+            out.push_str(&format!("sample = {sample:e}\n"));
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, out).unwrap();
+    p
+}
+
+fn resolve(path: &Path) -> Scenario {
+    Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap()
+}
+
+/// `gpebo simulate SC --log LOG`; returns the log's path.
+fn simulate_log(dir: &Path, sc: &Path) -> PathBuf {
+    let log = dir.join("log.csv");
+    let o = gpebo()
+        .args(["simulate", sc.to_str().unwrap(), "--no-plots", "--quiet"])
+        .arg("--out")
+        .arg(dir.join("sim"))
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    log
+}
+
+fn csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    (header, rows)
+}
+
+fn col(h: &[String], name: &str) -> usize {
+    h.iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {h:?}"))
+}
+
+fn xi0_arg(sc: &Scenario) -> String {
+    sc.xi0
+        .iter()
+        .map(|v| format!("{v:e}"))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+fn estimate(args: &[&str]) -> std::process::Output {
+    gpebo().arg("estimate").args(args).output().unwrap()
+}
+
+/// Batch over a noise-free log: θ̂ = θ and x̂(t) = x(t) from the first sample.
+fn batch_recovers_truth(name: &str, model: &str, dt: f64, theta_tol: f64, x_tol: f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = scenario_copy(dir.path(), name, dt, dt);
+    let sc = resolve(&sc_path);
+    let log = simulate_log(dir.path(), &sc_path);
+    let out = dir.path().join("est");
+    let o = estimate(&[
+        model,
+        "--data",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--batch",
+        "--interp",
+        "linear",
+        "--no-plots",
+        "--format",
+        "json",
+        "--xi0",
+        &xi0_arg(&sc),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let d = &sc.design;
+    let mut worst_theta = 0.0f64;
+    for (j, th) in sc.theta.iter().enumerate() {
+        let row = &v["theta"][j];
+        if row["estimated"] != true {
+            continue;
+        }
+        let got = row["value"].as_f64().unwrap();
+        let rel = (got - th).abs() / th.abs().max(1e-300);
+        worst_theta = worst_theta.max(rel);
+        assert!(
+            rel < theta_tol,
+            "{name}: theta{} = {got}, true {th} (rel {rel:e})",
+            j + 1
+        );
+    }
+    let (h, rows) = csv(&out.join("estimate.csv"));
+    let (lh, lrows) = csv(&log);
+    assert_eq!(rows.len(), lrows.len());
+    let m = &d.model;
+    let mut worst_x = 0.0f64;
+    for i in d.reconstruction.delivered() {
+        let s = m.name_of(m.states[i]);
+        let (c, ct) = (col(&h, &format!("{s}_hat")), col(&lh, &format!("{s}_true")));
+        let scale = lrows.iter().map(|r| r[ct].abs()).fold(0.0, f64::max);
+        for (r, lr) in rows.iter().zip(&lrows) {
+            let e = (r[c] - lr[ct]).abs() / scale;
+            worst_x = worst_x.max(e);
+            assert!(
+                e < x_tol,
+                "{name}: {s}_hat({}) = {}, true {} (rel {e:e})",
+                r[0],
+                r[c],
+                lr[ct]
+            );
+        }
+    }
+    eprintln!("{name} dt={dt:e}: worst theta rel err {worst_theta:e}, worst x rel err (to max |x|) {worst_x:e}");
+    assert!(v["undetermined"].as_array().unwrap().is_empty(), "{v}");
+}
+
+#[test]
+fn batch_levine_marino_recovers_theta_and_the_states_from_the_first_sample() {
+    batch_recovers_truth("levine_marino", "levine_marino", 1e-4, 1e-8, 1e-6);
+}
+
+#[test]
+fn batch_second_linear_scenario_recovers_theta_and_the_states() {
+    batch_recovers_truth("pendulum_velocity", "pendulum_velocity", 1e-4, 1e-8, 1e-6);
+}
+
+#[test]
+fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = scenario_copy(dir.path(), "levine_marino", 1e-3, 1e-3);
+    let sc = resolve(&sc_path);
+    let log = simulate_log(dir.path(), &sc_path);
+    let out = dir.path().join("online");
+    // --config with the scenario itself: its [estimator] table, the simulation's estimator.
+    let o = estimate(&[
+        "levine_marino",
+        "--data",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        sc_path.to_str().unwrap(),
+        "--xi0",
+        &xi0_arg(&sc),
+        "--quiet",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let (h, rows) = csv(&out.join("estimate.csv"));
+    assert!(
+        h.starts_with(&[
+            "t".into(),
+            "x1_hat".into(),
+            "x2_hat".into(),
+            "theta1_hat".into()
+        ]),
+        "{h:?}"
+    );
+    // The library, fed the same rows.
+    let d = &sc.design;
+    let mut obs = gpebo::Observer::with_xi0(d, &sc.estimator, &sc.xi0).unwrap();
+    let mut r = LogReader::open(&log, &LogSpec::default(), &[], &["y"]).unwrap();
+    let (mut u, mut y) = (vec![], vec![0.0]);
+    let mut k = 0;
+    while let Some(t) = r.next_into(&mut u, &mut y).unwrap() {
+        obs.update(t, &u, &y).unwrap();
+        let row = &rows[k];
+        assert_eq!(row[0], t);
+        assert_eq!(&row[1..3], obs.x_hat(), "t = {t}");
+        assert_eq!(&row[3..3 + sc.theta.len()], obs.theta_hat(), "t = {t}");
+        k += 1;
+    }
+    assert_eq!(k, rows.len());
+    // Against simulate's own x̂ (which sees y between samples, not held).
+    let (sh, srows) = csv(&dir.path().join("sim/simulation.csv"));
+    let mut worst = 0.0f64;
+    for i in 0..2 {
+        let c = col(&sh, &format!("x{}_hat", i + 1));
+        let scale = srows.iter().map(|r| r[c].abs()).fold(0.0, f64::max);
+        for (a, b) in rows.iter().zip(&srows) {
+            worst = worst.max((a[1 + i] - b[c]).abs() / scale);
+        }
+    }
+    eprintln!("online vs simulate x_hat, zoh at 1e-3: max rel diff {worst:e}");
+    assert!(worst < 1e-2, "{worst:e}");
+}
+
+#[test]
+fn simulate_log_has_measured_signals_and_true_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = simulate_log(dir.path(), Path::new("scenarios/levine_marino.toml"));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.starts_with("t,y,x1_true,x2_true\n"), "{}", &text[..80]);
+    assert_eq!(text.lines().count(), 1 + 301);
+    // A second run does not replace it without --force.
+    gpebo()
+        .args([
+            "simulate",
+            "scenarios/levine_marino.toml",
+            "--quiet",
+            "--no-plots",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("sim2"))
+        .arg("--log")
+        .arg(&log)
+        .assert()
+        .code(2);
+}
+
+/// Over many seeds, the true θ lies inside the ±2σ band in a plausible fraction of runs.
+#[test]
+fn batch_band_covers_the_true_theta() {
+    use gpebo::offline::{fit, BatchConfig, Reconstructor, SampleSource, Samples};
+    let file = ScenarioFile::read(Path::new("scenarios/levine_marino.toml")).unwrap();
+    let base = Scenario::resolve(file).unwrap();
+    let d = base.design.clone();
+    let cols = gpebo::Columns::of(&d);
+    let (mut inside, mut total) = (0, 0);
+    let seeds = 50;
+    for seed in 0..seeds {
+        let sc = Scenario::builder(d.clone())
+            .x0(&base.x0)
+            .xi0(&base.xi0)
+            .t_end(3.0)
+            .sample(1e-2)
+            .noise("y", 1e-3)
+            .seed(seed)
+            .build()
+            .unwrap();
+        let mut rec = gpebo::simulation::Recorder::default();
+        let (_, r) = gpebo::simulation::run(&sc, &mut [&mut rec]);
+        r.unwrap();
+        let t = rec.column(0);
+        let y = rec.column(cols.y(0));
+        let cfg = BatchConfig::default();
+        let f = fit(&d, &sc.xi0, &cfg, &mut Samples::new(&t, &[], &y)).unwrap();
+        let mut recon = Reconstructor::new(&d, &sc.xi0, &cfg, &f.fit).unwrap();
+        let mut src = Samples::new(&t, &[], &y);
+        let (mut u, mut yk) = (vec![], vec![0.0]);
+        let t0 = src.next_sample(&mut u, &mut yk).unwrap().unwrap();
+        recon.update(t0, &u, &yk).unwrap();
+        let (_, half) = recon.theta_covariance().unwrap();
+        for (j, th) in sc.theta.iter().enumerate() {
+            if !half[j].is_finite() || half[j] == 0.0 {
+                continue;
+            }
+            total += 1;
+            if (recon.theta_hat()[j] - th).abs() <= half[j] {
+                inside += 1;
+            }
+        }
+    }
+    let frac = inside as f64 / total as f64;
+    eprintln!("coverage of the ±2σ band over {seeds} seeds: {inside}/{total} = {frac:.3}");
+    assert!(total >= seeds, "{total}");
+    assert!((0.85..=1.0).contains(&frac), "{inside}/{total}");
+}
+
+// ---- bad data: the located message on stderr, exit 2, nothing in --out ----------------
+
+fn bad(name: &str, log: &str, extra: &[&str], expect: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("log.csv");
+    std::fs::write(&data, log).unwrap();
+    let out = dir.path().join("est");
+    for batch in [false, true] {
+        let mut args = vec![
+            "levine_marino",
+            "--data",
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if batch {
+            args.push("--batch");
+        }
+        args.extend_from_slice(extra);
+        let o = estimate(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name} (batch {batch}): {err}");
+        for e in expect {
+            assert!(
+                err.contains(e),
+                "{name} (batch {batch}): `{e}` not in\n{err}"
+            );
+        }
+        assert!(!out.exists(), "{name}: something was written");
+    }
+}
+
+fn rows(n: usize, f: impl Fn(usize) -> String) -> String {
+    (0..n).map(|k| f(k) + "\n").collect()
+}
+
+#[test]
+fn a_missing_column_says_did_you_mean() {
+    let log = "t,yy\n".to_string() + &rows(10, |k| format!("{},1", k as f64 * 0.01));
+    bad(
+        "missing",
+        &log,
+        &[],
+        &["no column `y`", "did you mean `yy`", "log.csv"],
+    );
+}
+
+#[test]
+fn a_non_numeric_cell_is_located() {
+    let mut log = "t,y\n".to_string() + &rows(5, |k| format!("{},1", k as f64 * 0.01));
+    log.push_str("0.05,abc\n");
+    bad(
+        "non-numeric",
+        &log,
+        &[],
+        &["`abc` in column `y` is not a number", "log.csv:7"],
+    );
+}
+
+#[test]
+fn nan_is_refused() {
+    let mut log = "t,y\n".to_string() + &rows(5, |k| format!("{},1", k as f64 * 0.01));
+    log.push_str("0.05,NaN\n");
+    bad("nan", &log, &[], &["is not a finite number", "log.csv:7"]);
+}
+
+#[test]
+fn time_must_increase() {
+    let mut log = "t,y\n".to_string() + &rows(5, |k| format!("{},1", k as f64 * 0.01));
+    log.push_str("0.02,1\n");
+    bad("time", &log, &[], &["time does not increase", "log.csv:7"]);
+}
+
+#[test]
+fn a_gap_is_an_error_unless_allowed() {
+    let mut log = "t,y\n".to_string() + &rows(50, |k| format!("{},1", k as f64 * 0.01));
+    log.push_str("5,1\n");
+    bad("gap", &log, &[], &["a gap in the sampling", "--allow-gaps"]);
+    // With --allow-gaps the same log is estimated.
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("log.csv");
+    std::fs::write(&data, &log).unwrap();
+    let o = estimate(&[
+        "levine_marino",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        dir.path().join("est").to_str().unwrap(),
+        "--allow-gaps",
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn empty_files_are_refused() {
+    bad("empty", "", &[], &["the file is empty"]);
+    bad("header only", "t,y\n", &[], &["no data rows"]);
+}
+
+#[test]
+fn bad_flags_are_usage_errors() {
+    let log = "t,y\n".to_string() + &rows(10, |k| format!("{},1", k as f64 * 0.01));
+    bad(
+        "xi0",
+        &log,
+        &["--xi0", "1,2"],
+        &["--xi0 has 2 values", "needs 3"],
+    );
+    bad("map", &log, &["--map", "q=y"], &["no input or output `q`"]);
+    bad(
+        "estimator",
+        &log,
+        &["--estimator", "nope"],
+        &["--estimator `nope`"],
+    );
+}
+
+#[test]
+fn map_renames_and_semicolons_are_detected() {
+    let log = "time;coil;other\n".to_string()
+        + &rows(100, |k| {
+            format!("{};{};7", k as f64 * 0.01, 0.5 + 0.01 * k as f64)
+        });
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("log.csv");
+    std::fs::write(&data, &log).unwrap();
+    let out = dir.path().join("est");
+    let o = estimate(&[
+        "levine_marino",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--time",
+        "time",
+        "--map",
+        "y=coil",
+        "--format",
+        "json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["log"]["ignored_columns"], serde_json::json!(["other"]));
+    assert_eq!(v["log"]["rows"], 100);
+    assert!(out.join("estimate.csv").exists() && out.join("summary.json").exists());
+}
