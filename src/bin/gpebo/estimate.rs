@@ -11,7 +11,6 @@ use gpebo::offline::{self, BatchConfig, OfflineError, Reconstructor};
 use gpebo::report::Format;
 use gpebo::simulation::output::OutputError;
 use serde_json::{json, Value};
-use std::io::Write;
 use std::path::Path;
 
 /// The files `estimate` writes (replaced as a set).
@@ -246,7 +245,6 @@ fn open(out: &Output, d: &Design, data: &Path, spec: &LogSpec) -> Result<LogRead
 /// A failure inside the streamed pass, carried out of the writer's closure.
 enum Stop {
     Offline(OfflineError),
-    Io(std::io::Error),
 }
 
 fn stop_code(out: &Output, s: Stop) -> u8 {
@@ -260,10 +258,6 @@ fn stop_code(out: &Output, s: Stop) -> u8 {
         Stop::Offline(e) => {
             say!("error: {e}");
             say!("note: nothing was written");
-            EXIT_FAILED
-        }
-        Stop::Io(e) => {
-            say!("error: {}", gpebo::files::describe(&e));
             EXIT_FAILED
         }
     }
@@ -595,17 +589,17 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
     ));
     for (j, th) in theta_hat.iter().enumerate() {
         let hw = theta_cov.as_ref().map_or(f64::NAN, |(_, h)| h[j]);
+        let band = if hw.is_finite() {
+            format!("± {} (2σ)", gpebo::escape::num(hw))
+        } else if hw.is_infinite() {
+            "not determined by this log".into()
+        } else {
+            "(no band: no degree of freedom left for the noise)".into()
+        };
         lines.push(format!(
-            "  theta{} = {} ± {} (2σ)",
+            "  theta{} = {} {band}",
             j + 1,
-            gpebo::escape::num(*th),
-            if hw.is_finite() {
-                gpebo::escape::num(hw)
-            } else if hw.is_infinite() {
-                "∞ (not determined)".into()
-            } else {
-                "?".into()
-            }
+            gpebo::escape::num(*th)
         ));
     }
     for s in &statements {
