@@ -338,10 +338,10 @@ impl Reconstructor {
             g.estimate_at_eta(t, u, y, &self.s, &self.eta_k);
             self.eta_k[k] = self.eta[k];
             let x = g.x_hat();
-            for i in 0..n {
-                let dx = x[i] - self.x0[i];
+            for (i, (xi, x0)) in x.iter().zip(&self.x0).enumerate() {
+                let dx = xi - x0;
                 self.a[i * m + k] = dx / h;
-                if self.undetermined[k] && dx.abs() > 1e-10 * self.x0[i].abs() {
+                if self.undetermined[k] && dx.abs() > 1e-10 * x0.abs() {
                     self.dep[i * m + k] = true;
                 }
             }

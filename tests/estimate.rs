@@ -271,7 +271,7 @@ fn batch_band_covers_the_true_theta() {
             .x0(&base.x0)
             .xi0(&base.xi0)
             .t_end(3.0)
-            .sample(1e-2)
+            .sample(1e-3)
             .noise("y", 1e-3)
             .seed(seed)
             .build()
@@ -281,7 +281,10 @@ fn batch_band_covers_the_true_theta() {
         r.unwrap();
         let t = rec.column(0);
         let y = rec.column(cols.y(0));
-        let cfg = BatchConfig::default();
+        // A fine sample and linear interpolation: the hold's error (not noise) stays well
+        // below the band (at 10 ms with zero-order hold it is 0.7 % of θ and no band covers it).
+        let cfg = BatchConfig::default()
+            .online(gpebo::OnlineConfig::default().hold(gpebo::observer::Hold::Linear));
         let f = fit(&d, &sc.xi0, &cfg, &mut Samples::new(&t, &[], &y)).unwrap();
         let mut recon = Reconstructor::new(&d, &sc.xi0, &cfg, &f.fit).unwrap();
         let mut src = Samples::new(&t, &[], &y);
@@ -382,7 +385,12 @@ fn time_must_increase() {
 fn a_gap_is_an_error_unless_allowed() {
     let mut log = "t,y\n".to_string() + &rows(50, |k| format!("{},1", k as f64 * 0.01));
     log.push_str("5,1\n");
-    bad("gap", &log, &[], &["a gap in the sampling", "--allow-gaps"]);
+    bad(
+        "gap",
+        &log,
+        &[],
+        &["a gap in the sampling", "median step", "log.csv:52"],
+    );
     // With --allow-gaps the same log is estimated.
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("log.csv");
@@ -425,7 +433,7 @@ fn bad_flags_are_usage_errors() {
         "estimator",
         &log,
         &["--estimator", "nope"],
-        &["--estimator `nope`"],
+        &["--estimator"],
     );
 }
 

@@ -302,3 +302,9 @@ impl Report {
         s
     }
 }
+
+impl std::fmt::Debug for Excitation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Excitation").finish_non_exhaustive()
+    }
+}

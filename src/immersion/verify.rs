@@ -220,3 +220,15 @@ pub fn summarise(rows: &[RowCheck], points: usize) -> Verification {
         failed_rows,
     }
 }
+
+impl std::fmt::Debug for Sampler<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sampler").finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for RowCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RowCheck").finish_non_exhaustive()
+    }
+}

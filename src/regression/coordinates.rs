@@ -189,3 +189,9 @@ pub fn same_equation(a: &Expr, b: &Expr) -> bool {
     let k: Rat = &ta.coeff / &tb.coeff;
     b.scale(&k) == *a
 }
+
+impl std::fmt::Debug for Coordinates<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Coordinates").finish_non_exhaustive()
+    }
+}

@@ -239,3 +239,9 @@ impl ScenarioFile {
         }
     }
 }
+
+impl std::fmt::Debug for ScenarioFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScenarioFile").finish_non_exhaustive()
+    }
+}

@@ -258,3 +258,9 @@ impl OdeSystem for ClosedLoop {
         self.observer.derivative(t, &self.u, &self.y, &s[n..], dobs);
     }
 }
+
+impl std::fmt::Debug for ClosedLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClosedLoop").finish_non_exhaustive()
+    }
+}

@@ -195,10 +195,10 @@ pub struct EstimateArgs {
     #[command(flatten)]
     pub output: OutputDir,
     /// A TOML file with an [estimator] table (the keys of a scenario's).
-    #[arg(long, value_name = "TOML", conflicts_with = "estimator")]
+    #[arg(long, value_name = "TOML", conflicts_with_all = ["estimator", "batch"])]
     pub config: Option<std::path::PathBuf>,
     /// The online estimator, with default gains (finite-time when neither this nor --config).
-    #[arg(long, value_name = "KIND")]
+    #[arg(long, value_name = "KIND", conflicts_with = "batch")]
     pub estimator: Option<String>,
     /// ξ(0), one value per coordinate of z, comma-separated (default: zeros).
     #[arg(long, value_name = "a,b,...", allow_hyphen_values = true)]
