@@ -131,7 +131,7 @@ pub enum Command {
     #[command(
         after_help = "Examples:\n  gpebo estimate levine_marino --data rig.csv --out out/est\n  gpebo estimate models/maglev.toml --data log.csv --batch --out out/batch --map y=coil_current\n\nExit codes: 0 done; 1 the estimation ran and failed (a state became non-finite, a non-separable regression with --batch); 2 bad input (bad data in the log, with file, line and column; bad flags; the --out folder)."
     )]
-    Estimate(EstimateArgs),
+    Estimate(Box<EstimateArgs>),
     /// Excitation along a simulated trajectory: Gramian, interval excitation, identifiability.
     #[command(
         after_help = "Example:\n  gpebo excitation scenarios/prismatic_robot.toml --window 1 --delta 1e-3 --out out/robot"
