@@ -57,6 +57,7 @@ pub mod immersion;
 pub mod integrators;
 pub mod model;
 pub mod observer;
+pub mod offline;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod regression;

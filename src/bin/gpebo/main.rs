@@ -3,6 +3,7 @@
 
 mod cli;
 mod codegen;
+mod estimate;
 mod simulate;
 
 use clap::Parser;
