@@ -182,3 +182,107 @@ fn a_false_relation_is_reported() {
     );
     assert!(!d.verified());
 }
+
+fn inline(text: &str) -> gpebo::model::Model {
+    gpebo::model::parse_model("inline.toml", std::sync::Arc::new(text.to_string())).unwrap()
+}
+
+fn implied_origins(d: &Design) -> Vec<String> {
+    d.regression
+        .implied
+        .iter()
+        .map(|r| r.origin.clone())
+        .collect()
+}
+
+/// Coordinates that are products and powers of others: the output `x1²x2²` is the larger
+/// coordinate itself (the largest monomial is taken first, although `x1·x2` is proposed
+/// before it), and each coordinate that factors completely into others and states gives a
+/// relation, with two factors (`x1·x2`, `(x1·x2)²`) or three (`x1³`); `x2²·exp(x3)` does not
+/// factor (`exp(x3)` is no coordinate) and gives none.
+#[test]
+fn coordinates_that_are_products_of_others_give_relations() {
+    let m = inline(
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+         x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
+         phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    let r = &d.regression;
+    let z: Vec<String> = d
+        .immersion
+        .z
+        .iter()
+        .map(|e| e.to_text(&r.symbols))
+        .collect();
+    assert_eq!(z[3..], ["x1*x2", "x1^2*x2^2", "x1^3", "x2^2*exp(x3)"]);
+    let zy = r.equations[0].z_form.to_text(&r.symbols);
+    assert_eq!(zy, "-y + z5");
+    assert_eq!(
+        implied_origins(&d),
+        ["z4 = z1*z2", "z5 = z4^2", "z6 = z1^3"]
+    );
+}
+
+/// `sin² + cos² = 1` only for a sine and a cosine of the same argument, `exp(a)·exp(b) = 1`
+/// only for `b = −a`: two angles and three exponentials give exactly three relations.
+#[test]
+fn trigonometric_and_exponential_relations_pair_the_same_argument() {
+    let m = inline(
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+         x1='u'\nx2='u'\nx3='sin(x1) + cos(x2) + exp(x1) + exp(x2) + exp(-x1)'\n\
+         [output]\ny='x3'\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    let mut origins = implied_origins(&d);
+    origins.sort();
+    assert_eq!(
+        origins,
+        [
+            "exp(-x1) * exp(x1) = 1",
+            "sin(x1)^2 + cos(x1)^2 = 1",
+            "sin(x2)^2 + cos(x2)^2 = 1"
+        ]
+    );
+}
+
+/// A negative power of a state is not a power of `z_i`: it stays in `x`, and the equation is
+/// rejected as non-separable, naming `x2`.
+#[test]
+fn a_negative_power_of_a_state_stays_in_x() {
+    let m = inline(
+        "name='p'\nstates=['x1','x2']\noutputs=['y1','y2']\n[dynamics]\nx1='-x1'\nx2='-x2'\n\
+         [output]\ny1='x1'\ny2='x1 + 1/x2'\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    let r = &d.regression;
+    assert_eq!(r.equations.len(), 1);
+    assert_eq!(r.rejected.len(), 1);
+    assert_eq!(r.rejected[0].source, "output y2");
+    assert!(
+        r.rejected[0]
+            .reason
+            .starts_with("`x2` appears with a negative power"),
+        "{}",
+        r.rejected[0].reason
+    );
+}
+
+/// `same_equation` is true exactly for a non-zero constant multiple.
+#[test]
+fn same_equation_is_a_constant_multiple() {
+    use gpebo::regression::coordinates::same_equation;
+    let m = inline("name='p'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='-x1'\nx2='-x2'\n[output]\ny='x1'\n");
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    assert!(same_equation(
+        &e("x1^2 + 2*x2 - 1"),
+        &e("-3*x1^2 - 6*x2 + 3")
+    ));
+    assert!(same_equation(&e("x1^2 + 2*x2 - 1"), &e("x1^2 + 2*x2 - 1")));
+    assert!(same_equation(&e("0"), &e("0")));
+    assert!(!same_equation(&e("0"), &e("x1")));
+    assert!(!same_equation(&e("x1"), &e("0")));
+    assert!(!same_equation(&e("x1^2 + 2*x2"), &e("x1^2 + 3*x2")));
+    assert!(!same_equation(&e("x1^2 + 2*x2"), &e("x1^2 + 2*x2 + 1")));
+    assert!(!same_equation(&e("x1^2 + 2*x2"), &e("x2 + 2*x1^2")));
+}
