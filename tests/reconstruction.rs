@@ -310,3 +310,84 @@ fn design_cli_names_the_state_it_does_not_deliver() {
         "{err}"
     );
 }
+
+/// Every bundled model's reconstruction: the route and map of each state, and the order of
+/// evaluation (measured states first, then those from θ, then the algebraic ones; a map that
+/// reads other states, PMSM's angle from the currents, comes after them).
+#[test]
+fn every_bundled_reconstruction_route_and_order() {
+    let expected: &[(&str, &[usize], &[&str])] = &[
+        ("levine_marino", &[0, 1], &["measured y", "theta z2"]),
+        (
+            "bernard_7_1",
+            &[0, 1, 2],
+            &["measured y", "theta z2", "theta z3"],
+        ),
+        (
+            "bernard_7_2",
+            &[0, 1, 2],
+            &["measured y", "theta z2", "theta z3"],
+        ),
+        ("remark4", &[0, 1], &["measured y", "theta z2"]),
+        ("maglev", &[0, 1, 2], &["theta z1", "theta z2", "theta z3"]),
+        (
+            "pmsm",
+            &[0, 1, 2],
+            &[
+                "theta z1",
+                "theta z2",
+                "coordinate atan2(-x2/lambda_m + L*y2/lambda_m, -x1/lambda_m + L*y1/lambda_m)/n_p",
+                "none",
+            ],
+        ),
+        (
+            "prismatic_robot",
+            &[0, 1, 2, 3],
+            &["measured y1", "measured y2", "theta z3", "theta z4"],
+        ),
+        (
+            "prismatic_robot_hamiltonian",
+            &[0, 1, 2, 3],
+            &["measured y1", "measured y2", "theta z3", "theta z4"],
+        ),
+        (
+            "robotic_leg",
+            &[0, 3, 4],
+            &["measured y", "none", "none", "theta z4", "theta z5", "none"],
+        ),
+        (
+            "pendulum_velocity",
+            &[1, 0],
+            &["coordinate atan2(z3, z4)", "measured y"],
+        ),
+        (
+            "smib_flux_decay",
+            &[1, 2, 0],
+            &["coordinate atan2(z5, z4)", "measured y1", "theta z3"],
+        ),
+        ("sir", &[1, 0], &["theta z1", "measured y", "none"]),
+    ];
+    assert_eq!(expected.len(), gpebo::cli::bundled::MODELS.len());
+    for (name, order, routes) in expected {
+        let d = design(
+            &gpebo::cli::resolve_model(name).unwrap(),
+            &Options::default(),
+        )
+        .unwrap();
+        let r = &d.reconstruction;
+        let got: Vec<String> = r
+            .states
+            .iter()
+            .map(|s| match &s.expr {
+                Some(e) => format!("{} {}", s.via.as_str(), e.to_text(&d.regression.symbols)),
+                None => s.via.as_str().to_string(),
+            })
+            .collect();
+        assert_eq!(got, *routes, "{name}");
+        assert_eq!(r.order, *order, "{name}");
+        let delivered: Vec<usize> = (0..routes.len()).filter(|&i| routes[i] != "none").collect();
+        assert_eq!(r.delivered(), delivered, "{name}");
+        let not: Vec<usize> = (0..routes.len()).filter(|&i| routes[i] == "none").collect();
+        assert_eq!(r.not_delivered(), not, "{name}");
+    }
+}
