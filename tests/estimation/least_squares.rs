@@ -67,3 +67,81 @@ fn spectral_norm_uses_warm_started_jacobi() {
     // Warm start: on average at most ~1–2 sweeps per call.
     assert!((st.sweeps as f64) / (st.calls as f64) < 2.0, "{st:?}");
 }
+
+/// One derivative against the textbook formulas on full matrices, with more equations than
+/// parameters (p = 3, m = 2), a non-diagonal `F`, `z ≠ 1` and `‖F‖ < k` (χ > 0):
+/// `η̂' = γ F ψᵀ (Y − ψ η̂)`, `F' = −γ F ψᵀ ψ F + χ F`, `z' = −χ z`, `χ = χ0 (1 − ‖F‖/k)`.
+#[test]
+fn derivative_matches_the_formulas_with_several_equations() {
+    let (p, m) = (3, 2);
+    let psi = [0.7, -1.3, 2.1, 0.4, -0.6, 1.9];
+    let y = [0.3, -1.1, 2.5];
+    let eta = [0.8, -0.45];
+    let f = [[0.9, 0.35], [0.35, 0.6]];
+    let z = 0.7;
+    let (gamma, chi0, f0, k) = (2.5, 1.5, 0.5, 4.0);
+    for norm in [MatrixNorm::Spectral, MatrixNorm::Frobenius] {
+        let mut est = LeastSquares::try_new(
+            p,
+            LeastSquaresConfig {
+                norm,
+                k: Some(k),
+                ..LeastSquaresConfig::new(gamma, chi0, f0, eta.to_vec())
+            },
+        )
+        .unwrap();
+        let mut s = vec![0.0; est.state_dim()];
+        s[..m].copy_from_slice(&eta);
+        for i in 0..m {
+            for j in i..m {
+                s[m + packed_index(m, i, j)] = f[i][j];
+            }
+        }
+        s[m + 3] = z;
+        let mut ds = vec![f64::NAN; s.len()];
+        est.derivative(&s, &y, &psi, &mut ds);
+
+        let norm_f = match norm {
+            MatrixNorm::Spectral => {
+                let (a, b, c) = (f[0][0], f[0][1], f[1][1]);
+                (a + c) / 2.0 + (((a - c) / 2.0).powi(2) + b * b).sqrt()
+            }
+            MatrixNorm::Frobenius => f.iter().flatten().map(|v| v * v).sum::<f64>().sqrt(),
+        };
+        let chi = chi0 * (1.0 - norm_f / k);
+        assert!((est.last_chi() - chi).abs() < 1e-14, "{norm:?}");
+        let err: Vec<f64> = (0..p)
+            .map(|r| y[r] - (0..m).map(|j| psi[r * m + j] * eta[j]).sum::<f64>())
+            .collect();
+        // ψᵀ e and ψᵀ ψ.
+        let pte: Vec<f64> = (0..m)
+            .map(|j| (0..p).map(|r| psi[r * m + j] * err[r]).sum())
+            .collect();
+        let ptp = |i: usize, j: usize| (0..p).map(|r| psi[r * m + i] * psi[r * m + j]).sum::<f64>();
+        for i in 0..m {
+            let want: f64 = gamma * (0..m).map(|j| f[i][j] * pte[j]).sum::<f64>();
+            assert!(
+                (ds[i] - want).abs() < 1e-12,
+                "{norm:?} eta {i}: {} vs {want}",
+                ds[i]
+            );
+        }
+        for i in 0..m {
+            for j in i..m {
+                let mut fpf = 0.0;
+                for a in 0..m {
+                    for b in 0..m {
+                        fpf += f[i][a] * ptp(a, b) * f[b][j];
+                    }
+                }
+                let want = -gamma * fpf + chi * f[i][j];
+                let got = ds[m + packed_index(m, i, j)];
+                assert!(
+                    (got - want).abs() < 1e-12,
+                    "{norm:?} F[{i},{j}]: {got} vs {want}"
+                );
+            }
+        }
+        assert!((ds[m + 3] + chi * z).abs() < 1e-14, "{norm:?} z");
+    }
+}
