@@ -391,3 +391,28 @@ fn every_bundled_reconstruction_route_and_order() {
         assert_eq!(r.not_delivered(), not, "{name}");
     }
 }
+
+/// A map that reads another state waits for it: `x1 = atan2(y3 − x2, y2 − x2)` (two output
+/// rules) is evaluated after `x2 = atan2(ẑ_sin, ẑ_cos)`, although `x1` comes first and both
+/// are algebraic.
+#[test]
+fn a_map_reading_a_later_state_is_evaluated_after_it() {
+    let m = model(
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y1','y2','y3']\n\
+         [dynamics]\nx1='u'\nx2='x3'\nx3='-sin(x2) + u'\n\
+         [output]\ny1='x3'\ny2='cos(x1) + x2'\ny3='sin(x1) + x2'\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    let text = |i: usize| {
+        r.states[i]
+            .expr
+            .as_ref()
+            .unwrap()
+            .to_text(&d.regression.symbols)
+    };
+    assert_eq!(text(0), "atan2(-x2 + y3, -x2 + y2)");
+    assert_eq!(text(1), "atan2(z4, z5)");
+    assert_eq!(r.order, [2, 1, 0]);
+}
