@@ -390,6 +390,77 @@ fn every_bundled_reconstruction_route_and_order() {
         let not: Vec<usize> = (0..routes.len()).filter(|&i| routes[i] == "none").collect();
         assert_eq!(r.not_delivered(), not, "{name}");
     }
+    // What the maps need: (estimated coordinates, coordinates read, θ entries needed, rows
+    // of Φ to integrate), 0-based.
+    type Needs = (
+        &'static str,
+        &'static [usize],
+        &'static [usize],
+        &'static [usize],
+        &'static [usize],
+    );
+    let needs: &[Needs] = &[
+        ("levine_marino", &[0, 1, 2], &[1], &[1], &[1]),
+        (
+            "bernard_7_1",
+            &[0, 1, 2, 3, 4],
+            &[1, 2],
+            &[1, 2, 3, 4],
+            &[1, 3, 4],
+        ),
+        (
+            "bernard_7_2",
+            &[0, 1, 2, 3, 4],
+            &[1, 2],
+            &[1, 2, 3, 4],
+            &[1, 3, 4],
+        ),
+        ("remark4", &[0, 1, 2, 3], &[1], &[0, 1, 2, 3], &[0, 1, 2, 3]),
+        (
+            "maglev",
+            &[0, 1, 2, 3],
+            &[0, 1, 2],
+            &[0, 1, 2, 3],
+            &[1, 2, 3],
+        ),
+        ("pmsm", &[0, 1], &[0, 1], &[0, 1], &[]),
+        (
+            "prismatic_robot",
+            &[0, 1, 2, 3, 4],
+            &[2, 3],
+            &[2, 3, 4],
+            &[3, 4],
+        ),
+        (
+            "prismatic_robot_hamiltonian",
+            &[0, 1, 2, 3, 4],
+            &[2, 3],
+            &[2, 3, 4],
+            &[3, 4],
+        ),
+        ("robotic_leg", &[0, 3, 4, 6], &[3, 4], &[3, 4, 6], &[3, 6]),
+        ("pendulum_velocity", &[1, 2, 3], &[2, 3], &[2, 3], &[2, 3]),
+        (
+            "smib_flux_decay",
+            &[1, 2, 3, 4],
+            &[2, 3, 4],
+            &[2, 3, 4],
+            &[2, 3, 4],
+        ),
+        ("sir", &[0, 1], &[0], &[0], &[0]),
+    ];
+    for (name, est, read, theta, rows) in needs {
+        let d = design(
+            &gpebo::cli::resolve_model(name).unwrap(),
+            &Options::default(),
+        )
+        .unwrap();
+        let r = &d.reconstruction;
+        assert_eq!(r.estimated_coordinates, *est, "{name}");
+        assert_eq!(r.coordinates_read, *read, "{name}");
+        assert_eq!(r.theta_needed, *theta, "{name}");
+        assert_eq!(r.rows, *rows, "{name}");
+    }
 }
 
 /// A map that reads another state waits for it: `x1 = atan2(y3 − x2, y2 − x2)` (two output
