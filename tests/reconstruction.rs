@@ -449,6 +449,17 @@ fn every_bundled_reconstruction_route_and_order() {
         ),
         ("sir", &[0, 1], &[0], &[0], &[0]),
     ];
+    // Why PMSM's load torque x4 is not delivered: the one θ entry its row needs.
+    let d = design(
+        &gpebo::cli::resolve_model("pmsm").unwrap(),
+        &Options::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        d.reconstruction.states[3].note,
+        "x = D(xi - Phi theta) needs theta4 for x4, which the regression does not determine, \
+         and no estimated coordinate or output gives x4 algebraically"
+    );
     for (name, est, read, theta, rows) in needs {
         let d = design(
             &gpebo::cli::resolve_model(name).unwrap(),
