@@ -310,3 +310,191 @@ fn design_cli_names_the_state_it_does_not_deliver() {
         "{err}"
     );
 }
+
+/// Every bundled model's reconstruction: the route and map of each state, and the order of
+/// evaluation (measured states first, then those from θ, then the algebraic ones; a map that
+/// reads other states, PMSM's angle from the currents, comes after them).
+#[test]
+fn every_bundled_reconstruction_route_and_order() {
+    let expected: &[(&str, &[usize], &[&str])] = &[
+        ("levine_marino", &[0, 1], &["measured y", "theta z2"]),
+        (
+            "bernard_7_1",
+            &[0, 1, 2],
+            &["measured y", "theta z2", "theta z3"],
+        ),
+        (
+            "bernard_7_2",
+            &[0, 1, 2],
+            &["measured y", "theta z2", "theta z3"],
+        ),
+        ("remark4", &[0, 1], &["measured y", "theta z2"]),
+        ("maglev", &[0, 1, 2], &["theta z1", "theta z2", "theta z3"]),
+        (
+            "pmsm",
+            &[0, 1, 2],
+            &[
+                "theta z1",
+                "theta z2",
+                "coordinate atan2(-x2/lambda_m + L*y2/lambda_m, -x1/lambda_m + L*y1/lambda_m)/n_p",
+                "none",
+            ],
+        ),
+        (
+            "prismatic_robot",
+            &[0, 1, 2, 3],
+            &["measured y1", "measured y2", "theta z3", "theta z4"],
+        ),
+        (
+            "prismatic_robot_hamiltonian",
+            &[0, 1, 2, 3],
+            &["measured y1", "measured y2", "theta z3", "theta z4"],
+        ),
+        (
+            "robotic_leg",
+            &[0, 3, 4],
+            &["measured y", "none", "none", "theta z4", "theta z5", "none"],
+        ),
+        (
+            "pendulum_velocity",
+            &[1, 0],
+            &["coordinate atan2(z3, z4)", "measured y"],
+        ),
+        (
+            "smib_flux_decay",
+            &[1, 2, 0],
+            &["coordinate atan2(z5, z4)", "measured y1", "theta z3"],
+        ),
+        ("sir", &[1, 0], &["theta z1", "measured y", "none"]),
+    ];
+    assert_eq!(expected.len(), gpebo::cli::bundled::MODELS.len());
+    for (name, order, routes) in expected {
+        let d = design(
+            &gpebo::cli::resolve_model(name).unwrap(),
+            &Options::default(),
+        )
+        .unwrap();
+        let r = &d.reconstruction;
+        let got: Vec<String> = r
+            .states
+            .iter()
+            .map(|s| match &s.expr {
+                Some(e) => format!("{} {}", s.via.as_str(), e.to_text(&d.regression.symbols)),
+                None => s.via.as_str().to_string(),
+            })
+            .collect();
+        assert_eq!(got, *routes, "{name}");
+        assert_eq!(r.order, *order, "{name}");
+        let delivered: Vec<usize> = (0..routes.len()).filter(|&i| routes[i] != "none").collect();
+        assert_eq!(r.delivered(), delivered, "{name}");
+        let not: Vec<usize> = (0..routes.len()).filter(|&i| routes[i] == "none").collect();
+        assert_eq!(r.not_delivered(), not, "{name}");
+    }
+    // What the maps need: (estimated coordinates, coordinates read, θ entries needed, rows
+    // of Φ to integrate), 0-based.
+    type Needs = (
+        &'static str,
+        &'static [usize],
+        &'static [usize],
+        &'static [usize],
+        &'static [usize],
+    );
+    let needs: &[Needs] = &[
+        ("levine_marino", &[0, 1, 2], &[1], &[1], &[1]),
+        (
+            "bernard_7_1",
+            &[0, 1, 2, 3, 4],
+            &[1, 2],
+            &[1, 2, 3, 4],
+            &[1, 3, 4],
+        ),
+        (
+            "bernard_7_2",
+            &[0, 1, 2, 3, 4],
+            &[1, 2],
+            &[1, 2, 3, 4],
+            &[1, 3, 4],
+        ),
+        ("remark4", &[0, 1, 2, 3], &[1], &[0, 1, 2, 3], &[0, 1, 2, 3]),
+        (
+            "maglev",
+            &[0, 1, 2, 3],
+            &[0, 1, 2],
+            &[0, 1, 2, 3],
+            &[1, 2, 3],
+        ),
+        ("pmsm", &[0, 1], &[0, 1], &[0, 1], &[]),
+        (
+            "prismatic_robot",
+            &[0, 1, 2, 3, 4],
+            &[2, 3],
+            &[2, 3, 4],
+            &[3, 4],
+        ),
+        (
+            "prismatic_robot_hamiltonian",
+            &[0, 1, 2, 3, 4],
+            &[2, 3],
+            &[2, 3, 4],
+            &[3, 4],
+        ),
+        ("robotic_leg", &[0, 3, 4, 6], &[3, 4], &[3, 4, 6], &[3, 6]),
+        ("pendulum_velocity", &[1, 2, 3], &[2, 3], &[2, 3], &[2, 3]),
+        (
+            "smib_flux_decay",
+            &[1, 2, 3, 4],
+            &[2, 3, 4],
+            &[2, 3, 4],
+            &[2, 3, 4],
+        ),
+        ("sir", &[0, 1], &[0], &[0], &[0]),
+    ];
+    // Why PMSM's load torque x4 is not delivered: the one θ entry its row needs.
+    let d = design(
+        &gpebo::cli::resolve_model("pmsm").unwrap(),
+        &Options::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        d.reconstruction.states[3].note,
+        "x = D(xi - Phi theta) needs theta4 for x4, which the regression does not determine, \
+         and no estimated coordinate or output gives x4 algebraically"
+    );
+    for (name, est, read, theta, rows) in needs {
+        let d = design(
+            &gpebo::cli::resolve_model(name).unwrap(),
+            &Options::default(),
+        )
+        .unwrap();
+        let r = &d.reconstruction;
+        assert_eq!(r.estimated_coordinates, *est, "{name}");
+        assert_eq!(r.coordinates_read, *read, "{name}");
+        assert_eq!(r.theta_needed, *theta, "{name}");
+        assert_eq!(r.rows, *rows, "{name}");
+    }
+}
+
+/// A map that reads another state waits for it: `x1 = atan2(y3 − x2, y2 − x2)` (two output
+/// rules) is evaluated after `x2 = atan2(ẑ_sin, ẑ_cos)`, although `x1` comes first and both
+/// are algebraic.
+#[test]
+fn a_map_reading_a_later_state_is_evaluated_after_it() {
+    let m = model(
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y1','y2','y3']\n\
+         [dynamics]\nx1='u'\nx2='x3'\nx3='-sin(x2) + u'\n\
+         [output]\ny1='x3'\ny2='cos(x1) + x2'\ny3='sin(x1) + x2'\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    let text = |i: usize| {
+        r.states[i]
+            .expr
+            .as_ref()
+            .unwrap()
+            .to_text(&d.regression.symbols)
+    };
+    assert_eq!(text(0), "atan2(-x2 + y3, -x2 + y2)");
+    assert_eq!(text(1), "atan2(z4, z5)");
+    assert_eq!(r.order, [2, 1, 0]);
+}
