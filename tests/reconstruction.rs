@@ -367,13 +367,9 @@ fn every_bundled_reconstruction_route_and_order() {
         ),
         ("sir", &[1, 0], &["theta z1", "measured y", "none"]),
     ];
-    assert_eq!(expected.len(), gpebo::cli::bundled::MODELS.len());
+    assert_eq!(expected.len(), gpebo::model::bundled::MODELS.len());
     for (name, order, routes) in expected {
-        let d = design(
-            &gpebo::cli::resolve_model(name).unwrap(),
-            &Options::default(),
-        )
-        .unwrap();
+        let d = design(&gpebo::model::resolve(name).unwrap(), &Options::default()).unwrap();
         let r = &d.reconstruction;
         let got: Vec<String> = r
             .states
@@ -450,22 +446,14 @@ fn every_bundled_reconstruction_route_and_order() {
         ("sir", &[0, 1], &[0], &[0], &[0]),
     ];
     // Why PMSM's load torque x4 is not delivered: the one θ entry its row needs.
-    let d = design(
-        &gpebo::cli::resolve_model("pmsm").unwrap(),
-        &Options::default(),
-    )
-    .unwrap();
+    let d = design(&gpebo::model::resolve("pmsm").unwrap(), &Options::default()).unwrap();
     assert_eq!(
         d.reconstruction.states[3].note,
         "x = D(xi - Phi theta) needs theta4 for x4, which the regression does not determine, \
          and no estimated coordinate or output gives x4 algebraically"
     );
     for (name, est, read, theta, rows) in needs {
-        let d = design(
-            &gpebo::cli::resolve_model(name).unwrap(),
-            &Options::default(),
-        )
-        .unwrap();
+        let d = design(&gpebo::model::resolve(name).unwrap(), &Options::default()).unwrap();
         let r = &d.reconstruction;
         assert_eq!(r.estimated_coordinates, *est, "{name}");
         assert_eq!(r.coordinates_read, *read, "{name}");
