@@ -131,32 +131,10 @@ impl<'a> Plan<'a> {
                 .map(|(s, v)| (ident(model.name_of(*s)), s.index(), *v))
                 .collect()
         };
-        // The runtime's expressions, in the runtime's order (Gpebo::build).
-        let nz = lay.nz;
-        let mut exprs = Vec::new();
-        for i in 0..nz {
-            for k in 0..nz {
-                if !design.immersion.w[i][k].is_zero() {
-                    exprs.push(design.immersion.w[i][k].clone());
-                }
-            }
-        }
-        exprs.extend(design.immersion.l.iter().cloned());
-        exprs.extend(reg.equations.iter().map(|e| e.y.clone()));
-        for e in &reg.equations {
-            exprs.extend(e.psi.iter().cloned());
-        }
+        // The runtime's expressions, in the runtime's order (the same function builds both).
+        let (_, exprs) = crate::observer::gpebo::observer_exprs(design);
         let tape = Tape::compile(&exprs, nsym, &consts);
-        let x_hat_of = |e: &Expr| {
-            e.substitute(&mut |s| {
-                model
-                    .states
-                    .iter()
-                    .position(|x| *x == s)
-                    .map(|j| Expr::sym(syms.x_hat[j]))
-            })
-            .unwrap_or_else(|_| e.clone())
-        };
+        let x_hat_of = |e: &Expr| crate::observer::gpebo::with_estimates(design, &syms, e);
         let rc = &design.reconstruction;
         let mut routes = Vec::new();
         let mut n_angles = 0;

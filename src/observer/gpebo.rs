@@ -254,6 +254,43 @@ fn idx(v: &[SymId]) -> Vec<usize> {
     v.iter().map(|s| s.index()).collect()
 }
 
+/// The expressions of the observer's one tape, in its order: `W`'s non-zero entries (row by
+/// row), `L`, the regression's `Y`, then its `ψ` row by row; and the positions `(i, k)` of
+/// those entries of `W`. Code generation writes the same tape.
+pub(crate) fn observer_exprs(d: &Design) -> (Vec<(usize, usize)>, Vec<Expr>) {
+    let nz = d.immersion.nz();
+    let reg = &d.regression;
+    let mut w_entries = Vec::new();
+    let mut exprs = Vec::new();
+    for i in 0..nz {
+        for k in 0..nz {
+            if !d.immersion.w[i][k].is_zero() {
+                w_entries.push((i, k));
+                exprs.push(d.immersion.w[i][k].clone());
+            }
+        }
+    }
+    exprs.extend(d.immersion.l.iter().cloned());
+    exprs.extend(reg.equations.iter().map(|e| e.y.clone()));
+    for e in &reg.equations {
+        exprs.extend(e.psi.iter().cloned());
+    }
+    (w_entries, exprs)
+}
+
+/// A reconstruction map with every state replaced by its estimate (`x1` → `x1_hat`): other
+/// states in a map stand for their estimates.
+pub(crate) fn with_estimates(d: &Design, syms: &RuntimeSymbols, e: &Expr) -> Expr {
+    e.substitute(&mut |s| {
+        d.model
+            .states
+            .iter()
+            .position(|x| *x == s)
+            .map(|j| Expr::sym(syms.x_hat[j]))
+    })
+    .unwrap_or_else(|_| e.clone())
+}
+
 impl Gpebo {
     /// The GPEBO of `design` with the model's parameter values, `ξ(0) = xi0` and the
     /// estimator `estimator` (DREM's index set defaults to [`drem_indices`]).
@@ -406,16 +443,7 @@ impl Gpebo {
         let off_est = off_phi + phi_var.len();
         let dim = off_est + estimator.state_dim();
 
-        let mut w_entries = Vec::new();
-        let mut exprs = Vec::new();
-        for i in 0..nz {
-            for k in 0..nz {
-                if !d.immersion.w[i][k].is_zero() {
-                    w_entries.push((i, k));
-                    exprs.push(d.immersion.w[i][k].clone());
-                }
-            }
-        }
+        let (w_entries, exprs) = observer_exprs(d);
         let w_rows = (0..nz)
             .map(|i| {
                 let start = w_entries.iter().position(|e| e.0 == i).unwrap_or(0);
@@ -423,23 +451,8 @@ impl Gpebo {
                 start..start + len
             })
             .collect();
-        exprs.extend(d.immersion.l.iter().cloned());
-        exprs.extend(reg.equations.iter().map(|e| e.y.clone()));
-        for e in &reg.equations {
-            exprs.extend(e.psi.iter().cloned());
-        }
         let tape = Tape::compile(&exprs, nsym, &consts);
-        // Reconstruction maps: other states in a map stand for their estimates.
-        let x_hat_of = |e: &Expr| {
-            e.substitute(&mut |s| {
-                model
-                    .states
-                    .iter()
-                    .position(|x| *x == s)
-                    .map(|j| Expr::sym(syms.x_hat[j]))
-            })
-            .unwrap_or_else(|_| e.clone())
-        };
+        let x_hat_of = |e: &Expr| with_estimates(d, syms, e);
         let mut routes = Vec::new();
         let mut periods = vec![None; n];
         for &i in rc.order.iter().chain(&rc.not_delivered()) {
