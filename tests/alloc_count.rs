@@ -265,3 +265,27 @@ fn observer_updates_do_not_allocate() {
         }
     }
 }
+
+/// The EKF's prediction and update allocate nothing either.
+#[test]
+fn ekf_updates_do_not_allocate() {
+    use gpebo::observer::{Ekf, EkfConfig, Observer, OnlineConfig};
+    let model = gpebo::model::resolve("pendulum_velocity").unwrap();
+    let n = model.n();
+    let ekf = Ekf::new(
+        &model,
+        &model.parameter_values(),
+        EkfConfig::new(vec![0.1; n], vec![1.0; n], vec![0.01; n], vec![0.1]),
+    )
+    .unwrap();
+    let mut obs = Observer::from_observer(Box::new(ekf), 1, 1, OnlineConfig::default());
+    obs.update(0.0, &[0.0], &[0.0]).unwrap();
+    let count = allocations(|| {
+        for k in 1..200 {
+            let t = k as f64 * 1e-3;
+            let _ = obs.update(t, &[t.sin()], &[t.cos()]);
+            std::hint::black_box(obs.x_hat());
+        }
+    });
+    assert_eq!(count, 0, "the EKF allocated {count} times");
+}

@@ -133,6 +133,19 @@ pub enum ObserverError {
         /// The value.
         value: f64,
     },
+    /// A value has the wrong sign.
+    #[error("{what} must be {need}, got {value}")]
+    Sign {
+        /// Which vector.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// "positive" or "non-negative".
+        need: &'static str,
+    },
+    /// A model's `f` or `h` has no derivative (an EKF needs its Jacobians).
+    #[error("the model's dynamics or outputs are not differentiable (min, max or clamp): an EKF needs their Jacobians")]
+    NoDerivative,
     /// Bad estimator settings.
     #[error("estimator: {0}")]
     Estimator(#[from] EstimatorConfigError),

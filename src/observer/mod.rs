@@ -24,11 +24,13 @@
 //! without touching them; the cost is one indirect call per right-hand side evaluation
 //! (against the hundreds of tape operations of one evaluation).
 
+pub mod ekf;
 pub mod gpebo;
 pub mod online;
 pub mod reconstruction;
 mod structure;
 
+pub use ekf::{Ekf, EkfConfig};
 pub use gpebo::{drem_indices, Gpebo, ObserverError, RuntimeSymbols};
 pub use online::{Checkpoint, Hold, Observer, OnlineConfig, StepMethod, UpdateError};
 pub use reconstruction::{Reconstruction, StateMap, Via};
@@ -56,6 +58,11 @@ pub trait StateObserver: Send {
     /// A discrete update at a measurement taken at `t` (a Kalman filter's correction). The
     /// default does nothing: a continuous-time observer takes `y` through its flow.
     fn at_sample(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &mut [f64]) {}
+    /// True when [`at_sample`](Self::at_sample) does something (the runner then calls it at
+    /// every measurement; a continuous-time observer need not pay for it).
+    fn updates_at_samples(&self) -> bool {
+        false
+    }
     /// The current estimate of the state.
     fn x_hat(&self) -> &[f64];
     /// The current estimate of the observer's parameters (the GPEBO's `θ̂`; empty for

@@ -299,7 +299,17 @@ impl Observer {
         }
         self.u.copy_from_slice(u);
         self.y.copy_from_slice(y);
-        self.inner.at_sample(t, &self.u, &self.y, &mut self.s);
+        if self.inner.updates_at_samples() {
+            self.inner.at_sample(t, &self.u, &self.y, &mut self.s);
+            if let Some((i, v)) = self.s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(UpdateError::NonFinite {
+                    signal: self.inner.entry_name(i),
+                    value: *v,
+                    from: self.t.unwrap_or(t),
+                    t,
+                });
+            }
+        }
         // What the estimates at t start from: a checkpoint keeps it, so that a resumed run
         // computes these estimates, and all after them, exactly (a warm-started solver).
         self.memory.clear();

@@ -1,0 +1,380 @@
+//! The continuous–discrete extended Kalman filter, as a [`StateObserver`] beside the GPEBO:
+//! between measurements `x̂' = f(x̂, u)` and `Ṗ = A P + P Aᵀ + Q` with `A = ∂f/∂x` at `x̂`; at
+//! each measurement the update with `H = ∂h/∂x`, `K = P Hᵀ (H P Hᵀ + R)⁻¹`,
+//! `x̂ ← x̂ + K (y − h(x̂))` and the Joseph form `P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`, which keeps
+//! `P` symmetric positive semi-definite under rounding.
+//!
+//! The Jacobians are the symbolic derivatives of the model's `f` and `h`, compiled into tapes
+//! once (exact, not finite differences); an update allocates nothing.
+
+use super::{ObserverError, StateObserver};
+use crate::compile::Tape;
+use crate::expr::{Expr, SymId};
+use crate::model::Model;
+
+/// Settings of an [`Ekf`]: the initial estimate and the covariances (diagonals).
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct EkfConfig {
+    /// `x̂(0)`.
+    pub x0_hat: Vec<f64>,
+    /// Diagonal of `P(0)`.
+    pub p0: Vec<f64>,
+    /// Diagonal of the process noise intensity `Q`.
+    pub q: Vec<f64>,
+    /// Diagonal of the measurement noise covariance `R` (one per output).
+    pub r: Vec<f64>,
+}
+
+impl EkfConfig {
+    /// From the initial estimate and the three diagonals.
+    pub fn new(x0_hat: Vec<f64>, p0: Vec<f64>, q: Vec<f64>, r: Vec<f64>) -> Self {
+        EkfConfig { x0_hat, p0, q, r }
+    }
+}
+
+/// The extended Kalman filter of a model. Its state is `x̂` (n) then `P` row-major (n²).
+pub struct Ekf {
+    n: usize,
+    p: usize,
+    f: Tape,
+    a: Tape,
+    h: Tape,
+    hx: Tape,
+    values: Vec<f64>,
+    scratch: Vec<f64>,
+    x_syms: Vec<usize>,
+    u_syms: Vec<usize>,
+    cfg: EkfConfig,
+    x_hat: Vec<f64>,
+    a_now: Vec<f64>,
+    h_now: Vec<f64>,
+    hx_now: Vec<f64>,
+    // Scratch of the update.
+    ph: Vec<f64>,
+    s: Vec<f64>,
+    s_chol: Vec<f64>,
+    k: Vec<f64>,
+    ikh: Vec<f64>,
+    tmp: Vec<f64>,
+    p_new: Vec<f64>,
+}
+
+impl std::fmt::Debug for Ekf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ekf")
+            .field("n", &self.n)
+            .field("outputs", &self.p)
+            .field("config", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What a setting must be.
+#[derive(Clone, Copy, PartialEq)]
+enum Sign {
+    Any,
+    NonNegative,
+    Positive,
+}
+
+fn check(what: &'static str, v: &[f64], len: usize, sign: Sign) -> Result<(), ObserverError> {
+    if v.len() != len {
+        return Err(ObserverError::Length {
+            what,
+            got: v.len(),
+            expected: len,
+        });
+    }
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(ObserverError::NonFinite { what, value: *x });
+    }
+    let bad = |x: f64| match sign {
+        Sign::Any => false,
+        Sign::NonNegative => x < 0.0,
+        Sign::Positive => x <= 0.0,
+    };
+    if let Some(x) = v.iter().find(|x| bad(**x)) {
+        return Err(ObserverError::Sign {
+            what,
+            value: *x,
+            need: if sign == Sign::Positive {
+                "positive"
+            } else {
+                "non-negative"
+            },
+        });
+    }
+    Ok(())
+}
+
+impl Ekf {
+    /// The EKF of `model` with its parameter values `parameters` (by symbol, as
+    /// [`Model::parameter_values`] gives them).
+    ///
+    /// # Errors
+    ///
+    /// A wrong length, a non-finite value, a `P(0)` or `R` entry that is not positive, a `Q`
+    /// entry that is negative, or a model whose `f` or `h` has no derivative.
+    pub fn new(model: &Model, parameters: &[f64], cfg: EkfConfig) -> Result<Ekf, ObserverError> {
+        let (n, p) = (model.n(), model.outputs.len());
+        check("x0_hat", &cfg.x0_hat, n, Sign::Any)?;
+        check("P0", &cfg.p0, n, Sign::Positive)?;
+        check("Q", &cfg.q, n, Sign::NonNegative)?;
+        check("R", &cfg.r, p, Sign::Positive)?;
+        let nsym = model.symbols.len();
+        let consts: Vec<(SymId, f64)> = model
+            .parameters
+            .iter()
+            .map(|(s, _)| (*s, parameters.get(s.index()).copied().unwrap_or(f64::NAN)))
+            .collect();
+        let to_states = |e: &Expr| {
+            crate::immersion::verify::outputs_to_states(model, e).unwrap_or_else(|_| e.clone())
+        };
+        let f: Vec<Expr> = model.dynamics.iter().map(to_states).collect();
+        let h: Vec<Expr> = model.output_maps.iter().map(to_states).collect();
+        let jac = |v: &[Expr]| -> Result<Vec<Expr>, ObserverError> {
+            let mut out = Vec::with_capacity(v.len() * n);
+            for e in v {
+                for x in &model.states {
+                    out.push(e.diff(*x).map_err(|_| ObserverError::NoDerivative)?);
+                }
+            }
+            Ok(out)
+        };
+        let (a, hx) = (jac(&f)?, jac(&h)?);
+        let tapes = [
+            Tape::compile(&f, nsym, &consts),
+            Tape::compile(&a, nsym, &consts),
+            Tape::compile(&h, nsym, &consts),
+            Tape::compile(&hx, nsym, &consts),
+        ];
+        let scratch = tapes.iter().map(Tape::scratch_len).max().unwrap_or(0);
+        let [f, a, h, hx] = tapes;
+        let mut values = vec![f64::NAN; nsym];
+        for (s, v) in &consts {
+            values[s.index()] = *v;
+        }
+        Ok(Ekf {
+            n,
+            p,
+            f,
+            a,
+            h,
+            hx,
+            values,
+            scratch: vec![0.0; scratch],
+            x_syms: model.states.iter().map(|s| s.index()).collect(),
+            u_syms: model.inputs.iter().map(|s| s.index()).collect(),
+            x_hat: cfg.x0_hat.clone(),
+            cfg,
+            a_now: vec![0.0; n * n],
+            h_now: vec![0.0; p],
+            hx_now: vec![0.0; p * n],
+            ph: vec![0.0; n * p],
+            s: vec![0.0; p * p],
+            s_chol: vec![0.0; p * p],
+            k: vec![0.0; n * p],
+            ikh: vec![0.0; n * n],
+            tmp: vec![0.0; n * n],
+            p_new: vec![0.0; n * n],
+        })
+    }
+
+    fn load(&mut self, u: &[f64], x: &[f64]) {
+        for (&sym, v) in self.x_syms.iter().zip(x) {
+            self.values[sym] = *v;
+        }
+        for (&sym, v) in self.u_syms.iter().zip(u) {
+            self.values[sym] = *v;
+        }
+    }
+}
+
+impl StateObserver for Ekf {
+    fn name(&self) -> &'static str {
+        "ekf"
+    }
+
+    fn state_dim(&self) -> usize {
+        self.n + self.n * self.n
+    }
+
+    fn init(&mut self, s: &mut [f64]) {
+        let n = self.n;
+        s[..n].copy_from_slice(&self.cfg.x0_hat);
+        s[n..].fill(0.0);
+        for i in 0..n {
+            s[n + i * n + i] = self.cfg.p0[i];
+        }
+    }
+
+    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
+        self.x_hat.copy_from_slice(&s[..self.n]);
+    }
+
+    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
+        let n = self.n;
+        let (x, pm) = s.split_at(n);
+        self.load(u, x);
+        let (dx, dp) = ds.split_at_mut(n);
+        self.f.eval(&self.values, &mut self.scratch, dx);
+        self.a
+            .eval(&self.values, &mut self.scratch, &mut self.a_now);
+        // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ).
+        for i in 0..n {
+            for j in 0..n {
+                let mut ap = 0.0;
+                for k in 0..n {
+                    ap += self.a_now[i * n + k] * pm[k * n + j];
+                }
+                self.tmp[i * n + j] = ap;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                dp[i * n + j] = self.tmp[i * n + j] + self.tmp[j * n + i];
+            }
+            dp[i * n + i] += self.cfg.q[i];
+        }
+    }
+
+    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
+        let (n, p) = (self.n, self.p);
+        if p == 0 {
+            return;
+        }
+        let (x, pm) = s.split_at_mut(n);
+        self.load(u, x);
+        self.h
+            .eval(&self.values, &mut self.scratch, &mut self.h_now);
+        self.hx
+            .eval(&self.values, &mut self.scratch, &mut self.hx_now);
+        let hx = &self.hx_now;
+        // PHᵀ (n × p), S = H P Hᵀ + R (p × p).
+        for i in 0..n {
+            for j in 0..p {
+                self.ph[i * p + j] = (0..n).map(|k| pm[i * n + k] * hx[j * n + k]).sum();
+            }
+        }
+        for i in 0..p {
+            for j in 0..p {
+                self.s[i * p + j] = (0..n).map(|k| hx[i * n + k] * self.ph[k * p + j]).sum();
+            }
+            self.s[i * p + i] += self.cfg.r[i];
+        }
+        // Cholesky of S; a S that is not positive definite poisons the state, so the runner
+        // reports the covariance with the time.
+        if !cholesky(&self.s, p, &mut self.s_chol) {
+            pm.fill(f64::NAN);
+            return;
+        }
+        // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
+        for i in 0..n {
+            let row = &mut self.k[i * p..(i + 1) * p];
+            row.copy_from_slice(&self.ph[i * p..(i + 1) * p]);
+            chol_solve(&self.s_chol, p, row);
+        }
+        for (i, xi) in x.iter_mut().enumerate() {
+            let dx: f64 = (0..p)
+                .map(|j| self.k[i * p + j] * (y[j] - self.h_now[j]))
+                .sum();
+            *xi += dx;
+        }
+        // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
+        for i in 0..n {
+            for j in 0..n {
+                let kh: f64 = (0..p).map(|l| self.k[i * p + l] * hx[l * n + j]).sum();
+                self.ikh[i * n + j] = if i == j { 1.0 } else { 0.0 } - kh;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.tmp[i * n + j] = (0..n).map(|k| self.ikh[i * n + k] * pm[k * n + j]).sum();
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                let mut v: f64 = (0..n)
+                    .map(|k| self.tmp[i * n + k] * self.ikh[j * n + k])
+                    .sum();
+                for l in 0..p {
+                    v += self.k[i * p + l] * self.cfg.r[l] * self.k[j * p + l];
+                }
+                self.p_new[i * n + j] = v;
+            }
+        }
+        // Exactly symmetric.
+        for i in 0..n {
+            for j in 0..n {
+                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
+            }
+        }
+        self.x_hat.copy_from_slice(x);
+    }
+
+    fn updates_at_samples(&self) -> bool {
+        true
+    }
+
+    fn x_hat(&self) -> &[f64] {
+        &self.x_hat
+    }
+
+    fn entry_name(&self, k: usize) -> String {
+        let n = self.n;
+        if k < n {
+            format!("x{}_hat (the EKF's estimate)", k + 1)
+        } else {
+            let (i, j) = ((k - n) / n, (k - n) % n);
+            format!(
+                "P{}_{} (entry ({}, {}) of the EKF's covariance P)",
+                i + 1,
+                j + 1,
+                i + 1,
+                j + 1
+            )
+        }
+    }
+}
+
+/// Lower Cholesky factor of the symmetric `p × p` matrix `a` into `l`; `false` when `a` is
+/// not (numerically) positive definite.
+fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
+    l.fill(0.0);
+    for i in 0..p {
+        for j in 0..=i {
+            let mut v = a[i * p + j];
+            for k in 0..j {
+                v -= l[i * p + k] * l[j * p + k];
+            }
+            if i == j {
+                if !(v > 0.0 && v.is_finite()) {
+                    return false;
+                }
+                l[i * p + i] = v.sqrt();
+            } else {
+                l[i * p + j] = v / l[j * p + j];
+            }
+        }
+    }
+    true
+}
+
+/// Solves `L Lᵀ z = b` in place.
+fn chol_solve(l: &[f64], p: usize, b: &mut [f64]) {
+    for i in 0..p {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= l[i * p + k] * b[k];
+        }
+        b[i] = v / l[i * p + i];
+    }
+    for i in (0..p).rev() {
+        let mut v = b[i];
+        for k in i + 1..p {
+            v -= l[k * p + i] * b[k];
+        }
+        b[i] = v / l[i * p + i];
+    }
+}
