@@ -471,3 +471,57 @@ fn map_renames_and_semicolons_are_detected() {
     assert_eq!(v["log"]["rows"], 100);
     assert!(out.join("estimate.csv").exists() && out.join("summary.json").exists());
 }
+
+/// The error of the batch θ̂ from a log shrinks at the order of the hold as the log's sampling
+/// gets finer: about 2× per halving with the zero-order hold (first order), about 4× with
+/// linear interpolation (second order). The truth is the simulation at a fine sample.
+#[test]
+fn the_hold_s_error_shrinks_at_its_order() {
+    use gpebo::observer::Hold;
+    use gpebo::offline::{fit, BatchConfig, Reconstructor, SampleSource, Samples};
+    let file = ScenarioFile::read(Path::new("scenarios/levine_marino.toml")).unwrap();
+    let base = Scenario::resolve(file).unwrap();
+    let d = base.design.clone();
+    let cols = gpebo::Columns::of(&d);
+    let fine = 1e-4;
+    let sc = Scenario::builder(d.clone())
+        .x0(&base.x0)
+        .xi0(&base.xi0)
+        .t_end(2.0)
+        .sample(fine)
+        .method(gpebo::integrators::Method::Rk4 { dt: fine / 4.0 })
+        .build()
+        .unwrap();
+    let mut rec = gpebo::simulation::Recorder::default();
+    gpebo::simulation::run(&sc, &mut [&mut rec]).1.unwrap();
+    let (t_all, y_all) = (rec.column(0), rec.column(cols.y(0)));
+    let error = |every: usize, hold: Hold| -> f64 {
+        let t: Vec<f64> = t_all.iter().step_by(every).copied().collect();
+        let y: Vec<f64> = y_all.iter().step_by(every).copied().collect();
+        let cfg = BatchConfig::default().online(gpebo::OnlineConfig::default().hold(hold));
+        let f = fit(&d, &sc.xi0, &cfg, &mut Samples::new(&t, &[], &y)).unwrap();
+        let mut recon = Reconstructor::new(&d, &sc.xi0, &cfg, &f.fit).unwrap();
+        let mut src = Samples::new(&t, &[], &y);
+        let (mut u, mut yk) = (vec![], vec![0.0]);
+        let t0 = src.next_sample(&mut u, &mut yk).unwrap().unwrap();
+        recon.update(t0, &u, &yk).unwrap();
+        let scale = sc.theta.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        sc.theta
+            .iter()
+            .zip(recon.theta_hat())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / scale
+    };
+    for (hold, lo, hi) in [(Hold::ZeroOrder, 1.6, 2.6), (Hold::Linear, 3.0, 5.0)] {
+        let e: Vec<f64> = [32, 16, 8].iter().map(|&k| error(k, hold)).collect();
+        eprintln!("{hold:?}: relative θ errors at sample 3.2e-3, 1.6e-3, 8e-4: {e:?}");
+        for w in e.windows(2) {
+            let ratio = w[0] / w[1];
+            assert!(
+                (lo..hi).contains(&ratio),
+                "{hold:?}: errors {e:?}, ratio {ratio:.2} per halving, expected {lo}..{hi}"
+            );
+        }
+    }
+}
