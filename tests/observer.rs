@@ -208,3 +208,43 @@ fn a_built_scenario_names_what_is_wrong() {
     run(&sc, &mut [&mut rec]).1.unwrap();
     assert_eq!(rec.rows(), 101);
 }
+
+#[test]
+fn x0_hat_starts_the_gpebo_from_an_estimate() {
+    // ξ(0) = col(x̂(0), φ(x̂(0))): the pendulum's z = (x1, x2, sin x1, cos x1).
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string("scenarios/pendulum_velocity.toml")
+        .unwrap()
+        .replace("xi0 = [1.5, 0.0, 0.9975, 0.0707]", "x0_hat = [1.5, 0.0]")
+        .replace(
+            "../models/",
+            &format!("{}/models/", env!("CARGO_MANIFEST_DIR")),
+        );
+    let p = dir.path().join("s.toml");
+    std::fs::write(&p, &text).unwrap();
+    let sc = Scenario::resolve(ScenarioFile::read(&p).unwrap()).unwrap();
+    let want = [1.5, 0.0, 1.5f64.sin(), 1.5f64.cos()];
+    assert_eq!(sc.xi0, want);
+    // θ̂(0) = 0 gives x̂(0) = x0_hat.
+    let mut rec = Recorder::default();
+    let mut short = sc.clone();
+    short.t_end = 0.05;
+    run(&short, &mut [&mut rec]).1.unwrap();
+    let c = Columns::of(&sc.design);
+    assert!((rec.data[c.x_hat(0)] - 1.5).abs() < 1e-12);
+    // The builder says the same; both keys at once, or neither, are errors.
+    let b = Scenario::builder(sc.design.clone())
+        .x0(&sc.x0)
+        .x0_hat(&[1.5, 0.0]);
+    assert_eq!(b.clone().build().unwrap().xi0, want);
+    assert_eq!(
+        b.xi0(&want).build().unwrap_err().to_string(),
+        "give either xi0 or x0_hat, not both"
+    );
+    std::fs::write(&p, text.replace("x0_hat = [1.5, 0.0]", "")).unwrap();
+    let e = match Scenario::resolve(ScenarioFile::read(&p).unwrap()) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("accepted an observer with neither xi0 nor x0_hat"),
+    };
+    assert_eq!(e, "[observer] needs xi0 or x0_hat");
+}

@@ -40,6 +40,7 @@ pub struct ScenarioBuilder {
     label: String,
     x0: Option<Vec<f64>>,
     xi0: Option<Vec<f64>>,
+    x0_hat: Option<Vec<f64>>,
     estimator: Option<EstimatorConfig>,
     laws: Vec<(String, String)>,
     constants: Vec<(String, f64)>,
@@ -61,6 +62,7 @@ impl ScenarioBuilder {
             label: "<scenario built in code>".to_string(),
             x0: None,
             xi0: None,
+            x0_hat: None,
             estimator: None,
             laws: Vec::new(),
             constants: Vec::new(),
@@ -90,6 +92,13 @@ impl ScenarioBuilder {
     /// The observer's `ξ(0)` (one value per coordinate of `z`).
     pub fn xi0(mut self, xi0: &[f64]) -> Self {
         self.xi0 = Some(xi0.to_vec());
+        self
+    }
+
+    /// `ξ(0) = col(x̂(0), φ(x̂(0)))`: the observer starts from the estimate `x0_hat` (with
+    /// `θ̂(0) = 0`), the same point another observer would start from.
+    pub fn x0_hat(mut self, x0_hat: &[f64]) -> Self {
+        self.x0_hat = Some(x0_hat.to_vec());
         self
     }
 
@@ -187,7 +196,17 @@ impl ScenarioBuilder {
         let model = &d.model;
         let (n, nz) = (model.n(), d.immersion.nz());
         let x0 = self.vector(&self.x0, n, "x0")?;
-        let xi0 = self.vector(&self.xi0, nz, "xi0")?;
+        let xi0 = match &self.x0_hat {
+            None => self.vector(&self.xi0, nz, "xi0")?,
+            Some(_) if self.xi0.is_some() => {
+                return Err(self.error("give either xi0 or x0_hat, not both"))
+            }
+            Some(_) => {
+                let x0_hat = self.vector(&self.x0_hat, n, "x0_hat")?;
+                let xi0 = super::setup::xi0_from_estimate(d, &x0_hat);
+                self.vector(&Some(xi0), nz, "xi0 from x0_hat")?
+            }
+        };
         if d.regression.equations.is_empty() {
             return Err(
                 self.error("the design has no separable regression equation to estimate from")

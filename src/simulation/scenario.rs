@@ -85,7 +85,10 @@ pub struct RawPlant {
 #[serde(deny_unknown_fields)]
 pub struct RawObserver {
     /// `ξ(0)`, in the design's coordinates.
-    pub xi0: Spanned<Vec<f64>>,
+    pub xi0: Option<Spanned<Vec<f64>>>,
+    /// An initial estimate of the state: `ξ(0) = z(x̂(0)) = col(x̂(0), φ(x̂(0)))`, so that
+    /// `θ̂(0) = 0` means `x̂(0) = x0_hat` (the same starting point as another observer's).
+    pub x0_hat: Option<Spanned<Vec<f64>>>,
 }
 
 /// `[estimator]`.

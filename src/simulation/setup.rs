@@ -234,13 +234,49 @@ impl Scenario {
             .map(|e| e.to_text(&model.symbols))
             .collect::<Vec<_>>()
             .join(", ");
-        let xi0 = vector(
-            &file,
-            &raw.observer.get_ref().xi0,
-            nz,
-            "xi0",
-            &format!("one value per coordinate of z = ({coords})"),
-        )?;
+        let obs = raw.observer.get_ref();
+        let xi0 = match (&obs.xi0, &obs.x0_hat) {
+            (Some(v), None) => vector(
+                &file,
+                v,
+                nz,
+                "xi0",
+                &format!("one value per coordinate of z = ({coords})"),
+            )?,
+            (None, Some(v)) => {
+                let x0_hat = vector(
+                    &file,
+                    v,
+                    n,
+                    "x0_hat",
+                    &format!("one value per state: {}", names(&model, &model.states)),
+                )?;
+                let xi0 = xi0_from_estimate(&design, &x0_hat);
+                if let Some(bad) = xi0.iter().find(|x| !x.is_finite()) {
+                    return Err(file
+                        .at(
+                            v.span(),
+                            format!("the coordinates z = ({coords}) at x0_hat give {bad}"),
+                        )
+                        .into());
+                }
+                xi0
+            }
+            (Some(a), Some(_)) => {
+                return Err(file
+                    .at(a.span(), "give either xi0 or x0_hat, not both")
+                    .with_help("x0_hat sets xi0 = col(x0_hat, phi(x0_hat))")
+                    .into())
+            }
+            (None, None) => {
+                return Err(file
+                    .at(raw.observer.span(), "[observer] needs xi0 or x0_hat")
+                    .with_help(format!(
+                        "xi0: one value per coordinate of z = ({coords}); or x0_hat: one per state"
+                    ))
+                    .into())
+            }
+        };
         let estimator = estimator_spec(
             &file,
             &file.raw.estimator,
@@ -580,6 +616,17 @@ fn estimator_spec(
     spec.build(reg.equations.len())
         .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
     Ok(spec)
+}
+
+/// `ξ(0) = z(x̂(0)) = col(x̂(0), φ(x̂(0)))` with the model's parameters: the GPEBO starts with
+/// `x̂(0) = x0_hat` (where `θ̂(0) = 0`).
+pub fn xi0_from_estimate(design: &Design, x0_hat: &[f64]) -> Vec<f64> {
+    let model = &design.model;
+    let mut vals = model.parameter_values();
+    for (s, v) in model.states.iter().zip(x0_hat) {
+        vals[s.index()] = *v;
+    }
+    design.immersion.z.iter().map(|z| z.eval(&vals)).collect()
 }
 
 /// The scenario's model, its errors shown against the `model` key unless they are located in
