@@ -7,8 +7,10 @@
 //! call's eigenvectors (kept in the generated state), round-robin pivot order,
 //! re-orthonormalised every 64 warm starts, at most 60 sweeps.
 
+// The runtime's own pivot order, so the generated sweeps rotate exactly as the runtime's.
 use super::emit::{Em, V};
 use super::CodegenError;
+use crate::estimation::jacobi::round_robin_pairs;
 use crate::estimation::{packed_index, packed_len, EstimatorConfig, Gain, MatrixNorm};
 
 /// Sweeps at most (the runtime's `MAX_SWEEPS`).
@@ -456,29 +458,6 @@ fn drem(
         );
         em.set(&ds(n + k), &rhs);
     }
-}
-
-/// Round-robin pivot pairs (the runtime's `round_robin_pairs`).
-fn round_robin_pairs(m: usize) -> Vec<(usize, usize)> {
-    let n = m + (m % 2);
-    let mut pairs = Vec::new();
-    if n < 2 {
-        return pairs;
-    }
-    let mut ring: Vec<usize> = (1..n).collect();
-    for _ in 0..n - 1 {
-        let mut round = vec![(0, ring[0])];
-        for k in 1..n / 2 {
-            round.push((ring[k], ring[n - 1 - k]));
-        }
-        for (a, b) in round {
-            if a < m && b < m {
-                pairs.push((a.min(b), a.max(b)));
-            }
-        }
-        ring.rotate_right(1);
-    }
-    pairs
 }
 
 /// The warm-started Jacobi decomposition of the symmetric `f` (the runtime's

@@ -531,7 +531,7 @@ fn needs_rotation(apr: f64, app: f64, arr: f64) -> bool {
 /// … share an index, so each rotation's serial div/sqrt chain must wait for
 /// the previous rotation. Within a round-robin round the pairs are disjoint,
 /// so the CPU overlaps their chains; convergence stays quadratic.
-fn round_robin_pairs(m: usize) -> Vec<(usize, usize)> {
+pub(crate) fn round_robin_pairs(m: usize) -> Vec<(usize, usize)> {
     // Pad to an even count with a dummy player `m` whose games are skipped.
     let n = m + (m % 2);
     let mut pairs = Vec::with_capacity(m * m.saturating_sub(1) / 2);

@@ -33,7 +33,7 @@ mod drem;
 mod finite_time;
 mod fixed;
 mod gradient;
-mod jacobi;
+pub(crate) mod jacobi;
 mod kreisselmeier;
 mod least_squares;
 
