@@ -63,6 +63,7 @@ pub mod plot;
 pub mod regression;
 pub mod report;
 pub mod simulation;
+pub mod sweep;
 pub mod verify;
 
 pub use design::{design, Design};

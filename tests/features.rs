@@ -161,7 +161,7 @@ fn dopri5_closed_loop() {
     assert!(res.is_ok(), "{res:?}");
     assert!(s_dp.method.starts_with("dopri5"), "{}", s_dp.method);
     assert!(s_dp.stats.rejected < s_dp.stats.steps);
-    assert!(s_dp.theta_error.t_01pct.is_some());
+    assert!(s_dp.theta_error.as_ref().unwrap().t_01pct.is_some());
     assert_eq!(r_rk.rows(), r_dp.rows());
     // States agree to the integrators' accuracy at every sample.
     let n = rk.design.model.n();
@@ -181,7 +181,10 @@ fn dopri5_closed_loop() {
             );
         }
     }
-    assert!((s_rk.theta_error.last - s_dp.theta_error.last).abs() < 1e-6);
+    assert!(
+        (s_rk.theta_error.as_ref().unwrap().last - s_dp.theta_error.as_ref().unwrap().last).abs()
+            < 1e-6
+    );
 }
 
 /// The gradient estimator in closed loop (PMSM, γ = 30): ‖θ̃‖ falls below 2 % in 5 s.
@@ -196,7 +199,7 @@ fn gradient_estimator_closed_loop() {
     assert!(res.is_ok(), "{res:?}");
     assert_eq!(s.estimator, "gradient");
     assert!(
-        s.theta_error.last < 0.02 * s.theta_error.initial,
+        s.theta_error.as_ref().unwrap().last < 0.02 * s.theta_error.as_ref().unwrap().initial,
         "{:?}",
         s.theta_error
     );
@@ -216,8 +219,12 @@ fn kreisselmeier_drem_closed_loop() {
     let (s, _, res) = simulate(&sc);
     assert!(res.is_ok(), "{res:?}");
     assert_eq!(s.estimator, "kreisselmeier+drem");
-    assert!(s.theta_error.t_01pct.is_some(), "{:?}", s.theta_error);
-    assert!(s.theta_error.last < 1e-6 * s.theta_error.initial);
+    assert!(
+        s.theta_error.as_ref().unwrap().t_01pct.is_some(),
+        "{:?}",
+        s.theta_error
+    );
+    assert!(s.theta_error.as_ref().unwrap().last < 1e-6 * s.theta_error.as_ref().unwrap().initial);
 }
 
 /// `[noise]`: the measured outputs differ from `h(x)` by sample-and-hold noise of the given

@@ -104,7 +104,10 @@ fn unstructured_regression_with_drem_never_moves_and_the_ball_falls() {
         "{:?}",
         s.theta_hat
     );
-    assert!((s.theta_error.last - s.theta_error.initial).abs() < 1e-12 * size);
+    assert!(
+        (s.theta_error.as_ref().unwrap().last - s.theta_error.as_ref().unwrap().initial).abs()
+            < 1e-12 * size
+    );
 }
 
 /// Change 3: LS only with the scenario's gains reaches 1 % at 1.75 s and not 0.1 % in 2 s.
@@ -119,9 +122,9 @@ fn ls_only_reaches_1_percent_at_1_75_s() {
     );
     let (s, result) = simulate(&sc);
     assert!(result.is_ok(), "{result:?}");
-    let t1 = s.theta_error.t_1pct.expect("1 % reached");
+    let t1 = s.theta_error.as_ref().unwrap().t_1pct.expect("1 % reached");
     assert!((t1 - 1.75).abs() < 0.03, "{t1}");
-    assert!(s.theta_error.t_01pct.is_none());
+    assert!(s.theta_error.as_ref().unwrap().t_01pct.is_none());
 }
 
 /// Erratum 8 along a run that reaches its end (LS only, 2 s): the paper's 14-entry

@@ -24,7 +24,7 @@ fn prismatic_robot_converges() {
     let (s, rec) = simulate("scenarios/prismatic_robot.toml");
     assert!(s.success, "{:?}", s.failure);
     assert!(
-        s.theta_error.last < 1e-6 * s.theta_error.initial,
+        s.theta_error.as_ref().unwrap().last < 1e-6 * s.theta_error.as_ref().unwrap().initial,
         "{:?}",
         s.theta_error
     );
@@ -33,7 +33,7 @@ fn prismatic_robot_converges() {
         "{:?}",
         s.state_error
     );
-    assert!(s.theta_error.t_01pct.is_some());
+    assert!(s.theta_error.as_ref().unwrap().t_01pct.is_some());
     // x, x̂ (columns 1..9) and u (the last two) stay bounded.
     assert!(max_abs(&rec, 1..9) < 200.0);
     assert!(max_abs(&rec, rec.width - 2..rec.width) < 1e3);
@@ -54,7 +54,7 @@ fn maglev_corrected_converges() {
     let (s, _) = simulate("scenarios/maglev.toml");
     assert!(s.success, "{:?}", s.failure);
     assert!(
-        s.theta_error.last < 1e-6 * s.theta_error.initial,
+        s.theta_error.as_ref().unwrap().last < 1e-6 * s.theta_error.as_ref().unwrap().initial,
         "{:?}",
         s.theta_error
     );
@@ -79,7 +79,7 @@ fn every_bundled_scenario_runs() {
         }
         assert!(s.success, "{name}: {:?}", s.failure);
         assert!(
-            s.theta_error.last < 1e-3 * s.theta_error.initial,
+            s.theta_error.as_ref().unwrap().last < 1e-3 * s.theta_error.as_ref().unwrap().initial,
             "{name}: {:?}",
             s.theta_error
         );

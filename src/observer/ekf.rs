@@ -7,31 +7,14 @@
 //! The Jacobians are the symbolic derivatives of the model's `f` and `h`, compiled into tapes
 //! once (exact, not finite differences); an update allocates nothing.
 
+use super::kalman::{chol_solve, cholesky, model_functions, KalmanConfig};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
-use crate::expr::{Expr, SymId};
+use crate::expr::Expr;
 use crate::model::Model;
 
-/// Settings of an [`Ekf`]: the initial estimate and the covariances (diagonals).
-#[derive(Clone, Debug, PartialEq)]
-#[non_exhaustive]
-pub struct EkfConfig {
-    /// `x̂(0)`.
-    pub x0_hat: Vec<f64>,
-    /// Diagonal of `P(0)`.
-    pub p0: Vec<f64>,
-    /// Diagonal of the process noise intensity `Q`.
-    pub q: Vec<f64>,
-    /// Diagonal of the measurement noise covariance `R` (one per output).
-    pub r: Vec<f64>,
-}
-
-impl EkfConfig {
-    /// From the initial estimate and the three diagonals.
-    pub fn new(x0_hat: Vec<f64>, p0: Vec<f64>, q: Vec<f64>, r: Vec<f64>) -> Self {
-        EkfConfig { x0_hat, p0, q, r }
-    }
-}
+/// Settings of an [`Ekf`] (the same as a [`super::Ukf`]'s, without the sigma points).
+pub type EkfConfig = KalmanConfig;
 
 /// The extended Kalman filter of a model. Its state is `x̂` (n) then `P` row-major (n²).
 pub struct Ekf {
@@ -58,6 +41,7 @@ pub struct Ekf {
     ikh: Vec<f64>,
     tmp: Vec<f64>,
     p_new: Vec<f64>,
+    failure: Option<&'static str>,
 }
 
 impl std::fmt::Debug for Ekf {
@@ -70,44 +54,6 @@ impl std::fmt::Debug for Ekf {
     }
 }
 
-/// What a setting must be.
-#[derive(Clone, Copy, PartialEq)]
-enum Sign {
-    Any,
-    NonNegative,
-    Positive,
-}
-
-fn check(what: &'static str, v: &[f64], len: usize, sign: Sign) -> Result<(), ObserverError> {
-    if v.len() != len {
-        return Err(ObserverError::Length {
-            what,
-            got: v.len(),
-            expected: len,
-        });
-    }
-    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-        return Err(ObserverError::NonFinite { what, value: *x });
-    }
-    let bad = |x: f64| match sign {
-        Sign::Any => false,
-        Sign::NonNegative => x < 0.0,
-        Sign::Positive => x <= 0.0,
-    };
-    if let Some(x) = v.iter().find(|x| bad(**x)) {
-        return Err(ObserverError::Sign {
-            what,
-            value: *x,
-            need: if sign == Sign::Positive {
-                "positive"
-            } else {
-                "non-negative"
-            },
-        });
-    }
-    Ok(())
-}
-
 impl Ekf {
     /// The EKF of `model` with its parameter values `parameters` (by symbol, as
     /// [`Model::parameter_values`] gives them).
@@ -118,21 +64,9 @@ impl Ekf {
     /// entry that is negative, or a model whose `f` or `h` has no derivative.
     pub fn new(model: &Model, parameters: &[f64], cfg: EkfConfig) -> Result<Ekf, ObserverError> {
         let (n, p) = (model.n(), model.outputs.len());
-        check("x0_hat", &cfg.x0_hat, n, Sign::Any)?;
-        check("P0", &cfg.p0, n, Sign::Positive)?;
-        check("Q", &cfg.q, n, Sign::NonNegative)?;
-        check("R", &cfg.r, p, Sign::Positive)?;
+        cfg.check(n, p)?;
         let nsym = model.symbols.len();
-        let consts: Vec<(SymId, f64)> = model
-            .parameters
-            .iter()
-            .map(|(s, _)| (*s, parameters.get(s.index()).copied().unwrap_or(f64::NAN)))
-            .collect();
-        let to_states = |e: &Expr| {
-            crate::immersion::verify::outputs_to_states(model, e).unwrap_or_else(|_| e.clone())
-        };
-        let f: Vec<Expr> = model.dynamics.iter().map(to_states).collect();
-        let h: Vec<Expr> = model.output_maps.iter().map(to_states).collect();
+        let (f, h, consts) = model_functions(model, parameters);
         let jac = |v: &[Expr]| -> Result<Vec<Expr>, ObserverError> {
             let mut out = Vec::with_capacity(v.len() * n);
             for e in v {
@@ -178,6 +112,7 @@ impl Ekf {
             ikh: vec![0.0; n * n],
             tmp: vec![0.0; n * n],
             p_new: vec![0.0; n * n],
+            failure: None,
         })
     }
 
@@ -202,6 +137,8 @@ impl StateObserver for Ekf {
 
     fn init(&mut self, s: &mut [f64]) {
         let n = self.n;
+        self.failure = None;
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat);
         s[..n].copy_from_slice(&self.cfg.x0_hat);
         s[n..].fill(0.0);
         for i in 0..n {
@@ -266,6 +203,8 @@ impl StateObserver for Ekf {
         // Cholesky of S; a S that is not positive definite poisons the state, so the runner
         // reports the covariance with the time.
         if !cholesky(&self.s, p, &mut self.s_chol) {
+            self.failure =
+                Some("the EKF's innovation covariance H P Hᵀ + R is not positive definite");
             pm.fill(f64::NAN);
             return;
         }
@@ -322,59 +261,10 @@ impl StateObserver for Ekf {
     }
 
     fn entry_name(&self, k: usize) -> String {
-        let n = self.n;
-        if k < n {
-            format!("x{}_hat (the EKF's estimate)", k + 1)
-        } else {
-            let (i, j) = ((k - n) / n, (k - n) % n);
-            format!(
-                "P{}_{} (entry ({}, {}) of the EKF's covariance P)",
-                i + 1,
-                j + 1,
-                i + 1,
-                j + 1
-            )
-        }
+        super::kalman::entry_name("EKF", self.n, k)
     }
-}
 
-/// Lower Cholesky factor of the symmetric `p × p` matrix `a` into `l`; `false` when `a` is
-/// not (numerically) positive definite.
-fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
-    l.fill(0.0);
-    for i in 0..p {
-        for j in 0..=i {
-            let mut v = a[i * p + j];
-            for k in 0..j {
-                v -= l[i * p + k] * l[j * p + k];
-            }
-            if i == j {
-                if !(v > 0.0 && v.is_finite()) {
-                    return false;
-                }
-                l[i * p + i] = v.sqrt();
-            } else {
-                l[i * p + j] = v / l[j * p + j];
-            }
-        }
-    }
-    true
-}
-
-/// Solves `L Lᵀ z = b` in place.
-fn chol_solve(l: &[f64], p: usize, b: &mut [f64]) {
-    for i in 0..p {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[i * p + k] * b[k];
-        }
-        b[i] = v / l[i * p + i];
-    }
-    for i in (0..p).rev() {
-        let mut v = b[i];
-        for k in i + 1..p {
-            v -= l[k * p + i] * b[k];
-        }
-        b[i] = v / l[i * p + i];
+    fn failure(&self) -> Option<&'static str> {
+        self.failure
     }
 }

@@ -146,6 +146,22 @@ pub enum ObserverError {
     /// A model's `f` or `h` has no derivative (an EKF needs its Jacobians).
     #[error("the model's dynamics or outputs are not differentiable (min, max or clamp): an EKF needs their Jacobians")]
     NoDerivative,
+    /// An observer needs settings the caller did not give.
+    #[error("the {observer} needs {what}")]
+    MissingSettings {
+        /// Which observer.
+        observer: &'static str,
+        /// What it needs.
+        what: &'static str,
+    },
+    /// The controller reads an estimate this observer does not give.
+    #[error("the controller reads `{name}`, an estimate only the GPEBO gives (the {observer} estimates x)")]
+    ReadsExtra {
+        /// Which observer.
+        observer: &'static str,
+        /// The estimate read.
+        name: String,
+    },
     /// Bad estimator settings.
     #[error("estimator: {0}")]
     Estimator(#[from] EstimatorConfigError),

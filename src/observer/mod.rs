@@ -26,15 +26,19 @@
 
 pub mod ekf;
 pub mod gpebo;
+mod kalman;
 pub mod online;
 pub mod reconstruction;
 mod structure;
+pub mod ukf;
 
 pub use ekf::{Ekf, EkfConfig};
 pub use gpebo::{drem_indices, Gpebo, ObserverError, RuntimeSymbols};
+pub use kalman::KalmanConfig;
 pub use online::{Checkpoint, Hold, Observer, OnlineConfig, StepMethod, UpdateError};
 pub use reconstruction::{Reconstruction, StateMap, Via};
 pub use structure::Structure;
+pub use ukf::{SigmaPoints, Ukf};
 
 /// An observer of the state, driven by measured `(t, u, y)`: a flow of its own state between
 /// measurements (integrated by the caller, together with anything else), an optional update
@@ -86,6 +90,12 @@ pub trait StateObserver: Send {
     fn memory(&self, _out: &mut Vec<f64>) {}
     /// Restores what [`memory`](Self::memory) gave.
     fn set_memory(&mut self, _m: &[f64]) {}
+    /// Why the observer's state stopped being meaningful, when it did (a covariance that
+    /// is no longer positive definite): the runner reports it with the time, instead of
+    /// the first entry that became NaN.
+    fn failure(&self) -> Option<&'static str> {
+        None
+    }
     /// The GPEBO behind this observer, for what only it has (its regression).
     fn as_gpebo(&mut self) -> Option<&mut Gpebo> {
         None

@@ -11,7 +11,7 @@ use crate::diagnostics::InputError;
 use crate::estimation::EstimatorConfig;
 use crate::expr::{Expr, SymbolKind};
 use crate::integrators::Method;
-use crate::observer::RuntimeSymbols;
+use crate::observer::{KalmanConfig, RuntimeSymbols, SigmaPoints};
 
 /// Builds a [`Scenario`] in code.
 ///
@@ -42,6 +42,9 @@ pub struct ScenarioBuilder {
     xi0: Option<Vec<f64>>,
     x0_hat: Option<Vec<f64>>,
     estimator: Option<EstimatorConfig>,
+    observer: super::ObserverKind,
+    kalman: Option<KalmanConfig>,
+    sigma_points: SigmaPoints,
     laws: Vec<(String, String)>,
     constants: Vec<(String, f64)>,
     plant_parameters: Vec<(String, f64)>,
@@ -64,6 +67,9 @@ impl ScenarioBuilder {
             xi0: None,
             x0_hat: None,
             estimator: None,
+            observer: super::ObserverKind::Gpebo,
+            kalman: None,
+            sigma_points: SigmaPoints::default(),
             laws: Vec::new(),
             constants: Vec::new(),
             plant_parameters: Vec::new(),
@@ -105,6 +111,26 @@ impl ScenarioBuilder {
     /// The estimator.
     pub fn estimator(mut self, e: EstimatorConfig) -> Self {
         self.estimator = Some(e);
+        self
+    }
+
+    /// The observer of the closed loop (default: the GPEBO). The EKF and the UKF need
+    /// [`kalman`](Self::kalman).
+    pub fn observer(mut self, kind: super::ObserverKind) -> Self {
+        self.observer = kind;
+        self
+    }
+
+    /// The EKF's and UKF's initial estimate and covariances (a GPEBO scenario may carry
+    /// them too, for [`Scenario::with_observer`]).
+    pub fn kalman(mut self, config: KalmanConfig) -> Self {
+        self.kalman = Some(config);
+        self
+    }
+
+    /// The UKF's sigma points (default [`SigmaPoints::default`]).
+    pub fn sigma_points(mut self, points: SigmaPoints) -> Self {
+        self.sigma_points = points;
         self
     }
 
@@ -285,7 +311,29 @@ impl ScenarioBuilder {
             }
             std[j] = *sd;
         }
-        let columns = super::Columns::of(d);
+        let kalman = match &self.kalman {
+            Some(config) => {
+                let values = model.parameter_values();
+                crate::observer::Ukf::new(model, &values, config.clone(), self.sigma_points)
+                    .map_err(|e| self.error(format!("observer: {e}")))?;
+                if self.observer == super::ObserverKind::Ekf {
+                    crate::observer::Ekf::new(model, &values, config.clone())
+                        .map_err(|e| self.error(format!("observer: {e}")))?;
+                }
+                Some(super::KalmanSettings {
+                    config: config.clone(),
+                    sigma_points: self.sigma_points,
+                })
+            }
+            None if self.observer != super::ObserverKind::Gpebo => {
+                return Err(self.error(format!(
+                    "the {} needs its initial estimate and covariances (ScenarioBuilder::kalman)",
+                    self.observer.display()
+                )))
+            }
+            None => None,
+        };
+        let columns = super::Columns::of_kind(d, self.observer);
         for (name, lo, hi) in &self.limits {
             if columns.position(name).is_none() {
                 return Err(self.error(format!("`{name}` is not a recorded signal")));
@@ -294,12 +342,16 @@ impl ScenarioBuilder {
                 return Err(self.error(format!("the limit of `{name}` needs lower < upper")));
             }
         }
-        Scenario::assemble(Parts {
+        let kind = self.observer;
+        let label = self.label.clone();
+        let sc = Scenario::assemble(Parts {
             source: self.label.clone(),
             plant_values,
             x0,
             xi0,
             estimator,
+            observer: self.observer,
+            kalman,
             controller,
             t_end: self.t_end,
             sample: self.sample,
@@ -309,7 +361,12 @@ impl ScenarioBuilder {
             limits: self.limits.clone(),
             symbols,
             design: self.design,
-        })
+        })?;
+        if kind != super::ObserverKind::Gpebo {
+            sc.observer_of(kind)
+                .map_err(|e| InputError::file(&label, format!("observer: {e}")))?;
+        }
+        Ok(sc)
     }
 
     fn controller_laws(&self, symbols: &mut RuntimeSymbols) -> Result<Controller, SetupError> {

@@ -1,5 +1,6 @@
 //! The layout of a run's samples: one place names the columns and knows their offsets.
 
+use super::ObserverKind;
 use crate::design::Design;
 use std::ops::Range;
 
@@ -17,9 +18,17 @@ pub struct Columns {
 }
 
 impl Columns {
-    /// The layout of a design's runs.
+    /// The layout of a design's runs with its GPEBO.
     pub fn of(d: &Design) -> Columns {
-        let (m, nz) = (&d.model, d.immersion.nz());
+        Self::of_kind(d, ObserverKind::Gpebo)
+    }
+
+    /// The layout of a design's runs with the observer `kind`: an observer without `θ`
+    /// (the EKF, the UKF) has no `θ̂`, `θ̃` or `φ̂` columns.
+    pub fn of_kind(d: &Design, kind: ObserverKind) -> Columns {
+        let gpebo = kind == ObserverKind::Gpebo;
+        let m = &d.model;
+        let nz = if gpebo { d.immersion.nz() } else { 0 };
         let states: Vec<&str> = m.states.iter().map(|s| m.name_of(*s)).collect();
         let mut c = vec!["t".to_string()];
         c.extend(states.iter().map(|s| s.to_string()));
@@ -30,7 +39,11 @@ impl Columns {
         c.extend(m.outputs.iter().map(|s| m.name_of(*s).to_string()));
         c.extend(m.inputs.iter().map(|s| m.name_of(*s).to_string()));
         let n = m.n();
-        let extra: Vec<usize> = crate::observer::gpebo::estimated_extra(d).collect();
+        let extra: Vec<usize> = if gpebo {
+            crate::observer::gpebo::estimated_extra(d).collect()
+        } else {
+            Vec::new()
+        };
         c.extend(extra.iter().map(|k| format!("phi{}_hat", k - n + 1)));
         Columns {
             names: c,
@@ -75,6 +88,11 @@ impl Columns {
     /// Its error `x̂_i − x_i`.
     pub fn x_err(&self, i: usize) -> usize {
         1 + 2 * self.n + i
+    }
+
+    /// Entries of `θ̂` (0 for an observer without `θ`).
+    pub fn theta_len(&self) -> usize {
+        self.nz
     }
 
     /// `θ̂_j`.

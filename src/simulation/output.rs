@@ -97,6 +97,11 @@ fn number(buf: &mut zmij::Buffer, v: f64) -> &str {
     s.strip_suffix(".0").unwrap_or(s)
 }
 
+/// A number for a CSV file: the shortest text that reads back to the same `f64`.
+pub(crate) fn csv_number(v: f64) -> String {
+    number(&mut zmij::Buffer::new(), v).to_string()
+}
+
 /// The samples as CSV text (tests; files are written by [`write_csv`]).
 pub fn csv(columns: &[String], rec: &Recorder) -> String {
     let mut out = Vec::new();

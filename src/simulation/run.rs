@@ -133,6 +133,15 @@ pub enum RunError {
         /// The limit.
         limit: u64,
     },
+    /// The observer's own state stopped being meaningful (a covariance that is no longer
+    /// positive definite).
+    #[error("{reason} at t = {} s", crate::escape::num(*.t))]
+    Observer {
+        /// What happened, in words.
+        reason: String,
+        /// When (the start of the step or the sample where it was found).
+        t: f64,
+    },
     /// A bad integrator configuration.
     #[error("integrator: {0}")]
     Config(String),
@@ -160,7 +169,8 @@ impl RunError {
             | RunError::TooManySteps { t, .. }
             | RunError::TooManyTotalSteps { t, .. }
             | RunError::Stiff { t, .. }
-            | RunError::Unresolved { t, .. } => Some(*t),
+            | RunError::Unresolved { t, .. }
+            | RunError::Observer { t, .. } => Some(*t),
             RunError::Config(_) => None,
         }
     }
@@ -184,6 +194,8 @@ pub struct RunStats {
 /// Integrates `sc` from 0 to `t_end`, calling every monitor at each sample.
 pub fn run(sc: &Scenario, monitors: &mut [&mut dyn Monitor]) -> (RunStats, Result<(), RunError>) {
     let observer = sc.build_observer();
+    // A GPEBO scenario's observer is validated when it is resolved; another kind is checked
+    // by `Scenario::with_observer`.
     let dim = sc.design.model.n() + observer.state_dim();
     // The same bound on a whole run for every method.
     match sc
@@ -206,7 +218,7 @@ pub fn run_with(
 ) -> (RunStats, Result<(), RunError>) {
     let mut sys = ClosedLoop::with_observer(sc, observer);
     let mut s = sys.initial_state(sc);
-    let columns = super::Columns::of(&sc.design);
+    let columns = sc.columns();
     let names = columns.names();
     let limits: Vec<(usize, f64, f64)> = sc
         .limits
@@ -257,12 +269,31 @@ pub fn run_with(
                     },
                     other => RunError::Config(other.to_string()),
                 });
+                if let Some(reason) = sys.observer_failure() {
+                    let when = result.as_ref().err().and_then(RunError::time).unwrap_or(t);
+                    result = Err(RunError::Observer {
+                        reason: reason.to_string(),
+                        t: when,
+                    });
+                }
                 break;
             }
             t = t_next;
         }
+        // The measurement of this sample reaches the observer (a Kalman filter's update).
+        sys.at_sample(t, &mut s);
         sys.row(t, &s, &sc.theta, &mut row);
-        if let Some(err) = check_row(&row, names, &limits, sc.blow_up, t, &s, &sys, sc) {
+        let failed =
+            check_row(&row, names, &limits, sc.blow_up, t, &s, &sys, sc).map(|e| {
+                match sys.observer_failure() {
+                    Some(reason) => RunError::Observer {
+                        reason: reason.to_string(),
+                        t,
+                    },
+                    None => e,
+                }
+            });
+        if let Some(err) = failed {
             result = Err(err);
             // The failing sample is recorded so that a failure report can show it.
             for o in monitors.iter_mut() {

@@ -34,8 +34,9 @@ pub struct RawScenario {
     pub plant: Spanned<RawPlant>,
     /// The observer.
     pub observer: Spanned<RawObserver>,
-    /// The estimator.
-    pub estimator: Spanned<RawEstimator>,
+    /// The estimator (the GPEBO's; optional when `[observer] kind` is another observer).
+    #[serde(default)]
+    pub estimator: Option<Spanned<RawEstimator>>,
     /// The controller (required when the model has inputs): input name ↦ law.
     pub controller: Option<Spanned<BTreeMap<Spanned<String>, SpannedValue>>>,
     /// Named constants for the controller laws (numbers, or expressions in the model's
@@ -89,6 +90,23 @@ pub struct RawObserver {
     /// An initial estimate of the state: `ξ(0) = z(x̂(0)) = col(x̂(0), φ(x̂(0)))`, so that
     /// `θ̂(0) = 0` means `x̂(0) = x0_hat` (the same starting point as another observer's).
     pub x0_hat: Option<Spanned<Vec<f64>>>,
+    /// Which observer runs: `gpebo` (default), `ekf`, `ukf`.
+    pub kind: Option<Spanned<String>>,
+    /// The EKF's and UKF's `P(0)`: a number (every diagonal entry) or the diagonal.
+    #[serde(rename = "P0")]
+    pub p0: Option<SpannedValue>,
+    /// Their process noise intensity `Q` (diagonal).
+    #[serde(rename = "Q")]
+    pub q: Option<SpannedValue>,
+    /// Their measurement noise covariance `R` (diagonal, one per output).
+    #[serde(rename = "R")]
+    pub r: Option<SpannedValue>,
+    /// The UKF's sigma point spread α (default 1).
+    pub alpha: Option<Spanned<f64>>,
+    /// The UKF's β (default 2).
+    pub beta: Option<Spanned<f64>>,
+    /// The UKF's κ (default 0).
+    pub kappa: Option<Spanned<f64>>,
 }
 
 /// `[estimator]`.

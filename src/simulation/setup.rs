@@ -12,7 +12,9 @@ use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
 
 use crate::immersion::{ImmersionError, Options};
 use crate::model::Model;
-use crate::observer::{Gpebo, RuntimeSymbols, StateObserver};
+use crate::observer::{
+    Ekf, Gpebo, KalmanConfig, ObserverError, RuntimeSymbols, SigmaPoints, StateObserver, Ukf,
+};
 use serde_spanned::Spanned;
 
 pub use super::builder::ScenarioBuilder;
@@ -25,6 +27,60 @@ pub const DEFAULT_BLOW_UP: f64 = 1e12;
 pub const DEFAULT_SEED: u64 = 1;
 
 pub use crate::integrators::Method;
+
+/// Which observer a scenario runs in its closed loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+#[non_exhaustive]
+pub enum ObserverKind {
+    /// The design's GPEBO with the scenario's estimator (the default).
+    #[default]
+    Gpebo,
+    /// The continuous–discrete extended Kalman filter ([`Ekf`]).
+    Ekf,
+    /// The continuous–discrete unscented Kalman filter ([`Ukf`]).
+    Ukf,
+}
+
+impl ObserverKind {
+    /// Every kind, in the order the documentation lists them.
+    pub const ALL: [ObserverKind; 3] = [ObserverKind::Gpebo, ObserverKind::Ekf, ObserverKind::Ukf];
+
+    /// The name in a scenario file (`gpebo`, `ekf`, `ukf`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ObserverKind::Gpebo => "gpebo",
+            ObserverKind::Ekf => "ekf",
+            ObserverKind::Ukf => "ukf",
+        }
+    }
+
+    /// The kind of a name (case-insensitive).
+    pub fn parse(s: &str) -> Option<ObserverKind> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s.trim()))
+    }
+
+    /// The kind as a person reads it (`GPEBO`, `EKF`, `UKF`).
+    pub fn display(self) -> &'static str {
+        match self {
+            ObserverKind::Gpebo => "GPEBO",
+            ObserverKind::Ekf => "EKF",
+            ObserverKind::Ukf => "UKF",
+        }
+    }
+}
+
+/// The Kalman filters' settings of a scenario (`[observer]` `x0_hat`, `P0`, `Q`, `R`,
+/// `alpha`, `beta`, `kappa`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KalmanSettings {
+    /// Initial estimate and covariances.
+    pub config: KalmanConfig,
+    /// The UKF's sigma points (the EKF ignores them).
+    pub sigma_points: SigmaPoints,
+}
 
 /// A scenario resolved against its design.
 #[derive(Clone, Debug)]
@@ -54,8 +110,12 @@ pub struct Scenario {
     pub xi0: Vec<f64>,
     /// The true `θ = ξ(0) − z(0)`.
     pub theta: Vec<f64>,
-    /// The estimator (validated: it builds).
+    /// The GPEBO's estimator (validated: it builds).
     pub estimator: EstimatorConfig,
+    /// The observer the closed loop runs.
+    pub observer: ObserverKind,
+    /// The EKF's and UKF's settings, when the scenario gives them.
+    pub kalman: Option<KalmanSettings>,
     /// Controller law per input.
     pub controller: Vec<Expr>,
     /// The controller reads true states (not realisable; said in the output).
@@ -202,6 +262,8 @@ pub(crate) struct Parts {
     pub(crate) x0: Vec<f64>,
     pub(crate) xi0: Vec<f64>,
     pub(crate) estimator: EstimatorConfig,
+    pub(crate) observer: ObserverKind,
+    pub(crate) kalman: Option<KalmanSettings>,
     pub(crate) controller: Controller,
     pub(crate) t_end: f64,
     pub(crate) sample: f64,
@@ -235,6 +297,7 @@ impl Scenario {
             .collect::<Vec<_>>()
             .join(", ");
         let obs = raw.observer.get_ref();
+        let obs_span = raw.observer.span();
         let xi0 = match (&obs.xi0, &obs.x0_hat) {
             (Some(v), None) => vector(
                 &file,
@@ -277,17 +340,35 @@ impl Scenario {
                     .into())
             }
         };
-        let estimator = estimator_spec(
-            &file,
-            &file.raw.estimator,
-            &design,
-            design.regression.g.len(),
-        )?;
+        let (kind, kalman) = observer_spec(&file, &model)?;
+        let estimator = match &file.raw.estimator {
+            Some(table) => estimator_spec(&file, table, &design, design.regression.g.len())?,
+            None if kind == ObserverKind::Gpebo => {
+                return Err(InputError::file(
+                    &file.path,
+                    "the scenario has no [estimator]: the GPEBO needs one",
+                )
+                .with_help("add [estimator] with kind = \"finite-time\" (or \"ls+drem\", ...; see docs/scenario-files.md)")
+                .into())
+            }
+            None => EstimatorConfig::finite_time(design.regression.g.len())
+                .with_default_indices(&crate::observer::drem_indices(&design)),
+        };
         let mut symbols = RuntimeSymbols::of(&design);
         let controller = controller(&file, &model, &mut symbols.table)?;
+        if kind != ObserverKind::Gpebo {
+            if let Some(name) = reads_extra(&controller.laws, &symbols) {
+                return Err(file
+                    .at(
+                        file.raw.controller.as_ref().map_or(obs_span.clone(), |c| c.span()),
+                        format!("the controller reads `{name}`, an estimate only the GPEBO gives (the {} estimates x)", kind.display()),
+                    )
+                    .into());
+            }
+        }
         let (t_end, sample, method, blow_up) = integration(&file, &design)?;
         let noise = noise(&file, &model)?;
-        let limits = limits(&file, &design)?;
+        let limits = limits(&file, &super::Columns::of_kind(&design, kind))?;
         Scenario::assemble(Parts {
             source: file.path.clone(),
             design,
@@ -296,6 +377,8 @@ impl Scenario {
             x0,
             xi0,
             estimator,
+            observer: kind,
+            kalman,
             controller,
             t_end,
             sample,
@@ -322,6 +405,8 @@ impl Scenario {
             x0,
             xi0,
             estimator,
+            observer,
+            kalman,
             controller,
             t_end,
             sample,
@@ -382,6 +467,8 @@ impl Scenario {
             xi0,
             theta,
             estimator,
+            observer,
+            kalman,
             controller: controller.laws,
             uses_true_state: controller.uses_true_state,
             t_end,
@@ -399,25 +486,245 @@ impl Scenario {
         &self.design.model
     }
 
-    /// Builds the scenario's observer: the design's GPEBO with the model's parameters, the
-    /// scenario's `ξ(0)` and estimator.
+    /// Builds the scenario's observer (its `[observer] kind`): the design's GPEBO with the
+    /// model's parameters, the scenario's `ξ(0)` and estimator, or the EKF or UKF with the
+    /// scenario's settings.
     pub fn build_observer(&self) -> Box<dyn StateObserver> {
-        let syms = RuntimeSymbols::of(&self.design);
-        let mut values = self.model_values.clone();
-        values.truncate(syms.table.len());
-        let estimator = self
-            .estimator
-            .build(self.design.regression.equations.len())
-            .unwrap_or_else(|e| unreachable!("validated when the scenario was resolved: {e}"));
-        Box::new(Gpebo::build(
-            &self.design,
-            &syms,
-            estimator,
-            self.estimator.kind().name(),
-            &self.xi0,
-            values,
-        ))
+        self.observer_of(self.observer)
+            .unwrap_or_else(|e| unreachable!("validated when the scenario was resolved: {e}"))
     }
+
+    /// The layout of this scenario's samples (its observer's columns).
+    pub fn columns(&self) -> super::Columns {
+        super::Columns::of_kind(&self.design, self.observer)
+    }
+
+    /// The same scenario with another observer in the loop (what `compare` does).
+    ///
+    /// # Errors
+    ///
+    /// What [`Scenario::observer_of`] says about that observer.
+    pub fn with_observer(&self, kind: ObserverKind) -> Result<Scenario, ObserverError> {
+        self.observer_of(kind)?;
+        let mut sc = self.clone();
+        sc.observer = kind;
+        let columns = sc.columns();
+        sc.limits
+            .retain(|(name, _, _)| columns.position(name).is_some());
+        Ok(sc)
+    }
+
+    /// The same scenario with every observer starting from the estimate `x0_hat`: the
+    /// GPEBO's `ξ(0) = col(x0_hat, φ(x0_hat))` (so `θ` changes with it) and the Kalman
+    /// filters' `x̂(0)`. A Monte Carlo draw of the initial error is this.
+    ///
+    /// # Errors
+    ///
+    /// A wrong length, or coordinates `z` that are not finite at `x0_hat` (a `1/x` at 0).
+    pub fn with_x0_hat(&self, x0_hat: &[f64]) -> Result<Scenario, ObserverError> {
+        let n = self.design.model.n();
+        if x0_hat.len() != n {
+            return Err(ObserverError::Length {
+                what: "x0_hat",
+                got: x0_hat.len(),
+                expected: n,
+            });
+        }
+        let xi0 = xi0_from_estimate(&self.design, x0_hat);
+        if let Some(bad) = xi0.iter().chain(x0_hat).find(|x| !x.is_finite()) {
+            return Err(ObserverError::NonFinite {
+                what: "xi0 = z(x0_hat)",
+                value: *bad,
+            });
+        }
+        let mut sc = self.clone();
+        let mut vals = sc.design.model.parameter_values();
+        for (s, v) in sc.design.model.states.iter().zip(&sc.x0) {
+            vals[s.index()] = *v;
+        }
+        sc.theta = sc
+            .design
+            .immersion
+            .z
+            .iter()
+            .zip(&xi0)
+            .map(|(z, xi)| xi - z.eval(&vals))
+            .collect();
+        for (s, v) in sc.design.regression.xi0.iter().zip(&xi0) {
+            sc.model_values[s.index()] = *v;
+            sc.plant_values[s.index()] = *v;
+        }
+        sc.xi0 = xi0;
+        if let Some(k) = &mut sc.kalman {
+            k.config.x0_hat = x0_hat.to_vec();
+        }
+        Ok(sc)
+    }
+
+    /// Builds an observer of kind `kind` for this scenario.
+    ///
+    /// # Errors
+    ///
+    /// An EKF or UKF asked of a scenario without `P0`, `Q` and `R`, or whose controller
+    /// reads an estimate of an extra coordinate (`phi1_hat`, which only the GPEBO gives);
+    /// a model without Jacobians (EKF); a GPEBO without a regression to estimate from.
+    pub fn observer_of(&self, kind: ObserverKind) -> Result<Box<dyn StateObserver>, ObserverError> {
+        let model = &self.design.model;
+        let mut values = self.model_values.clone();
+        values.truncate(model.symbols.len());
+        if kind != ObserverKind::Gpebo {
+            let syms = RuntimeSymbols::of(&self.design);
+            if let Some(name) = reads_extra(&self.controller, &syms) {
+                return Err(ObserverError::ReadsExtra {
+                    observer: kind.display(),
+                    name,
+                });
+            }
+        }
+        let kalman = || {
+            self.kalman.as_ref().ok_or(ObserverError::MissingSettings {
+                observer: kind.display(),
+                what: "x0_hat, P0, Q and R ([observer] x0_hat, P0, Q, R)",
+            })
+        };
+        Ok(match kind {
+            ObserverKind::Gpebo => {
+                let syms = RuntimeSymbols::of(&self.design);
+                let mut values = self.model_values.clone();
+                values.truncate(syms.table.len());
+                let estimator = self
+                    .estimator
+                    .build(self.design.regression.equations.len())?;
+                Box::new(Gpebo::build(
+                    &self.design,
+                    &syms,
+                    estimator,
+                    self.estimator.kind().name(),
+                    &self.xi0,
+                    values,
+                ))
+            }
+            ObserverKind::Ekf => Box::new(Ekf::new(model, &values, kalman()?.config.clone())?),
+            ObserverKind::Ukf => {
+                let k = kalman()?;
+                Box::new(Ukf::new(model, &values, k.config.clone(), k.sigma_points)?)
+            }
+        })
+    }
+}
+
+/// The first estimate of an extra coordinate (`phi1_hat`, an alias) the laws read.
+fn reads_extra(laws: &[Expr], syms: &RuntimeSymbols) -> Option<String> {
+    let extra: Vec<SymId> = syms.z_hat.iter().map(|(_, s)| *s).collect();
+    laws.iter().find_map(|e| {
+        let mut hit = None;
+        e.any_symbol(&mut |s| {
+            let found = extra.contains(&s);
+            if found && hit.is_none() {
+                hit = Some(syms.table.name(s).to_string());
+            }
+            found
+        });
+        hit
+    })
+}
+
+/// `[observer] kind`, and the Kalman filters' `x0_hat`, `P0`, `Q`, `R`, `alpha`, `beta`,
+/// `kappa`: required by `ekf` and `ukf`, checked whenever given (a GPEBO scenario may carry
+/// them for a comparison).
+fn observer_spec(
+    file: &ScenarioFile,
+    model: &Model,
+) -> Result<(ObserverKind, Option<KalmanSettings>), InputError> {
+    let raw = &file.raw.observer;
+    let obs = raw.get_ref();
+    let kind = match &obs.kind {
+        None => ObserverKind::Gpebo,
+        Some(k) => ObserverKind::parse(k.get_ref()).ok_or_else(|| {
+            file.at(k.span(), format!("unknown observer `{}`", k.get_ref()))
+                .with_help("use \"gpebo\" (the default), \"ekf\" or \"ukf\"")
+        })?,
+    };
+    let (n, p) = (model.n(), model.outputs.len());
+    let given = [&obs.p0, &obs.q, &obs.r];
+    let any_kalman = given.iter().any(|v| v.is_some());
+    if kind == ObserverKind::Gpebo {
+        for (v, name) in [
+            (&obs.alpha, "alpha"),
+            (&obs.beta, "beta"),
+            (&obs.kappa, "kappa"),
+        ] {
+            if let (Some(v), false) = (v, any_kalman) {
+                return Err(file
+                    .at(v.span(), format!("`{name}` is a setting of the UKF (kind = \"ukf\"), and no P0, Q, R are given"))
+                    .with_help("give P0, Q and R for a comparison with the UKF, or remove it"));
+            }
+        }
+    }
+    if kind == ObserverKind::Gpebo && !any_kalman {
+        return Ok((kind, None));
+    }
+    let what = kind.display();
+    let Some(x0_hat) = &obs.x0_hat else {
+        let msg = if kind == ObserverKind::Gpebo {
+            "P0, Q and R are the EKF's and UKF's settings; they start from x0_hat".to_string()
+        } else {
+            format!("the {what} starts from x0_hat: give [observer] x0_hat")
+        };
+        return Err(file.at(raw.span(), msg).with_help(format!(
+            "x0_hat: one value per state ({}); the GPEBO then starts from the same point",
+            names(model, &model.states)
+        )));
+    };
+    let x0_hat = vector(file, x0_hat, n, "x0_hat", "one value per state")?;
+    let diag = |v: &Option<SpannedValue>, name: &str, len: usize, positive: bool| {
+        let Some(v) = v else {
+            return Err(file
+                .at(raw.span(), format!("the {what} needs `{name}`"))
+                .with_help(format!(
+                    "{name}: a number (every diagonal entry) or the diagonal, {len} values"
+                )));
+        };
+        let d = number_or_list(file, v, len, name)?;
+        if d.iter()
+            .any(|x| if positive { *x <= 0.0 } else { *x < 0.0 })
+        {
+            let need = if positive { "positive" } else { "non-negative" };
+            return Err(file.at(v.span(), format!("{name} must be {need}")));
+        }
+        Ok(d)
+    };
+    let config = KalmanConfig::new(
+        x0_hat,
+        diag(&obs.p0, "P0", n, true)?,
+        diag(&obs.q, "Q", n, false)?,
+        diag(&obs.r, "R", p, true)?,
+    );
+    let mut sigma_points = SigmaPoints::default();
+    for (v, slot, name) in [
+        (&obs.alpha, &mut sigma_points.alpha, "alpha"),
+        (&obs.beta, &mut sigma_points.beta, "beta"),
+        (&obs.kappa, &mut sigma_points.kappa, "kappa"),
+    ] {
+        if let Some(v) = v {
+            *slot = finite(file, v, name, false)?;
+        }
+    }
+    // The filters' own checks, located at the table.
+    let values = model.parameter_values();
+    Ukf::new(model, &values, config.clone(), sigma_points)
+        .map_err(|e| file.at(raw.span(), format!("[observer]: {e}")))?;
+    if kind == ObserverKind::Ekf {
+        Ekf::new(model, &values, config.clone())
+            .map_err(|e| file.at(raw.span(), format!("[observer]: {e}")))?;
+    }
+    Ok((
+        kind,
+        Some(KalmanSettings {
+            config,
+            sigma_points,
+        }),
+    ))
 }
 
 pub use crate::observer::gpebo::coordinate_alias;
@@ -920,8 +1227,10 @@ fn noise(file: &ScenarioFile, model: &Model) -> Result<(Vec<f64>, u64), InputErr
 }
 
 /// `[limits]`: bounds on recorded signals.
-fn limits(file: &ScenarioFile, design: &Design) -> Result<Vec<(String, f64, f64)>, InputError> {
-    let columns = super::Columns::of(design);
+fn limits(
+    file: &ScenarioFile,
+    columns: &super::Columns,
+) -> Result<Vec<(String, f64, f64)>, InputError> {
     let mut out = Vec::new();
     for (k, v) in &file.raw.limits {
         let name = k.get_ref().clone();

@@ -100,7 +100,9 @@ pub struct Summary {
     pub scenario: String,
     /// Model name.
     pub model: String,
-    /// Estimator.
+    /// The observer in the loop (`gpebo`, `ekf`, `ukf`).
+    pub observer: super::ObserverKind,
+    /// The GPEBO's estimator (`none` for another observer).
     pub estimator: String,
     /// Integration method.
     pub method: String,
@@ -132,8 +134,8 @@ pub struct Summary {
     pub reconstructed_names: Vec<String>,
     /// States the observer does not deliver, named (left out of ‖x̃‖).
     pub not_reconstructed: Vec<String>,
-    /// ‖θ̃‖ over the estimated entries.
-    pub theta_error: Convergence,
+    /// ‖θ̃‖ over the estimated entries (`None` for an observer without `θ`).
+    pub theta_error: Option<Convergence>,
     /// ‖x̃‖ over the delivered states.
     pub state_error: Convergence,
     /// Each state: its route and its error.
@@ -153,17 +155,28 @@ impl Summary {
         result: &Result<(), RunError>,
     ) -> Summary {
         let d = &sc.design;
-        let nz = d.immersion.nz();
-        let estimated: Vec<usize> = d
-            .regression
-            .theta_estimated()
-            .into_iter()
-            .enumerate()
-            .filter(|(_, e)| *e)
-            .map(|(j, _)| j)
-            .collect();
+        let gpebo = sc.observer == super::ObserverKind::Gpebo;
+        let cols = sc.columns();
+        let nz = cols.theta_len();
+        let estimated: Vec<usize> = if gpebo {
+            d.regression
+                .theta_estimated()
+                .into_iter()
+                .enumerate()
+                .filter(|(_, e)| *e)
+                .map(|(j, _)| j)
+                .collect()
+        } else {
+            Vec::new()
+        };
         let rc = &d.reconstruction;
-        let reconstructed: Vec<usize> = rc.delivered();
+        // A Kalman filter estimates every state (whether the outputs determine it is for the
+        // error to show).
+        let reconstructed: Vec<usize> = if gpebo {
+            rc.delivered()
+        } else {
+            (0..d.model.n()).collect()
+        };
         let t = rec.column(0);
         let norm = |cols: Vec<usize>| -> Vec<f64> {
             rec.data
@@ -171,18 +184,19 @@ impl Summary {
                 .map(|r| cols.iter().map(|&c| r[c] * r[c]).sum::<f64>().sqrt())
                 .collect()
         };
-        let cols = super::Columns::of(d);
         let max = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
         let theta_scale = estimated
             .iter()
             .map(|&j| sc.theta[j] * sc.theta[j])
             .sum::<f64>()
             .sqrt();
-        let theta_error = Convergence::of(
-            &t,
-            &norm(estimated.iter().map(|&j| cols.theta_err(j)).collect()),
-            theta_scale,
-        );
+        let theta_error = gpebo.then(|| {
+            Convergence::of(
+                &t,
+                &norm(estimated.iter().map(|&j| cols.theta_err(j)).collect()),
+                theta_scale,
+            )
+        });
         let state_error = Convergence::of(
             &t,
             &norm(reconstructed.iter().map(|&i| cols.x_err(i)).collect()),
@@ -193,13 +207,20 @@ impl Summary {
             .states
             .iter()
             .enumerate()
-            .map(|(i, m)| StateSummary {
-                name: name(i),
-                via: m.via.as_str().to_string(),
-                error: (m.via != crate::observer::Via::None).then(|| {
-                    Convergence::of(&t, &norm(vec![cols.x_err(i)]), max(norm(vec![cols.x(i)])))
-                }),
-                reason: (m.via == crate::observer::Via::None).then(|| m.note.clone()),
+            .map(|(i, m)| {
+                let delivered = reconstructed.contains(&i);
+                StateSummary {
+                    name: name(i),
+                    via: if gpebo {
+                        m.via.as_str().to_string()
+                    } else {
+                        sc.observer.name().to_string()
+                    },
+                    error: delivered.then(|| {
+                        Convergence::of(&t, &norm(vec![cols.x_err(i)]), max(norm(vec![cols.x(i)])))
+                    }),
+                    reason: (!delivered).then(|| m.note.clone()),
+                }
             })
             .collect();
         let last = rec.data.chunks(rec.width.max(1)).last();
@@ -223,14 +244,19 @@ impl Summary {
         Summary {
             scenario: sc.source.clone(),
             model: d.model.name.clone(),
-            estimator: sc.estimator.kind().name().to_string(),
+            observer: sc.observer,
+            estimator: if gpebo {
+                sc.estimator.kind().name().to_string()
+            } else {
+                "none".to_string()
+            },
             method,
             t_end: sc.t_end,
             success: result.is_ok(),
             failure,
             failure_signal,
             failure_time,
-            theta: sc.theta.clone(),
+            theta: if gpebo { sc.theta.clone() } else { Vec::new() },
             theta_hat,
             estimated_theta_names: estimated
                 .iter()
@@ -239,7 +265,11 @@ impl Summary {
             estimated_theta: estimated,
             reconstructed_names: reconstructed.iter().map(|&i| name(i)).collect(),
             reconstructed_states: reconstructed,
-            not_reconstructed: rc.not_delivered().into_iter().map(name).collect(),
+            not_reconstructed: if gpebo {
+                rc.not_delivered().into_iter().map(name).collect()
+            } else {
+                Vec::new()
+            },
             theta_error,
             state_error,
             states,
@@ -251,10 +281,19 @@ impl Summary {
     /// A few lines for the terminal.
     pub fn text(&self) -> String {
         let fmt_t = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.4} s"));
-        let mut s = format!(
-            "{}  ({}, {}, {})\n",
-            self.model, self.scenario, self.estimator, self.method
-        );
+        let mut s = match self.observer {
+            super::ObserverKind::Gpebo => format!(
+                "{}  ({}, {}, {})\n",
+                self.model, self.scenario, self.estimator, self.method
+            ),
+            other => format!(
+                "{}  ({}, observer {}, {})\n",
+                self.model,
+                self.scenario,
+                other.name(),
+                self.method
+            ),
+        };
         if let Some(f) = &self.failure {
             s.push_str(&format!("FAILED: {f}\n"));
         } else {
@@ -285,7 +324,9 @@ impl Summary {
                 fmt_t(c.t_01pct)
             )
         };
-        s.push_str(&line("|theta~|", &self.theta_error));
+        if let Some(c) = &self.theta_error {
+            s.push_str(&line("|theta~|", c));
+        }
         if self.reconstructed_names.is_empty() {
             s.push_str("|x~|      no state is delivered by this observer\n");
         } else {

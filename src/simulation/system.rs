@@ -178,7 +178,7 @@ impl ClosedLoop {
         let k = if noise.is_empty() {
             0
         } else {
-            ((t / self.plant.sample).floor() as usize).min(noise.len() / py.max(1) - 1)
+            sample_index(t, self.plant.sample).min(noise.len() / py.max(1) - 1)
         };
         for (j, &sym) in self.y_syms.iter().enumerate() {
             let e = if noise.is_empty() {
@@ -197,9 +197,11 @@ impl ClosedLoop {
         for (&sym, &x) in self.x_hat_syms.iter().zip(self.observer.x_hat()) {
             v[sym] = x;
         }
+        // An observer without these estimates (a Kalman filter) leaves them NaN: a law that
+        // reads one is refused when the scenario is set up.
         let extra = self.observer.extra();
         for &(i, sym) in &self.extra_syms {
-            v[sym] = extra[i];
+            v[sym] = extra.get(i).copied().unwrap_or(f64::NAN);
         }
         self.controller.eval(v, &mut self.scratch, &mut self.u);
         for (j, &sym) in self.u_syms.iter().enumerate() {
@@ -233,6 +235,23 @@ impl ClosedLoop {
         row.extend_from_slice(self.observer.extra());
     }
 
+    /// The observer's update at the measurement taken at `t` (a Kalman filter's
+    /// correction): the outputs are measured at `(t, s)`, the controller's `u` computed from
+    /// the estimates before the update. Nothing for an observer without one.
+    pub fn at_sample(&mut self, t: f64, s: &mut [f64]) {
+        if !self.observer.updates_at_samples() {
+            return;
+        }
+        self.signals(t, s);
+        let n = self.n;
+        self.observer.at_sample(t, &self.u, &self.y, &mut s[n..]);
+    }
+
+    /// Why the observer's state stopped being meaningful, if it did.
+    pub fn observer_failure(&self) -> Option<&'static str> {
+        self.observer.failure()
+    }
+
     /// The measured outputs and the input of the last evaluation.
     pub fn measured(&self) -> (&[f64], &[f64]) {
         (&self.y, &self.u)
@@ -242,6 +261,18 @@ impl ClosedLoop {
     pub fn tape_ops(&mut self) -> usize {
         let obs = self.observer.as_gpebo().map_or(0, |g| g.tape_ops());
         self.plant.h.len() + self.controller.len() + self.plant.f.len() + obs
+    }
+}
+
+/// The sample whose noise value holds at `t`: `⌊t / sample⌋`, with a sample instant
+/// `k · sample` computed in floating point (`0.6 / 0.1 = 5.999…`) counted as sample `k`.
+fn sample_index(t: f64, sample: f64) -> usize {
+    let q = t / sample;
+    let r = q.round();
+    if (q - r).abs() <= 1e-9 * r.max(1.0) {
+        r as usize
+    } else {
+        q.floor() as usize
     }
 }
 

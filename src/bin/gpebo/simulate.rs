@@ -65,6 +65,15 @@ pub(crate) fn excitation(out: &Output, a: &ExcitationArgs) -> u8 {
         say!("error: --window and --delta must be positive numbers");
         return EXIT_INPUT;
     }
+    // The excitation is the GPEBO's regressor's: a scenario of another observer runs with
+    // the GPEBO in the loop here.
+    let sc = match sc.with_observer(gpebo::simulation::ObserverKind::Gpebo) {
+        Ok(s) => s,
+        Err(e) => {
+            say!("error: {}: {e}", sc.source);
+            return EXIT_INPUT;
+        }
+    };
     // The folder is checked and locked before the run, not after it.
     let set = match begin(&a.output, EXCITATION_SET) {
         Ok(s) => s,
@@ -187,7 +196,7 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     let (stats, result) =
         gpebo::simulation::run(&sc, &mut [&mut rec as &mut dyn Monitor, &mut progress]);
     let summary = Summary::new(&sc, &rec, stats, &result);
-    let cols = Columns::of(&sc.design);
+    let cols = sc.columns();
     let written = match &result {
         Ok(()) => write_results(&set, &cols, &rec, &summary, !a.output.no_plots),
         Err(_) => write_failure(&set, cols.names(), &rec, &summary),

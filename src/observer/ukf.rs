@@ -1,0 +1,429 @@
+//! The continuous–discrete unscented Kalman filter, as a [`StateObserver`] beside the GPEBO
+//! and the [`super::Ekf`].
+//!
+//! Between measurements the mean `m` and covariance `P` follow the ODEs of Särkkä (2007,
+//! *On Unscented Kalman Filtering for State Estimation of Continuous-Time Nonlinear
+//! Systems*, IEEE TAC 52(9), eq. (33)–(34)): with the sigma points
+//! `χ_0 = m`, `χ_i = m ± √c Lᵢ` (`L` the Cholesky factor of `P`, `c = α²(n + κ)`),
+//! `ṁ = Σ wᵐᵢ f(χᵢ, u)` and `Ṗ = Σ wᶜᵢ [(χᵢ − m)(fᵢ − f̄)ᵀ + (fᵢ − f̄)(χᵢ − m)ᵀ] + Q`. On a
+//! linear model these are exactly `ṁ = A m + B u` and `Ṗ = A P + P Aᵀ + Q`, the Kalman–Bucy
+//! prediction.
+//!
+//! At each measurement the standard unscented update: `Yᵢ = h(χᵢ)`, `μ = Σ wᵐᵢ Yᵢ`,
+//! `S = Σ wᶜᵢ (Yᵢ − μ)(Yᵢ − μ)ᵀ + R`, `C = Σ wᶜᵢ (χᵢ − m)(Yᵢ − μ)ᵀ`, `K = C S⁻¹`,
+//! `m ← m + K (y − μ)`. The covariance `P − K S Kᵀ` is formed in Joseph form with the
+//! statistical linearisation `H̃ = Cᵀ P⁻¹`: `P ← (I − KH̃) P (I − KH̃)ᵀ + K (S − H̃ C) Kᵀ`,
+//! algebraically the same, a sum of two positive semi-definite terms under rounding (and
+//! the EKF's Joseph form when `h` is linear).
+//!
+//! A `P` that stops being positive definite (its Cholesky factorisation fails) makes the
+//! filter's state NaN and [`StateObserver::failure`] say so; the runner reports it with the
+//! time.
+
+// Matrix arithmetic on flat row-major slices reads as the formulas with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
+use super::kalman::{chol_solve, cholesky, model_functions, KalmanConfig};
+use super::{ObserverError, StateObserver};
+use crate::compile::Tape;
+use crate::model::Model;
+
+/// The scaling of the unscented transform's sigma points (Julier's scaled points, as in
+/// Wan and van der Merwe): `λ = α²(n + κ) − n`, weights `wᵐ₀ = λ/(n + λ)`,
+/// `wᶜ₀ = wᵐ₀ + 1 − α² + β`, `wᵢ = 1/(2(n + λ))`.
+///
+/// Defaults: `α = 1`, `β = 2`, `κ = 0` (sigma points at `±√n` standard deviations, no
+/// negative weight, which keeps `Ṗ`'s sum well conditioned; `β = 2` is optimal for a
+/// Gaussian prior).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SigmaPoints {
+    /// Spread `α > 0`.
+    pub alpha: f64,
+    /// Prior knowledge `β ≥ 0` (2 for Gaussian).
+    pub beta: f64,
+    /// Secondary scaling `κ`, with `n + κ > 0`.
+    pub kappa: f64,
+}
+
+impl Default for SigmaPoints {
+    fn default() -> Self {
+        SigmaPoints {
+            alpha: 1.0,
+            beta: 2.0,
+            kappa: 0.0,
+        }
+    }
+}
+
+impl SigmaPoints {
+    /// `c = α²(n + κ)` and the weights `(wᵐ₀, wᶜ₀, wᵢ)` for `n` states.
+    fn weights(&self, n: usize) -> Result<(f64, f64, f64, f64), ObserverError> {
+        let nk = n as f64 + self.kappa;
+        let bad = |what, value, need| Err(ObserverError::Sign { what, value, need });
+        if !(self.alpha.is_finite() && self.beta.is_finite() && self.kappa.is_finite()) {
+            let value = [self.alpha, self.beta, self.kappa]
+                .into_iter()
+                .find(|x| !x.is_finite())
+                .unwrap_or(f64::NAN);
+            return Err(ObserverError::NonFinite {
+                what: "sigma point scaling",
+                value,
+            });
+        }
+        if self.alpha <= 0.0 {
+            return bad("alpha", self.alpha, "positive");
+        }
+        if self.beta < 0.0 {
+            return bad("beta", self.beta, "non-negative");
+        }
+        if nk <= 0.0 {
+            return bad("n + kappa", nk, "positive");
+        }
+        let c = self.alpha * self.alpha * nk;
+        let lambda = c - n as f64;
+        let wm0 = lambda / c;
+        let wc0 = wm0 + 1.0 - self.alpha * self.alpha + self.beta;
+        Ok((c, wm0, wc0, 0.5 / c))
+    }
+}
+
+/// The unscented Kalman filter of a model. Its state is `m` (n) then `P` row-major (n²).
+pub struct Ukf {
+    n: usize,
+    p: usize,
+    f: Tape,
+    h: Tape,
+    values: Vec<f64>,
+    scratch: Vec<f64>,
+    x_syms: Vec<usize>,
+    u_syms: Vec<usize>,
+    cfg: KalmanConfig,
+    points: SigmaPoints,
+    /// `√c`, and the weights of the mean and the covariance (entry 0, then the others).
+    sqrt_c: f64,
+    wm: Vec<f64>,
+    wc: Vec<f64>,
+    x_hat: Vec<f64>,
+    // Scratch: the factor of P, the sigma points (2n + 1 rows of n), f or h at each.
+    l: Vec<f64>,
+    chi: Vec<f64>,
+    fx: Vec<f64>,
+    hy: Vec<f64>,
+    mean: Vec<f64>,
+    mu: Vec<f64>,
+    s: Vec<f64>,
+    s_chol: Vec<f64>,
+    c: Vec<f64>,
+    k: Vec<f64>,
+    ht: Vec<f64>,
+    ikh: Vec<f64>,
+    tmp: Vec<f64>,
+    rt: Vec<f64>,
+    p_new: Vec<f64>,
+    failure: Option<&'static str>,
+}
+
+impl std::fmt::Debug for Ukf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ukf")
+            .field("n", &self.n)
+            .field("outputs", &self.p)
+            .field("config", &self.cfg)
+            .field("sigma_points", &self.points)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Ukf {
+    /// The UKF of `model` with its parameter values `parameters` (by symbol, as
+    /// [`Model::parameter_values`] gives them).
+    ///
+    /// # Errors
+    ///
+    /// A wrong length, a non-finite value, a `P(0)` or `R` entry that is not positive, a `Q`
+    /// entry that is negative, or a bad scaling (`α ≤ 0`, `β < 0`, `n + κ ≤ 0`).
+    pub fn new(
+        model: &Model,
+        parameters: &[f64],
+        cfg: KalmanConfig,
+        points: SigmaPoints,
+    ) -> Result<Ukf, ObserverError> {
+        let (n, p) = (model.n(), model.outputs.len());
+        cfg.check(n, p)?;
+        let (c, wm0, wc0, wi) = points.weights(n)?;
+        let nsym = model.symbols.len();
+        let (f, h, consts) = model_functions(model, parameters);
+        let f = Tape::compile(&f, nsym, &consts);
+        let h = Tape::compile(&h, nsym, &consts);
+        let scratch = f.scratch_len().max(h.scratch_len());
+        let mut values = vec![f64::NAN; nsym];
+        for (s, v) in &consts {
+            values[s.index()] = *v;
+        }
+        let np = 2 * n + 1;
+        let mut wm = vec![wi; np];
+        let mut wc = vec![wi; np];
+        wm[0] = wm0;
+        wc[0] = wc0;
+        Ok(Ukf {
+            n,
+            p,
+            f,
+            h,
+            values,
+            scratch: vec![0.0; scratch],
+            x_syms: model.states.iter().map(|s| s.index()).collect(),
+            u_syms: model.inputs.iter().map(|s| s.index()).collect(),
+            x_hat: cfg.x0_hat.clone(),
+            cfg,
+            points,
+            sqrt_c: c.sqrt(),
+            wm,
+            wc,
+            l: vec![0.0; n * n],
+            chi: vec![0.0; np * n],
+            fx: vec![0.0; np * n],
+            hy: vec![0.0; np * p],
+            mean: vec![0.0; n],
+            mu: vec![0.0; p],
+            s: vec![0.0; p * p],
+            s_chol: vec![0.0; p * p],
+            c: vec![0.0; n * p],
+            k: vec![0.0; n * p],
+            ht: vec![0.0; n * p],
+            ikh: vec![0.0; n * n],
+            tmp: vec![0.0; n * n],
+            rt: vec![0.0; p * p],
+            p_new: vec![0.0; n * n],
+            failure: None,
+        })
+    }
+
+    /// The sigma points of `(m, P)` into `chi`; `false` (and the failure set) when `P` is
+    /// not positive definite.
+    fn sigma_points(&mut self, m: &[f64], pm: &[f64]) -> bool {
+        let n = self.n;
+        if !cholesky(pm, n, &mut self.l) {
+            self.failure = Some("the UKF's covariance P stopped being positive definite");
+            return false;
+        }
+        self.chi[..n].copy_from_slice(m);
+        for j in 0..n {
+            for i in 0..n {
+                let d = self.sqrt_c * self.l[i * n + j];
+                self.chi[(1 + j) * n + i] = m[i] + d;
+                self.chi[(1 + n + j) * n + i] = m[i] - d;
+            }
+        }
+        true
+    }
+
+    /// `tape` at every sigma point, with input `u`, into `out` (one row of `dim` per point).
+    fn at_points(&mut self, u: &[f64], which_h: bool) {
+        let n = self.n;
+        for (&sym, v) in self.u_syms.iter().zip(u) {
+            self.values[sym] = *v;
+        }
+        for k in 0..2 * n + 1 {
+            for (i, &sym) in self.x_syms.iter().enumerate() {
+                self.values[sym] = self.chi[k * n + i];
+            }
+            if which_h {
+                let p = self.p;
+                self.h.eval(
+                    &self.values,
+                    &mut self.scratch,
+                    &mut self.hy[k * p..(k + 1) * p],
+                );
+            } else {
+                self.f.eval(
+                    &self.values,
+                    &mut self.scratch,
+                    &mut self.fx[k * n..(k + 1) * n],
+                );
+            }
+        }
+    }
+}
+
+impl StateObserver for Ukf {
+    fn name(&self) -> &'static str {
+        "ukf"
+    }
+
+    fn state_dim(&self) -> usize {
+        self.n + self.n * self.n
+    }
+
+    fn init(&mut self, s: &mut [f64]) {
+        let n = self.n;
+        self.failure = None;
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat);
+        s[..n].copy_from_slice(&self.cfg.x0_hat);
+        s[n..].fill(0.0);
+        for i in 0..n {
+            s[n + i * n + i] = self.cfg.p0[i];
+        }
+    }
+
+    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
+        self.x_hat.copy_from_slice(&s[..self.n]);
+    }
+
+    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
+        let n = self.n;
+        let (m, pm) = s.split_at(n);
+        if !self.sigma_points(m, pm) {
+            ds.fill(f64::NAN);
+            return;
+        }
+        self.at_points(u, false);
+        let np = 2 * n + 1;
+        // f̄ = Σ wᵐ fᵢ is ṁ.
+        let (dm, dp) = ds.split_at_mut(n);
+        dm.fill(0.0);
+        for k in 0..np {
+            for i in 0..n {
+                dm[i] += self.wm[k] * self.fx[k * n + i];
+            }
+        }
+        // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part.
+        self.tmp.fill(0.0);
+        for k in 1..np {
+            for i in 0..n {
+                let a = self.wc[k] * (self.chi[k * n + i] - m[i]);
+                for j in 0..n {
+                    self.tmp[i * n + j] += a * (self.fx[k * n + j] - dm[j]);
+                }
+            }
+        }
+        // χ₀ = m: the centre point adds nothing to the cross-covariance.
+        for i in 0..n {
+            for j in 0..n {
+                dp[i * n + j] = self.tmp[i * n + j] + self.tmp[j * n + i];
+            }
+            dp[i * n + i] += self.cfg.q[i];
+        }
+    }
+
+    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
+        let (n, p) = (self.n, self.p);
+        if p == 0 {
+            return;
+        }
+        let (m, pm) = s.split_at_mut(n);
+        if !self.sigma_points(m, pm) {
+            m.fill(f64::NAN);
+            pm.fill(f64::NAN);
+            return;
+        }
+        self.at_points(u, true);
+        let np = 2 * n + 1;
+        self.mu.fill(0.0);
+        for k in 0..np {
+            for j in 0..p {
+                self.mu[j] += self.wm[k] * self.hy[k * p + j];
+            }
+        }
+        // S = Σ wᶜ (Y − μ)(Y − μ)ᵀ + R, C = Σ wᶜ (χ − m)(Y − μ)ᵀ.
+        self.s.fill(0.0);
+        self.c.fill(0.0);
+        for k in 0..np {
+            let w = self.wc[k];
+            for a in 0..p {
+                let da = w * (self.hy[k * p + a] - self.mu[a]);
+                for b in 0..p {
+                    self.s[a * p + b] += da * (self.hy[k * p + b] - self.mu[b]);
+                }
+                for i in 0..n {
+                    self.c[i * p + a] += da * (self.chi[k * n + i] - m[i]);
+                }
+            }
+        }
+        for j in 0..p {
+            self.s[j * p + j] += self.cfg.r[j];
+        }
+        if !cholesky(&self.s, p, &mut self.s_chol) {
+            self.failure = Some("the UKF's innovation covariance S is not positive definite");
+            m.fill(f64::NAN);
+            pm.fill(f64::NAN);
+            return;
+        }
+        // K = C S⁻¹ (row by row: S Kᵢᵀ = Cᵢᵀ).
+        for i in 0..n {
+            let row = &mut self.k[i * p..(i + 1) * p];
+            row.copy_from_slice(&self.c[i * p..(i + 1) * p]);
+            chol_solve(&self.s_chol, p, row);
+        }
+        // H̃ᵀ = P⁻¹ C, column by column (the factor of P is in `l`).
+        for a in 0..p {
+            for i in 0..n {
+                self.mean[i] = self.c[i * p + a];
+            }
+            chol_solve(&self.l, n, &mut self.mean);
+            for i in 0..n {
+                self.ht[i * p + a] = self.mean[i];
+            }
+        }
+        // R̃ = S − H̃ C (p × p), symmetric positive semi-definite in exact arithmetic.
+        for a in 0..p {
+            for b in 0..p {
+                let hc: f64 = (0..n).map(|i| self.ht[i * p + a] * self.c[i * p + b]).sum();
+                self.rt[a * p + b] = self.s[a * p + b] - hc;
+            }
+        }
+        for (i, mi) in m.iter_mut().enumerate() {
+            let dx: f64 = (0..p)
+                .map(|j| self.k[i * p + j] * (y[j] - self.mu[j]))
+                .sum();
+            *mi += dx;
+        }
+        // P ← (I − K H̃) P (I − K H̃)ᵀ + K R̃ Kᵀ.
+        for i in 0..n {
+            for j in 0..n {
+                let kh: f64 = (0..p).map(|l| self.k[i * p + l] * self.ht[j * p + l]).sum();
+                self.ikh[i * n + j] = if i == j { 1.0 } else { 0.0 } - kh;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.tmp[i * n + j] = (0..n).map(|k| self.ikh[i * n + k] * pm[k * n + j]).sum();
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                let mut v: f64 = (0..n)
+                    .map(|k| self.tmp[i * n + k] * self.ikh[j * n + k])
+                    .sum();
+                for a in 0..p {
+                    for b in 0..p {
+                        v += self.k[i * p + a] * self.rt[a * p + b] * self.k[j * p + b];
+                    }
+                }
+                self.p_new[i * n + j] = v;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
+            }
+        }
+        self.x_hat.copy_from_slice(m);
+    }
+
+    fn updates_at_samples(&self) -> bool {
+        true
+    }
+
+    fn x_hat(&self) -> &[f64] {
+        &self.x_hat
+    }
+
+    fn entry_name(&self, k: usize) -> String {
+        super::kalman::entry_name("UKF", self.n, k)
+    }
+
+    fn failure(&self) -> Option<&'static str> {
+        self.failure
+    }
+}

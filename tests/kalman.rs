@@ -1,0 +1,585 @@
+//! The Kalman filters (`observer::Ekf`, `observer::Ukf`, their shared `kalman` module) as
+//! observers of the same interface as the GPEBO: on a linear model each is the Kalman filter,
+//! computed here independently (exact discretisation by matrix exponentials with nalgebra,
+//! Van Loan's method for the process noise, the textbook update `P⁺ = (I − KH) P⁻` instead of
+//! the runtime's Joseph forms); on a nonlinear model each reproduces values computed with
+//! another tool chain (`tests/reference/kalman_vdp.py`: SymPy, SciPy, NumPy); in the closed
+//! loop of a scenario they run with the same runner, outputs and summary as the GPEBO.
+
+use gpebo::model::Model;
+use gpebo::observer::{
+    Ekf, EkfConfig, KalmanConfig, Observer, OnlineConfig, SigmaPoints, StateObserver, Ukf,
+};
+use nalgebra::{DMatrix, DVector};
+
+const MODEL: &str = r#"
+name = "mass-spring-damper"
+states = ["x1", "x2"]
+inputs = ["u"]
+outputs = ["y"]
+[parameters]
+k = 2.0
+c = 0.3
+[dynamics]
+x1 = 'x2'
+x2 = '-k*x1 - c*x2 + u'
+[output]
+y = 'x1'
+"#;
+
+fn expm(m: &DMatrix<f64>) -> DMatrix<f64> {
+    m.clone().exp()
+}
+
+fn ekf_of(model: &Model, cfg: KalmanConfig) -> Box<dyn StateObserver> {
+    Box::new(Ekf::new(model, &model.parameter_values(), cfg).unwrap())
+}
+
+fn ukf_of(model: &Model, cfg: KalmanConfig) -> Box<dyn StateObserver> {
+    Box::new(
+        Ukf::new(
+            model,
+            &model.parameter_values(),
+            cfg,
+            SigmaPoints::default(),
+        )
+        .unwrap(),
+    )
+}
+
+#[test]
+fn on_a_linear_model_the_ekf_is_the_kalman_filter() {
+    equals_the_kalman_filter(ekf_of);
+}
+
+#[test]
+fn on_a_linear_model_the_ukf_is_the_kalman_filter() {
+    equals_the_kalman_filter(ukf_of);
+}
+
+fn equals_the_kalman_filter(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>) {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let (k, c) = (2.0, 0.3);
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -k, -c]);
+    let b = DVector::from_row_slice(&[0.0, 1.0]);
+    let h = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let q = DMatrix::from_diagonal(&DVector::from_row_slice(&[0.01, 0.02]));
+    let r = 0.05;
+    let cfg = KalmanConfig::new(vec![0.5, -0.2], vec![1.0, 2.0], vec![0.01, 0.02], vec![r]);
+    let dt = 0.01;
+    let mut obs = Observer::from_observer(
+        filter(&model, cfg),
+        1,
+        1,
+        OnlineConfig::default().max_step(Some(dt / 50.0)),
+    );
+    // Exact discretisation over one sample with u held: Φ, Γ, Q_d (Van Loan).
+    let phi = expm(&(&a * dt));
+    let mut aug = DMatrix::zeros(3, 3);
+    aug.view_mut((0, 0), (2, 2)).copy_from(&a);
+    aug.view_mut((0, 2), (2, 1)).copy_from(&b);
+    let gamma = expm(&(aug * dt)).view((0, 2), (2, 1)).into_owned();
+    let mut vl = DMatrix::zeros(4, 4);
+    vl.view_mut((0, 0), (2, 2)).copy_from(&(-&a));
+    vl.view_mut((0, 2), (2, 2)).copy_from(&q);
+    vl.view_mut((2, 2), (2, 2)).copy_from(&a.transpose());
+    let e = expm(&(vl * dt));
+    let qd = e.view((2, 2), (2, 2)).transpose() * e.view((0, 2), (2, 2));
+    let mut x = DVector::from_row_slice(&[0.5, -0.2]);
+    let mut p = DMatrix::from_diagonal(&DVector::from_row_slice(&[1.0, 2.0]));
+    let (mut u_prev, mut worst_x, mut worst_p) = (0.0, 0.0f64, 0.0f64);
+    for step in 0..2000 {
+        let t = step as f64 * dt;
+        let u = (0.7 * t).sin();
+        let y = (1.3 * t).cos() + 0.1 * (5.0 * t).sin();
+        if step > 0 {
+            x = &phi * &x + &gamma * u_prev;
+            p = &phi * &p * phi.transpose() + &qd;
+        }
+        let s = (&h * &p * h.transpose())[(0, 0)] + r;
+        let kk = &p * h.transpose() / s;
+        x += &kk * (y - (&h * &x)[(0, 0)]);
+        p = (DMatrix::identity(2, 2) - &kk * &h) * &p;
+        obs.update(t, &[u], &[y]).unwrap();
+        u_prev = u;
+        let xs = obs.x_hat();
+        let ps = &obs.state()[2..];
+        for i in 0..2 {
+            worst_x = worst_x.max((xs[i] - x[i]).abs());
+            for j in 0..2 {
+                worst_p = worst_p.max((ps[i * 2 + j] - p[(i, j)]).abs());
+            }
+        }
+    }
+    assert!(worst_x < 1e-10, "x̂ differs by {worst_x:e}");
+    assert!(worst_p < 1e-10, "P differs by {worst_p:e}");
+    assert!(worst_x > 0.0, "bit-identical would mean the same code");
+}
+
+#[test]
+fn bad_settings_are_refused() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let v = model.parameter_values();
+    let e = |cfg| Ekf::new(&model, &v, cfg).unwrap_err().to_string();
+    assert_eq!(
+        e(EkfConfig::new(
+            vec![0.0],
+            vec![1.0; 2],
+            vec![0.0; 2],
+            vec![1.0]
+        )),
+        "x0_hat has 1 entries, expected 2"
+    );
+    assert_eq!(
+        e(EkfConfig::new(
+            vec![0.0; 2],
+            vec![0.0, 1.0],
+            vec![0.0; 2],
+            vec![1.0]
+        )),
+        "P0 must be positive, got 0"
+    );
+    let ekf = Ekf::new(
+        &model,
+        &v,
+        EkfConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]),
+    )
+    .unwrap();
+    assert_eq!(ekf.state_dim(), 6);
+    assert!(ekf.updates_at_samples());
+    assert!(ekf.entry_name(3).starts_with("P1_2"));
+}
+const EKF_REFERENCE: [(usize, [f64; 2], [f64; 3]); 4] = [
+    (
+        1,
+        [0.0982703732229134, -0.22499617759807766],
+        [
+            0.010440152813194537,
+            0.022362651795094942,
+            0.9216054357336103,
+        ],
+    ),
+    (
+        50,
+        [1.5779968610903117, -0.7351525016326264],
+        [
+            0.0033886145489263643,
+            0.0019261710214242096,
+            0.008975427774671989,
+        ],
+    ),
+    (
+        120,
+        [-1.5717671116183836, 0.885811804303668],
+        [
+            0.0034828194226280934,
+            0.002295650403642515,
+            0.009555820237833782,
+        ],
+    ),
+    (
+        199,
+        [0.960500733229247, -1.4666630223041304],
+        [
+            0.0037902282242877777,
+            0.003919377014723803,
+            0.017110449881438426,
+        ],
+    ),
+];
+const UKF_REFERENCE: [(usize, [f64; 2], [f64; 3]); 4] = [
+    (
+        1,
+        [0.09827118135043947, -0.22493661942188878],
+        [
+            0.010439867270311732,
+            0.022344416885909414,
+            0.9215779677084409,
+        ],
+    ),
+    (
+        50,
+        [1.5775682751318145, -0.7367541438279622],
+        [
+            0.0033892961599826213,
+            0.0019283275860200626,
+            0.008982153782569596,
+        ],
+    ),
+    (
+        120,
+        [-1.57136162419665, 0.8875899661868257],
+        [
+            0.003483314252247567,
+            0.0022973723473738365,
+            0.009562065468082387,
+        ],
+    ),
+    (
+        199,
+        [0.9600413951501782, -1.4688669507158378],
+        [
+            0.0037903004088173167,
+            0.003918939948613569,
+            0.017116187551966883,
+        ],
+    ),
+];
+
+const VDP: &str = r#"
+name = "Van der Pol"
+states = ["x1", "x2"]
+inputs = ["u"]
+outputs = ["y"]
+[parameters]
+mu = 0.8
+[dynamics]
+x1 = 'x2'
+x2 = 'mu*(1 - x1^2)*x2 - x1 + u'
+[output]
+y = 'x1'
+"#;
+
+/// Both filters on the Van der Pol oscillator against `tests/reference/kalman_vdp.py`
+/// (SymPy Jacobians, SciPy DOP853 at rtol 1e-12, NumPy updates in the form `P − K S Kᵀ`).
+/// The two filters differ from each other by about 1e-3 here, so each is checked against
+/// its own reference, not the other's.
+fn reproduces_the_reference(
+    filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>,
+    reference: &[(usize, [f64; 2], [f64; 3])],
+    other: &[(usize, [f64; 2], [f64; 3])],
+) {
+    let model = Model::from_toml_str(VDP, "vdp.toml").unwrap();
+    let cfg = KalmanConfig::new(
+        vec![0.5, -0.3],
+        vec![0.4, 0.9],
+        vec![0.01, 0.03],
+        vec![0.02],
+    );
+    let dt = 0.05;
+    let mut obs = Observer::from_observer(
+        filter(&model, cfg),
+        1,
+        1,
+        OnlineConfig::default().max_step(Some(dt / 100.0)),
+    );
+    let (mut worst, mut worst_other) = (0.0f64, 0.0f64);
+    let mut checked = 0;
+    for k in 0..200 {
+        let t = k as f64 * dt;
+        // The reference holds u(t_{k-1}) over [t_{k-1}, t_k]: the zero-order hold.
+        let u = 0.3 * (0.5 * t).sin();
+        let y = 2.0 * (0.9 * t).sin() + 0.05 * (7.0 * t).cos();
+        obs.update(t, &[u], &[y]).unwrap();
+        let find = |r: &[(usize, [f64; 2], [f64; 3])]| r.iter().find(|e| e.0 == k).copied();
+        if let (Some((_, m, p)), Some((_, m2, p2))) = (find(reference), find(other)) {
+            let s = obs.state();
+            let got = [s[0], s[1], s[2], s[3], s[5]];
+            let want = [m[0], m[1], p[0], p[1], p[2]];
+            let want2 = [m2[0], m2[1], p2[0], p2[1], p2[2]];
+            for i in 0..5 {
+                worst = worst.max((got[i] - want[i]).abs() / want[i].abs().max(1e-2));
+                worst_other = worst_other.max((got[i] - want2[i]).abs() / want2[i].abs().max(1e-2));
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, reference.len());
+    assert!(worst < 1e-8, "differs from the reference by {worst:e}");
+    assert!(worst_other > 1e-4, "the two references must be told apart");
+}
+
+#[test]
+fn the_ekf_reproduces_an_independent_reference_on_van_der_pol() {
+    reproduces_the_reference(ekf_of, &EKF_REFERENCE, &UKF_REFERENCE);
+}
+
+#[test]
+fn the_ukf_reproduces_an_independent_reference_on_van_der_pol() {
+    reproduces_the_reference(ukf_of, &UKF_REFERENCE, &EKF_REFERENCE);
+}
+
+#[test]
+fn a_covariance_that_is_not_positive_definite_is_named() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    let mut ukf = Ukf::new(
+        &model,
+        &model.parameter_values(),
+        cfg,
+        SigmaPoints::default(),
+    )
+    .unwrap();
+    assert_eq!(ukf.failure(), None);
+    // P = [[1, 2], [2, 1]] is indefinite.
+    let mut s = [0.1, 0.2, 1.0, 2.0, 2.0, 1.0];
+    ukf.at_sample(0.0, &[0.0], &[0.5], &mut s);
+    assert!(s.iter().all(|v| v.is_nan()), "{s:?}");
+    assert_eq!(
+        ukf.failure(),
+        Some("the UKF's covariance P stopped being positive definite")
+    );
+    let mut s0 = [0.0; 6];
+    ukf.init(&mut s0);
+    assert_eq!(ukf.failure(), None, "init starts afresh");
+    assert_eq!(s0, [0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+}
+
+#[test]
+fn bad_sigma_points_are_refused() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let v = model.parameter_values();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    let e = |alpha, beta, kappa| {
+        Ukf::new(&model, &v, cfg.clone(), SigmaPoints { alpha, beta, kappa })
+            .unwrap_err()
+            .to_string()
+    };
+    assert_eq!(e(0.0, 2.0, 0.0), "alpha must be positive, got 0");
+    assert_eq!(e(1.0, -1.0, 0.0), "beta must be non-negative, got -1");
+    assert_eq!(e(1.0, 2.0, -2.0), "n + kappa must be positive, got 0");
+    assert_eq!(e(f64::NAN, 2.0, 0.0), "sigma point scaling contains NaN");
+}
+
+// ---- In the closed loop of a scenario ----
+
+use gpebo::simulation::{
+    run, ObserverKind, Recorder, RunError, Scenario, ScenarioFile, SetupError, Summary,
+};
+use std::path::Path;
+use std::sync::Arc;
+
+const ROBOT_KALMAN: &str = r#"[observer]
+x0_hat = [0.1, -0.1, 1.0, -1.0]
+P0 = 1.0
+Q = [1e-6, 1e-6, 1e-2, 1e-2]
+R = 1e-4
+"#;
+
+/// `scenarios/<base>` with textual edits, resolved from `scenarios/`.
+fn scenario(base: &str, edits: &[(&str, &str)]) -> Result<Scenario, SetupError> {
+    let mut text = std::fs::read_to_string(format!("scenarios/{base}")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{base} has no `{from}`");
+        text = text.replacen(from, to, 1);
+    }
+    let file = ScenarioFile::parse(base, Arc::new(text), Some(Path::new("scenarios")))?;
+    Scenario::resolve(file)
+}
+
+fn robot(kind: Option<&str>, more: &str) -> Result<Scenario, SetupError> {
+    let obs = match kind {
+        Some(k) => format!("{ROBOT_KALMAN}kind = \"{k}\"\n{more}"),
+        None => format!("{ROBOT_KALMAN}{more}"),
+    };
+    scenario(
+        "prismatic_robot.toml",
+        &[
+            ("[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]", &obs),
+            ("t_end = 40.0", "t_end = 5.0"),
+        ],
+    )
+}
+
+fn simulate(sc: &Scenario) -> (Summary, Recorder, Result<(), RunError>) {
+    let mut rec = Recorder::default();
+    let (stats, result) = run(sc, &mut [&mut rec]);
+    (Summary::new(sc, &rec, stats, &result), rec, result)
+}
+
+#[test]
+fn ekf_and_ukf_run_in_the_scenario_loop_with_the_same_outputs() {
+    for kind in ["ekf", "ukf"] {
+        let sc = robot(Some(kind), "").unwrap();
+        assert_eq!(sc.observer.name(), kind);
+        let (s, rec, result) = simulate(&sc);
+        assert!(result.is_ok(), "{kind}: {result:?}");
+        let cols = sc.columns();
+        assert!(
+            cols.position("theta1_hat").is_none(),
+            "a Kalman filter has no θ"
+        );
+        assert_eq!(rec.width, cols.len());
+        assert_eq!(s.observer, sc.observer);
+        assert!(s.theta_error.is_none() && s.theta.is_empty());
+        assert_eq!(s.reconstructed_names, ["x1", "x2", "x3", "x4"]);
+        assert!(s.states.iter().all(|st| st.via == kind));
+        // The momenta (unmeasured) start 1 off and converge: the estimate reaches the
+        // controller, and the update runs at each sample.
+        for i in 2..4 {
+            let c = s.states[i].error.as_ref().unwrap();
+            assert!(c.initial > 0.5, "{kind} x{}: {c:?}", i + 1);
+            assert!(c.last < 1e-3, "{kind} x{}: {c:?}", i + 1);
+        }
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["observer"], kind);
+        assert!(json["theta_error"].is_null());
+        assert!(s.text().contains(&format!("observer {kind}")));
+        assert!(!s.text().contains("theta~"));
+    }
+}
+
+#[test]
+fn the_update_at_each_sample_uses_that_sample_s_measurement() {
+    // At t = 0 the first measurement y1 = x1(0) = 0 is taken in: x̂1 = 0.1 with P0 = 1 and
+    // R = 1e-4 becomes 0.1 − 0.1·P0/(P0 + R) (x1 is uncorrelated with the others at t = 0),
+    // which the recorded first row shows; without the update it would be 0.1.
+    for kind in ["ekf", "ukf"] {
+        let sc = robot(Some(kind), "").unwrap();
+        let (_, rec, _) = simulate(&sc);
+        let cols = sc.columns();
+        let x1_hat = rec.data[cols.x_hat(0)];
+        let want = 0.1 - 0.1 * 1.0 / (1.0 + 1e-4);
+        assert!((x1_hat - want).abs() < 1e-15, "{kind}: {x1_hat} vs {want}");
+    }
+}
+
+#[test]
+fn kalman_settings_do_not_change_a_gpebo_run() {
+    let plain = scenario(
+        "prismatic_robot.toml",
+        &[
+            (
+                "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+                "x0_hat = [0.1, -0.1, 1.0, -1.0]",
+            ),
+            ("t_end = 40.0", "t_end = 2.0"),
+        ],
+    )
+    .unwrap();
+    let with = scenario(
+        "prismatic_robot.toml",
+        &[
+            ("[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]", ROBOT_KALMAN),
+            ("t_end = 40.0", "t_end = 2.0"),
+        ],
+    )
+    .unwrap();
+    assert_eq!(with.observer, ObserverKind::Gpebo);
+    assert!(with.kalman.is_some() && plain.kalman.is_none());
+    let (a, ra, _) = simulate(&plain);
+    let (b, rb, _) = simulate(&with);
+    assert_eq!(ra.data, rb.data);
+    assert!(a.theta_error.is_some() && b.theta_error.is_some());
+    // The same scenario with the EKF in the loop instead (what `compare` does).
+    let ekf = with.with_observer(ObserverKind::Ekf).unwrap();
+    let (s, _, r) = simulate(&ekf);
+    assert!(r.is_ok() && s.observer == ObserverKind::Ekf);
+    let e = plain
+        .with_observer(ObserverKind::Ukf)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "the UKF needs x0_hat, P0, Q and R ([observer] x0_hat, P0, Q, R)"
+    );
+}
+
+/// The message of a scenario that must not resolve.
+fn fails(r: Result<Scenario, SetupError>) -> String {
+    match r {
+        Ok(_) => panic!("the scenario resolved"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_observer_settings_are_located_errors() {
+    let err = |kind: Option<&str>, more: &str| fails(robot(kind, more));
+    let unknown = err(Some("kf"), "");
+    assert!(unknown.contains("unknown observer `kf`"), "{unknown}");
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[(
+            "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "kind = \"ekf\"\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]\nP0 = 1\nQ = 0\nR = 1",
+        )],
+    ));
+    assert!(e.contains("the EKF starts from x0_hat"), "{e}");
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[(
+            "[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "[observer]\nkind = \"ukf\"\nx0_hat = [0, 0, 0, 0]\nP0 = 1\nR = 1",
+        )],
+    ));
+    assert!(e.contains("the UKF needs `Q`"), "{e}");
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[(
+            "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]\nalpha = 0.5",
+        )],
+    ));
+    assert!(e.contains("`alpha` is a setting of the UKF"), "{e}");
+    let e = err(Some("ukf"), "alpha = -1.0\n");
+    assert!(e.contains("alpha must be positive"), "{e}");
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[(
+            "[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "[observer]\nkind = \"ekf\"\nx0_hat = [0, 0, 0, 0]\nP0 = 1\nQ = 0\nR = [1, 0]",
+        )],
+    ));
+    assert!(e.contains("R must be positive"), "{e}");
+    // The controller reads an estimate only the GPEBO has.
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[
+            (
+                "[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+                &format!("{ROBOT_KALMAN}kind = \"ekf\"\n"),
+            ),
+            ("- Kd*x3_hat'", "- Kd*x3_hat - 1e-9*phi1_hat'"),
+        ],
+    ));
+    assert!(
+        e.contains("the controller reads `phi1_hat`, an estimate only the GPEBO gives"),
+        "{e}"
+    );
+    // A limit on θ̂ has no column with the EKF.
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[
+            (
+                "[observer]\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+                &format!("{ROBOT_KALMAN}kind = \"ekf\"\n"),
+            ),
+            (
+                "[simulation]",
+                "[limits]\ntheta1_hat = [-10, 10]\n\n[simulation]",
+            ),
+        ],
+    ));
+    assert!(e.contains("`theta1_hat` is not a recorded signal"), "{e}");
+}
+
+#[test]
+fn a_covariance_that_stops_being_positive_definite_stops_the_run_with_the_time() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("fast.toml"),
+        "name = \"fast decay\"\nstates = [\"x1\"]\noutputs = [\"y\"]\n[parameters]\nk = 1000.0\n[dynamics]\nx1 = '-k*x1'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    // RK4 with k·dt = 10 is unstable: the Riccati flow of P overshoots through zero.
+    let text = "model = \"fast.toml\"\n[plant]\nx0 = [0.0]\n[observer]\nkind = \"ukf\"\nx0_hat = [1.0]\nP0 = 1.0\nQ = 0.0\nR = 1.0\n[simulation]\nt_end = 1.0\nsample = 0.1\nmethod = \"rk4\"\ndt = 0.01\n";
+    let file =
+        ScenarioFile::parse("fast_sc.toml", Arc::new(text.into()), Some(dir.path())).unwrap();
+    let sc = Scenario::resolve(file).unwrap();
+    let (s, _, result) = simulate(&sc);
+    match result {
+        Err(RunError::Observer { reason, t }) => {
+            assert_eq!(
+                reason,
+                "the UKF's covariance P stopped being positive definite"
+            );
+            assert_eq!(t, 0.01);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(s
+        .failure
+        .unwrap()
+        .contains("stopped being positive definite at t = 0.01 s"));
+}
