@@ -179,9 +179,11 @@ impl Vary {
             "uniform" => {
                 Distribution::Uniform(levels.iter().map(|s| range(s)).collect::<Result<_, _>>()?)
             }
-            other => return Err(err(format!(
+            other => {
+                return Err(err(format!(
                 "unknown distribution `{other}`: use ball(r), box(lo,hi), rel(r) or uniform(lo,hi)"
-            ))),
+            )))
+            }
         };
         let fits = match (&target, &distribution) {
             (Target::InitialEstimate, Distribution::Uniform(_)) => {

@@ -142,6 +142,66 @@ pub enum Command {
         after_help = "Examples:\n  gpebo codegen scenarios/prismatic_robot.toml --lang c --out out/robot_c --dt 1e-4\n  gpebo codegen maglev --lang rust --out out/maglev_rs --dt 1e-3 --estimator ls+drem:gamma=100"
     )]
     Codegen(crate::codegen::CodegenArgs),
+    /// Monte Carlo runs of a scenario on all cores: drawn initial errors, plant parameters and
+    /// noise seeds; runs.csv (one row per run) and sweep.json.
+    #[command(
+        after_help = "Examples:\n  gpebo sweep scenarios/prismatic_robot.toml --runs 200 --vary 'x0_hat=ball(0.1|1|10)' --out out/sweep\n  gpebo sweep scenarios/maglev.toml --runs 100 --vary 'x0_hat=rel(0.1|0.5)' --vary 'R=uniform(2.4,2.6)' --shard 0/4 --out out/shard0\n\nA specification is TARGET=DISTRIBUTION: x0_hat=ball(r) | box(lo,hi) | rel(r), X_hat=uniform(lo,hi) for one state's error, PARAM=uniform(lo,hi) for a plant parameter; sizes may list levels separated by | (run k uses level k mod L). Run k's draws depend only on --seed and k (not on threads or shards). Exit codes: 0 done (failed runs are rows, not errors); 1 a write failed; 2 bad input."
+    )]
+    Sweep(SweepArgs),
+    /// The same sweep for several observers (gpebo, ekf, ukf) over the same draws: one table.
+    #[command(
+        after_help = "Example:\n  gpebo compare scenarios/prismatic_robot_compare.toml --with gpebo,ekf,ukf --runs 200 --vary 'x0_hat=ball(0.1|1|10|100)' --out out/compare"
+    )]
+    Compare(CompareArgs),
+}
+
+/// What a sweep draws and how it runs.
+#[derive(Args, Debug, Clone)]
+pub struct SweepOptions {
+    /// Runs in the whole sweep (all shards).
+    #[arg(long)]
+    pub runs: usize,
+    /// What to vary, TARGET=DISTRIBUTION (repeatable); see below.
+    #[arg(long, value_name = "SPEC")]
+    pub vary: Vec<String>,
+    /// Seed of the draws.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Run only shard i of N (0 <= i < N): the runs k with k mod N = i.
+    #[arg(long, value_name = "i/N")]
+    pub shard: Option<String>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Arguments of `sweep`.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    /// Scenario file (TOML).
+    pub scenario: String,
+    /// The draws.
+    #[command(flatten)]
+    pub sweep: SweepOptions,
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
+}
+
+/// Arguments of `compare`.
+#[derive(Args, Debug, Clone)]
+pub struct CompareArgs {
+    /// Scenario file (TOML) with x0_hat, P0, Q, R in [observer].
+    pub scenario: String,
+    /// The observers, comma-separated.
+    #[arg(long, default_value = "gpebo,ekf,ukf")]
+    pub with: String,
+    /// The draws.
+    #[command(flatten)]
+    pub sweep: SweepOptions,
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
 }
 
 /// Arguments of `new`.
@@ -318,6 +378,8 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Estimate(a) => crate::estimate::run(&out, a),
         Command::New(a) => new_template(&out, a),
         Command::Codegen(a) => crate::codegen::run(&out, a),
+        Command::Sweep(a) => crate::sweep::sweep(&out, a),
+        Command::Compare(a) => crate::sweep::compare(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             let mut script = Vec::new();

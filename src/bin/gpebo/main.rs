@@ -5,6 +5,7 @@ mod cli;
 mod codegen;
 mod estimate;
 mod simulate;
+mod sweep;
 
 use clap::Parser;
 use std::process::ExitCode;

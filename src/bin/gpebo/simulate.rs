@@ -28,7 +28,7 @@ impl Monitor for Progress {
     }
 }
 
-fn load(out: &Output, path: &str) -> Result<Scenario, u8> {
+pub(crate) fn load(out: &Output, path: &str) -> Result<Scenario, u8> {
     let file = ScenarioFile::read(Path::new(path)).map_err(|e| out.input_error(&e))?;
     match Scenario::resolve(file) {
         Ok(s) => Ok(s),

@@ -1,0 +1,343 @@
+//! Sweeps (`gpebo::sweep`, `gpebo sweep`, `gpebo compare`): draws that depend only on the seed
+//! and the run index (the same rows on 1 or 2 threads, and from shards), failed runs counted
+//! as rows, bad specifications refused with the reason.
+
+use assert_cmd::Command;
+use gpebo::simulation::{ObserverKind, Scenario, ScenarioFile};
+use gpebo::sweep::{self, Shard, SweepConfig, SweepSummary, Vary};
+use std::path::Path;
+use std::sync::Arc;
+
+fn robot_compare(t_end: &str) -> Scenario {
+    let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
+        .unwrap()
+        .replacen("t_end = 10.0", &format!("t_end = {t_end}"), 1);
+    let file = ScenarioFile::parse(
+        "prismatic_robot_compare.toml",
+        Arc::new(text),
+        Some(Path::new("scenarios")),
+    )
+    .unwrap();
+    match Scenario::resolve(file) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn names(sc: &Scenario) -> (Vec<&str>, Vec<&str>) {
+    let m = sc.model();
+    (
+        m.states.iter().map(|s| m.name_of(*s)).collect(),
+        m.parameters.iter().map(|(s, _)| m.name_of(*s)).collect(),
+    )
+}
+
+#[test]
+fn the_rows_do_not_depend_on_threads_or_shards() {
+    let sc = robot_compare("0.5");
+    let (st, pa) = names(&sc);
+    let vary = vec![
+        Vary::parse("x0_hat=ball(0.5|5)", &st, &pa).unwrap(),
+        Vary::parse("a=uniform(0.9,1.1)", &st, &pa).unwrap(),
+    ];
+    let cfg = SweepConfig {
+        runs: 6,
+        seed: 7,
+        vary: vary.clone(),
+        shard: None,
+    };
+    let one = sweep::sweep(&sc, &cfg, Some(1), &|_| {}).unwrap();
+    let two = sweep::sweep(&sc, &cfg, Some(2), &|_| {}).unwrap();
+    let csv1 = sweep::csv(&st, &vary, &one);
+    assert_eq!(csv1, sweep::csv(&st, &vary, &two));
+    assert_eq!(one.len(), 6);
+    // Shards: each run once, the same rows.
+    let mut rows: Vec<String> = Vec::new();
+    for i in 0..3 {
+        let c = SweepConfig {
+            shard: Some(Shard { index: i, count: 3 }),
+            ..cfg.clone()
+        };
+        let part = sweep::sweep(&sc, &c, Some(2), &|_| {}).unwrap();
+        assert_eq!(part.len(), 2);
+        assert!(part.iter().all(|r| r.draw.run % 3 == i));
+        rows.extend(
+            sweep::csv(&st, &vary, &part)
+                .lines()
+                .skip(1)
+                .map(String::from),
+        );
+    }
+    rows.sort_by_key(|r| r.split(',').next().unwrap().parse::<usize>().unwrap());
+    let whole: Vec<&str> = csv1.lines().skip(1).collect();
+    assert_eq!(rows, whole);
+    // Another seed, other draws; the level cycles with the run index.
+    let other = sweep::sweep(
+        &sc,
+        &SweepConfig {
+            seed: 8,
+            ..cfg.clone()
+        },
+        Some(2),
+        &|_| {},
+    )
+    .unwrap();
+    assert_ne!(other[0].draw.x0_hat, one[0].draw.x0_hat);
+    assert_eq!(
+        one.iter().map(|r| r.draw.levels[0]).collect::<Vec<_>>(),
+        [0, 1, 0, 1, 0, 1]
+    );
+    // The drawn plant parameter reached the plant: the run differs from the same draw
+    // without it.
+    let no_param = SweepConfig {
+        vary: vec![vary[0].clone()],
+        ..cfg.clone()
+    };
+    let np = sweep::run_one(&sc, &no_param, 0);
+    assert!(one[0].draw.parameters[0].1 != 1.0);
+    assert_ne!(np.final_error, one[0].final_error);
+}
+
+#[test]
+fn draws_follow_their_distributions() {
+    let x0 = [1.0, -2.0, 0.0];
+    let base = [0.0; 3];
+    let st = ["x1", "x2", "x3"];
+    let pa = ["k"];
+    let ball = Vary::parse("x0_hat=ball(2)", &st, &pa).unwrap();
+    let boxed = Vary::parse("x0_hat=box(-1,3)", &st, &pa).unwrap();
+    let rel = Vary::parse("x0_hat=rel(0.5)", &st, &pa).unwrap();
+    let one = Vary::parse("x2_hat=uniform(10,11)", &st, &pa).unwrap();
+    for k in 0..200 {
+        let d = sweep::draw(std::slice::from_ref(&ball), 3, k, &x0, &base);
+        let r: f64 = d
+            .x0_hat
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>();
+        assert!(r.sqrt() <= 2.0 + 1e-12);
+        let d = sweep::draw(std::slice::from_ref(&boxed), 3, k, &x0, &base);
+        assert!(d
+            .x0_hat
+            .iter()
+            .zip(&x0)
+            .all(|(a, b)| (-1.0..3.0).contains(&(a - b))));
+        let d = sweep::draw(std::slice::from_ref(&rel), 3, k, &x0, &base);
+        assert!(d.x0_hat[0] == 0.5 || d.x0_hat[0] == 1.5);
+        assert!(d.x0_hat[1] == -1.0 || d.x0_hat[1] == -3.0);
+        let d = sweep::draw(std::slice::from_ref(&one), 3, k, &x0, &base);
+        assert_eq!(
+            (d.x0_hat[0], d.x0_hat[2]),
+            (0.0, 0.0),
+            "the others as given"
+        );
+        assert!((8.0..9.0).contains(&d.x0_hat[1]));
+    }
+    // A ball fills its volume: about 1/8 of the draws inside half the radius in 3-D.
+    let inside = (0..4000)
+        .filter(|&k| {
+            let d = sweep::draw(std::slice::from_ref(&ball), 3, k, &x0, &base);
+            d.x0_hat
+                .iter()
+                .zip(&x0)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt()
+                < 1.0
+        })
+        .count();
+    assert!((400..600).contains(&inside), "{inside}");
+}
+
+#[test]
+fn bad_specifications_say_why() {
+    let st = ["x1", "x2"];
+    let pa = ["R"];
+    let e = |s: &str| Vary::parse(s, &st, &pa).unwrap_err().to_string();
+    assert!(e("y=ball(1)").contains(
+        "unknown target `y`: use x0_hat, a state's estimate (x1_hat, x2_hat) or a parameter (R)"
+    ));
+    assert!(e("x0_hat=box(2,1)").contains("empty range: lo = 2 is not below hi = 1"));
+    assert!(e("x0_hat=ball(-1)").contains("a size cannot be negative"));
+    assert!(e("x0_hat=gauss(1)").contains("unknown distribution `gauss`"));
+    assert!(e("x0_hat=uniform(0,1)").contains("x0_hat takes ball(r), box(lo,hi) or rel(r)"));
+    assert!(e("R=ball(1)").contains("takes uniform(lo,hi)"));
+    assert!(e("x1_hat=uniform(0)").contains("takes two numbers lo,hi"));
+    assert!(e("x0_hat").contains("expected TARGET=DISTRIBUTION"));
+    assert!(
+        e("x0_hat=ball(nan)").contains("not finite")
+            || e("x0_hat=ball(nan)").contains("not a number")
+    );
+    assert_eq!(
+        Shard::parse("3/2").unwrap_err(),
+        "--shard `3/2`: shard 3 of 2 does not exist (shards are 0 to 1)"
+    );
+    assert!(Shard::parse("0/0").unwrap_err().contains("at least 1"));
+    assert!(Shard::parse("a/2")
+        .unwrap_err()
+        .contains("not a whole number"));
+}
+
+#[test]
+fn failed_runs_are_rows_with_their_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("fast.toml"),
+        "name = \"fast decay\"\nstates = [\"x1\"]\noutputs = [\"y\"]\n[parameters]\nk = 1000.0\n[dynamics]\nx1 = '-k*x1'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    // k·dt = 10: RK4 is unstable, the UKF's covariance fails in every run at once; with
+    // k = 1 (drawn for half of the runs... here for the plant only) nothing changes for
+    // the filter, which keeps the model's k.
+    let text = "model = \"fast.toml\"\n[plant]\nx0 = [0.0]\n[observer]\nkind = \"ukf\"\nx0_hat = [1.0]\nP0 = 1.0\nQ = 0.0\nR = 1.0\n[simulation]\nt_end = 1.0\nsample = 0.1\nmethod = \"rk4\"\ndt = 0.01\n";
+    let file =
+        ScenarioFile::parse("fast_sc.toml", Arc::new(text.into()), Some(dir.path())).unwrap();
+    let sc = match Scenario::resolve(file) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    let cfg = SweepConfig::new(4);
+    let runs = sweep::sweep(&sc, &cfg, Some(2), &|_| {}).unwrap();
+    assert_eq!(runs.len(), 4);
+    let s = SweepSummary::of(ObserverKind::Ukf, &runs, &[]);
+    assert_eq!((s.failed, s.converged, s.not_converged), (4, 0, 0));
+    assert_eq!(s.fraction_failed, 1.0);
+    for r in &runs {
+        assert!(r
+            .failure
+            .as_ref()
+            .unwrap()
+            .contains("stopped being positive definite"));
+        assert_eq!(r.failure_time, Some(0.01));
+    }
+    let csv = sweep::csv(&["x1"], &[], &runs);
+    assert_eq!(csv.lines().count(), 5);
+    assert!(csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .ends_with("positive definite at t = 0.01 s"));
+}
+
+fn gpebo() -> Command {
+    Command::cargo_bin("gpebo").unwrap()
+}
+
+#[test]
+fn the_commands_write_their_files_and_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("robot.toml");
+    let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
+        .unwrap()
+        .replacen("t_end = 10.0", "t_end = 0.3", 1)
+        .replacen(
+            "model = \"../models/prismatic_robot.toml\"",
+            &format!(
+                "model = \"{}\"",
+                std::fs::canonicalize("models/prismatic_robot.toml")
+                    .unwrap()
+                    .display()
+            ),
+            1,
+        );
+    std::fs::write(&sc, text).unwrap();
+    let out = dir.path().join("s");
+    let o = gpebo()
+        .args([
+            "sweep",
+            sc.to_str().unwrap(),
+            "--runs",
+            "3",
+            "--vary",
+            "x0_hat=ball(1)",
+            "--threads",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["summary"]["runs"], 3);
+    assert_eq!(json["vary"][0], "x0_hat=ball(1)");
+    // compare: one file per observer, the same draws in each.
+    let cmp = dir.path().join("c");
+    let o = gpebo()
+        .args([
+            "compare",
+            sc.to_str().unwrap(),
+            "--with",
+            "gpebo,ekf",
+            "--runs",
+            "2",
+            "--vary",
+            "x0_hat=ball(1)",
+            "--out",
+            cmp.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("gpebo") && text.contains("ekf"), "{text}");
+    let draws = |f: &str| -> Vec<String> {
+        std::fs::read_to_string(cmp.join(f))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').take(6).collect::<Vec<_>>().join(","))
+            .collect()
+    };
+    assert_eq!(draws("runs-gpebo.csv"), draws("runs-ekf.csv"));
+    // Usage errors: exit 2 with the reason, nothing written.
+    for (args, msg) in [
+        (vec!["--runs", "0"], "--runs must be at least 1"),
+        (
+            vec!["--runs", "2", "--vary", "x0_hat=box(1,1)"],
+            "empty range",
+        ),
+        (
+            vec!["--runs", "2", "--vary", "speed=ball(1)"],
+            "unknown target `speed`",
+        ),
+        (
+            vec!["--runs", "2", "--shard", "3/2"],
+            "shard 3 of 2 does not exist",
+        ),
+    ] {
+        let bad = dir.path().join("bad");
+        let o = gpebo()
+            .arg("sweep")
+            .arg(&sc)
+            .args(&args)
+            .args(["--out", bad.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(msg),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(!bad.exists());
+    }
+    let o = gpebo()
+        .args([
+            "compare",
+            sc.to_str().unwrap(),
+            "--with",
+            "gpebo,kf",
+            "--runs",
+            "2",
+            "--out",
+            dir.path().join("bad2").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown observer `kf`"));
+}
