@@ -5,12 +5,13 @@
 //!
 //! The step is a power of two near the scenario's integration step (so that the sample times
 //! `k·dt` are exact and the runtime's step `t_k − t_{k−1}` is exactly `dt`, as in the
-//! generated code); runs are cut at 4 s (and 100 000 samples). Rust is built for two scenarios (cargo is slow).
+//! generated code); runs are cut at 4 s (and 100 000 samples). Rust is built for every case too (parameters at run time).
 #![allow(clippy::needless_range_loop)]
 
-use gpebo::codegen::{self, CodegenOptions, Float, Lang, SUPPORTED_ESTIMATORS};
+use gpebo::codegen::{self, CodegenOptions, ControllerSpec, Float, Lang, SUPPORTED_ESTIMATORS};
 use gpebo::observer::{OnlineConfig, StepMethod};
 use gpebo::simulation::setup::Method;
+use gpebo::simulation::system::ClosedLoop;
 use gpebo::simulation::{run, Columns, Recorder, Scenario, ScenarioFile};
 use gpebo::Observer;
 use std::io::Write;
@@ -30,6 +31,9 @@ struct Case {
     samples: Vec<Vec<f64>>,
     /// The runtime's `x̂…, θ̂…` per row.
     expected: Vec<Vec<f64>>,
+    /// The runtime controller's `u…` at each row's estimates, `y` and `t` (a scenario with
+    /// inputs whose controller reads no true state).
+    controls: Option<Vec<Vec<f64>>>,
 }
 
 fn scenario_paths() -> Vec<PathBuf> {
@@ -43,12 +47,47 @@ fn scenario_paths() -> Vec<PathBuf> {
     v
 }
 
+/// A bundled scenario with its `[estimator]` block replaced.
+fn with_estimator(base: &str, block: &str) -> Scenario {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let text = std::fs::read_to_string(dir.join(base)).unwrap();
+    let start = text.find("[estimator]").unwrap();
+    let end = start + text[start + 1..].find("\n[").unwrap() + 1;
+    let text = format!("{}{}{}", &text[..start], block, &text[end..]);
+    let file = ScenarioFile::parse(base, std::sync::Arc::new(text), Some(&dir)).unwrap();
+    Scenario::resolve(file).unwrap()
+}
+
+/// The Kreisselmeier + DREM variants (no bundled scenario uses it): Bernard 7.1 (the
+/// reference loop's variant) and the prismatic robot.
+const KREISSELMEIER: [(&str, &str); 2] = [
+    (
+        "bernard_7_1.toml",
+        "[estimator]\nkind = \"kreisselmeier+drem\"\na = 1.0\ngamma_i = 1e3\n",
+    ),
+    (
+        "prismatic_robot.toml",
+        "[estimator]\nkind = \"kreisselmeier+drem\"\na = 2.0\ngamma_i = 1e6\neta0 = 1.0\n",
+    ),
+];
+
+fn kreisselmeier_case(k: usize) -> Case {
+    let (base, block) = KREISSELMEIER[k];
+    let sc = with_estimator(base, block);
+    let stem = base.trim_end_matches(".toml");
+    case_of(sc, format!("{stem}+kreisselmeier")).unwrap()
+}
+
 fn case(path: &Path) -> Option<Case> {
-    let mut sc = Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap();
+    let sc = Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap();
+    let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+    case_of(sc, name)
+}
+
+fn case_of(mut sc: Scenario, name: String) -> Option<Case> {
     if !SUPPORTED_ESTIMATORS.contains(&sc.estimator.kind()) {
         return None;
     }
-    let name = path.file_stem().unwrap().to_string_lossy().into_owned();
     let h = match sc.method {
         Method::Rk4 { dt } => dt,
         _ => sc.sample,
@@ -77,6 +116,8 @@ fn case(path: &Path) -> Option<Case> {
         .unwrap()
         .with_config(OnlineConfig::default().method(StepMethod::Rk4));
     let mut expected = Vec::new();
+    let mut lp = (nu > 0 && !sc.uses_true_state).then(|| ClosedLoop::new(&sc));
+    let mut controls = Vec::new();
     for s in &samples {
         if obs.update(s[0], &s[1..1 + nu], &s[1 + nu..]).is_err() {
             break;
@@ -84,14 +125,21 @@ fn case(path: &Path) -> Option<Case> {
         let mut e = obs.x_hat().to_vec();
         e.extend_from_slice(obs.theta_hat());
         expected.push(e);
+        if let Some(lp) = &mut lp {
+            let x_hat = obs.x_hat().to_vec();
+            let extra = obs.inner().extra().to_vec();
+            controls.push(lp.control(s[0], &s[1 + nu..], &x_hat, &extra).to_vec());
+        }
     }
     samples.truncate(expected.len());
+    let controls = lp.map(|_| controls);
     Some(Case {
         name,
         sc,
         dt,
         samples,
         expected,
+        controls,
     })
 }
 
@@ -137,6 +185,27 @@ fn run_program(cmd: &mut Command, input: &str) -> String {
 
 /// Largest deviation relative to each signal's peak over the run.
 fn deviation(c: &Case, output: &str) -> (f64, String) {
+    deviation_of(c, &c.expected, output)
+}
+
+/// Largest deviation of the controller's columns (after `x̂`, `θ̂`) relative to each one's peak.
+fn control_deviation(c: &Case, output: &str) -> (f64, String) {
+    let controls = c.controls.as_ref().expect("a controller");
+    let skip = c.expected[0].len();
+    // Only the controller's columns: t, then u….
+    let output: String = output
+        .lines()
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let mut w = vec![v[0]];
+            w.extend_from_slice(&v[1 + skip..]);
+            w.join(",") + "\n"
+        })
+        .collect();
+    deviation_of(c, controls, &output)
+}
+
+fn deviation_of(c: &Case, expected: &[Vec<f64>], output: &str) -> (f64, String) {
     let rows: Vec<Vec<f64>> = output
         .lines()
         .skip(1)
@@ -144,20 +213,19 @@ fn deviation(c: &Case, output: &str) -> (f64, String) {
         .collect();
     assert_eq!(
         rows.len(),
-        c.expected.len(),
+        expected.len(),
         "{}: one output line per sample",
         c.name
     );
-    let width = c.expected[0].len();
+    let width = expected[0].len();
     let mut worst = (0.0, String::new());
     for k in 0..width {
-        let peak = c
-            .expected
+        let peak = expected
             .iter()
             .map(|r| r[k].abs())
             .fold(0.0, f64::max)
             .max(1e-300);
-        for (i, (r, e)) in rows.iter().zip(&c.expected).enumerate() {
+        for (i, (r, e)) in rows.iter().zip(expected).enumerate() {
             let d = (r[1 + k] - e[k]).abs() / peak;
             let d = if d.is_nan() { f64::INFINITY } else { d };
             if d > worst.0 {
@@ -172,13 +240,21 @@ fn deviation(c: &Case, output: &str) -> (f64, String) {
 }
 
 fn generate_into(c: &Case, lang: Lang, float: Float, fold: bool, dir: &Path) {
-    let files = codegen::generate(
-        &c.sc.design,
-        &c.sc.estimator,
-        &c.sc.xi0,
-        &options(c, lang, float, fold),
-    )
-    .unwrap_or_else(|e| panic!("{}: {e}", c.name));
+    generate_with(c, options(c, lang, float, fold), dir)
+}
+
+/// With the scenario's controller when it has one the test checks.
+fn options_with_controller(c: &Case, lang: Lang, fold: bool) -> CodegenOptions {
+    let mut o = options(c, lang, Float::F64, fold);
+    if c.controls.is_some() {
+        o.controller = Some(ControllerSpec::of(&c.sc).unwrap());
+    }
+    o
+}
+
+fn generate_with(c: &Case, opts: CodegenOptions, dir: &Path) {
+    let files = codegen::generate(&c.sc.design, &c.sc.estimator, &c.sc.xi0, &opts)
+        .unwrap_or_else(|e| panic!("{}: {e}", c.name));
     std::fs::create_dir_all(dir).unwrap();
     for f in files {
         std::fs::write(dir.join(&f.name), f.text).unwrap();
@@ -251,8 +327,11 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
     let tmp = tempfile::tempdir().unwrap();
     let mut checked = Vec::new();
     let mut failures = Vec::new();
-    for path in scenario_paths() {
-        let Some(c) = case(&path) else { continue };
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    for c in cases {
         assert!(
             c.samples.len() > 10,
             "{}: only {} samples",
@@ -262,25 +341,36 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         let input = input_text(&c);
         for fold in [false, true] {
             let dir = tmp.path().join(format!("{}-{fold}", c.name));
-            generate_into(&c, Lang::C, Float::F64, fold, &dir);
+            // With the scenario's controller where it has one (its columns follow θ̂).
+            generate_with(&c, options_with_controller(&c, Lang::C, fold), &dir);
             let exe = compile_c(&dir, &c.name);
             let out = run_program(&mut Command::new(exe), &input);
             let (dev, at) = deviation(&c, &out);
+            // Folded, the generated arithmetic is the runtime's (which folds the parameters):
+            // equal to rounding. With the parameters at run time, products of parameters
+            // are rounded in another order; over the 262 144 steps of maglev at 1e-5 s that
+            // grows to ~1e-10, and the finite-time estimator of smib_flux_decay, which
+            // switches a direction in when its eigenvalue passes 1e-10 of the largest,
+            // amplifies it to ~6e-6 at that moment; elsewhere it stays below 1e-12.
+            let tol = tolerance(&c, fold);
+            let ctrl = if c.controls.is_some() {
+                let (d, at) = control_deviation(&c, &out);
+                if d > tol {
+                    failures.push(format!(
+                        "{} (fold {fold}): the generated C controller deviates by {d:.3e} ({at})",
+                        c.name
+                    ));
+                }
+                format!(", controller {d:.2e}")
+            } else {
+                String::new()
+            };
             eprintln!(
-                "{}: {} samples, C f64 (parameters {}) deviation {dev:.2e}",
+                "{}: {} samples, C f64 (parameters {}) deviation {dev:.2e}{ctrl}",
                 c.name,
                 c.samples.len(),
                 if fold { "folded" } else { "at run time" }
             );
-            // Folded, the generated arithmetic is the runtime's (which folds the parameters):
-            // equal to rounding. With the parameters at run time, products of parameters
-            // are rounded in another order; over the 262 144 steps of maglev at 1e-5 s that
-            // grows to ~1e-10, elsewhere it stays below 1e-12.
-            let tol = if fold || c.name != "maglev" {
-                TOL
-            } else {
-                1e-9
-            };
             if dev > tol {
                 failures.push(format!(
                     "{} (fold {fold}): generated C deviates by {dev:.3e} ({at})",
@@ -291,18 +381,38 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         checked.push(c.name);
     }
     assert!(failures.is_empty(), "{failures:#?}");
-    assert!(checked.len() >= 9, "only {checked:?}");
+    // All 13 bundled scenarios (10 LS(+DREM), 3 finite-time) and 2 Kreisselmeier variants.
+    assert!(checked.len() >= 15, "only {checked:?}");
+}
+
+/// The tolerance of a case: 1e-12, except where parameters at run time round products of
+/// parameters in another order than the runtime's folding and the run amplifies that (see
+/// the C test).
+fn tolerance(c: &Case, fold: bool) -> f64 {
+    match (fold, c.name.as_str()) {
+        (true, _) => TOL,
+        (false, "maglev") => 1e-9,
+        (false, "smib_flux_decay") => 1e-5,
+        _ => TOL,
+    }
 }
 
 #[test]
 fn generated_rust_equals_the_runtime() {
     let tmp = tempfile::tempdir().unwrap();
     let target = tmp.path().join("target");
-    for name in ["prismatic_robot", "pmsm"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"));
-        let c = case(&path).unwrap();
+    // Every case the C test checks, parameters at run time, with the controller where the
+    // scenario has one; the crates share one target folder (libm is built once).
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    for c in cases {
+        let name = c.name.as_str();
         let dir = tmp.path().join(name);
-        generate_into(&c, Lang::Rust, Float::F64, false, &dir);
+        generate_with(&c, options_with_controller(&c, Lang::Rust, false), &dir);
         let lib = std::fs::read_to_string(dir.join("lib.rs")).unwrap();
         assert!(lib.contains("#![no_std]") && lib.contains("#![forbid(unsafe_code)]"));
         let out = Command::new("cargo")
@@ -326,12 +436,28 @@ fn generated_rust_equals_the_runtime() {
         let exe = target.join("release/examples/main");
         let out = run_program(&mut Command::new(exe), &input_text(&c));
         let (dev, at) = deviation(&c, &out);
-        eprintln!("{name}: Rust f64 deviation {dev:.2e}");
-        assert!(
-            dev <= TOL,
-            "{name}: generated Rust deviates by {dev:.3e} ({at})"
-        );
+        let tol = tolerance(&c, false);
+        if dev > tol {
+            failures.push(format!(
+                "{name}: generated Rust deviates by {dev:.3e} ({at})"
+            ));
+        }
+        let ctrl = if c.controls.is_some() {
+            let (d, at) = control_deviation(&c, &out);
+            if d > tol {
+                failures.push(format!(
+                    "{name}: the generated Rust controller deviates by {d:.3e} ({at})"
+                ));
+            }
+            format!(", controller {d:.2e}")
+        } else {
+            String::new()
+        };
+        eprintln!("{name}: Rust f64 deviation {dev:.2e}{ctrl}");
+        checked += 1;
     }
+    assert!(failures.is_empty(), "{failures:#?}");
+    assert!(checked >= 15, "only {checked}");
 }
 
 #[test]
@@ -353,14 +479,16 @@ fn generated_f32_c_deviation_is_reported() {
 fn unsupported_estimators_and_bad_options_are_clear_errors() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sir.toml");
     let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
+    // A held estimate (a batch fit's) is no estimator to generate.
+    let fixed = gpebo::EstimatorConfig::Fixed(vec![0.0; sc.design.regression.g.len()]);
     let e = codegen::generate(
         &sc.design,
-        &sc.estimator,
+        &fixed,
         &sc.xi0,
         &CodegenOptions::new(Lang::C, 1e-3),
     )
     .unwrap_err();
-    assert!(e.to_string().contains("finite-time"), "{e}");
+    assert!(e.to_string().contains("fixed"), "{e}");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
     let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
     let mut o = CodegenOptions::new(Lang::C, 1e-3);

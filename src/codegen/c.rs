@@ -82,8 +82,15 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
          /* Takes in one sample: u ({up}_NU entries), y ({up}_NY entries), dt after the last one.\n   Returns 0, or 1 when the observer's state became non-finite (it is left as it was then). */\n\
          int {p}_step({p}_state *st, const {ty} u[], const {ty} y[]);\n\
          /* x_hat ({up}_N entries) and theta_hat ({up}_NZ entries) at the last sample. */\n\
-         const {ty} *{p}_x_hat(const {p}_state *st);\nconst {ty} *{p}_theta_hat(const {p}_state *st);\n\n#endif\n"
+         const {ty} *{p}_x_hat(const {p}_state *st);\nconst {ty} *{p}_theta_hat(const {p}_state *st);\n"
     ));
+    if plan.controller.is_some() {
+        h.push_str(&format!(
+            "/* The scenario's controller (--with-controller): u ({up}_NU entries) from the estimates,\n   y and t of the last sample (call it after {p}_step; apply u over the next interval). */\n\
+             void {p}_control(const {p}_state *st, {ty} u[]);\n"
+        ));
+    }
+    h.push_str("\n#endif\n");
 
     // Source.
     let mut c = comment(&plan.header_lines());
@@ -186,6 +193,15 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     em.line("return 0;");
     em.close();
     em.line("");
+    if plan.controller.is_some() {
+        em.line("");
+        em.open(format!("void {p}_control(const {p}_state *st, {ty} u[])"));
+        em.decl("t", "st->t");
+        em.line(format!("const {ty} *y = st->y;"));
+        plan.control_body(&mut em)?;
+        em.close();
+        em.line("");
+    }
     em.line(format!(
         "const {ty} *{p}_x_hat(const {p}_state *st) {{ return st->x_hat; }}"
     ));
@@ -219,6 +235,14 @@ fn example_main(plan: &Plan) -> String {
     let mut head = vec!["t".to_string()];
     head.extend(plan.state_names.iter().map(|s| format!("{s}_hat")));
     head.extend((1..=lay.nz).map(|j| format!("theta{j}_hat")));
+    let control_print = if plan.controller.is_some() {
+        head.extend(plan.input_names.iter().map(|u| format!("{u}_control")));
+        format!(
+            "    {{\n        {ty} uc[{up}_NU];\n        {p}_control(st, uc);\n        for (i = 0; i < {up}_NU; ++i) printf(\",%.17g\", (double)uc[i]);\n    }}\n"
+        )
+    } else {
+        String::new()
+    };
     let header = head.join(",");
     let input_head = {
         let mut v = vec!["t".to_string()];
@@ -234,6 +258,7 @@ fn example_main(plan: &Plan) -> String {
  *   ./observer < samples.csv > estimates.csv
  *       stdin: a header line ({input_head}), then one line per sample, dt = {up}_DT apart
  *       stdout: {header}
+ *       ({control_note})
  *   ./observer --bench N
  *       N steps on a fixed periodic test signal; prints us_per_step=...
  *
@@ -272,7 +297,7 @@ static void print_row(double t, const {p}_state *st)
     printf("%.17g", t);
     for (i = 0; i < {up}_N; ++i) printf(",%.17g", (double)x[i]);
     for (i = 0; i < {up}_NZ; ++i) printf(",%.17g", (double)th[i]);
-    printf("\n");
+{control_print}    printf("\n");
 }}
 
 int main(int argc, char **argv)
@@ -333,6 +358,11 @@ int main(int argc, char **argv)
 }}
 "#,
         xi0 = xi0.join(", "),
+        control_note = if plan.controller.is_some() {
+            "the last columns: the controller's u at the estimates of the sample"
+        } else {
+            "x_hat and theta_hat at each sample"
+        },
         nu = plan.nu(),
         ny = plan.ny(),
         nu1 = plan.nu().max(1),

@@ -43,6 +43,18 @@ pub(crate) enum Est {
         idx: Vec<usize>,
         gammas: Vec<f64>,
     },
+    /// Least squares over the growing window (the runtime's `FiniteTime`).
+    FiniteTime {
+        delta: f64,
+        eta0: Vec<f64>,
+    },
+    /// Kreisselmeier regressor extension + DREM (the runtime's `KreisselmeierDrem`).
+    Kreisselmeier {
+        a: f64,
+        idx: Vec<usize>,
+        gammas: Vec<f64>,
+        eta0: Vec<f64>,
+    },
 }
 
 fn ls_of(c: &crate::estimation::LeastSquaresConfig) -> Ls {
@@ -83,8 +95,26 @@ impl Est {
                 };
                 Ok(Est::Drem { ls, idx, gammas })
             }
+            EstimatorConfig::FiniteTime(c) => Ok(Est::FiniteTime {
+                delta: c.delta,
+                eta0: c.eta0.clone(),
+            }),
+            EstimatorConfig::KreisselmeierDrem(c) => {
+                let m = c.eta0.len();
+                let idx = c.indices.clone().unwrap_or_else(|| (0..m).collect());
+                let gammas = c
+                    .gamma
+                    .expand("drem gamma", idx.len())
+                    .map_err(observer_err)?;
+                Ok(Est::Kreisselmeier {
+                    a: c.a,
+                    idx,
+                    gammas,
+                    eta0: c.eta0.clone(),
+                })
+            }
             other => Err(CodegenError::Unsupported(format!(
-                "the estimator \"{}\" (code generation supports \"ls+drem\", \"ls\" and \"gradient\")",
+                "the estimator \"{}\" (code generation supports \"ls+drem\", \"ls\", \"gradient\", \"finite-time\" and \"kreisselmeier+drem\")",
                 other.kind().name()
             ))),
         }
@@ -117,6 +147,17 @@ impl Est {
                 idx,
                 gammas
             ),
+            Est::FiniteTime { delta, eta0 } => {
+                format!("finite-time: delta = {delta}, eta0 = {eta0:?}")
+            }
+            Est::Kreisselmeier {
+                a,
+                idx,
+                gammas,
+                eta0,
+            } => format!(
+                "kreisselmeier+drem: a = {a}, eta0 = {eta0:?}; DREM indices {idx:?} (0-based entries of G), gamma_i = {gammas:?}"
+            ),
         }
     }
 
@@ -126,6 +167,8 @@ impl Est {
             Est::Gradient { eta0, .. } => eta0.len(),
             Est::Ls(ls) => ls.m + packed_len(ls.m) + 1,
             Est::Drem { ls, idx, .. } => ls.m + packed_len(ls.m) + 1 + idx.len(),
+            Est::FiniteTime { eta0, .. } => packed_len(eta0.len()) + eta0.len(),
+            Est::Kreisselmeier { idx, eta0, .. } => packed_len(eta0.len()) + eta0.len() + idx.len(),
         }
     }
 
@@ -134,6 +177,7 @@ impl Est {
         match self {
             Est::Ls(ls) if ls.norm == MatrixNorm::Spectral => Some(ls.m),
             Est::Drem { ls, .. } => Some(ls.m),
+            Est::FiniteTime { eta0, .. } | Est::Kreisselmeier { eta0, .. } => Some(eta0.len()),
             _ => None,
         }
     }
@@ -157,6 +201,13 @@ impl Est {
             Est::Drem { ls, idx, .. } => {
                 let mut s = ls_init(ls);
                 s.extend(idx.iter().map(|&i| ls.eta0[i]));
+                s
+            }
+            Est::FiniteTime { eta0, .. } => vec![0.0; packed_len(eta0.len()) + eta0.len()],
+            Est::Kreisselmeier { idx, eta0, .. } => {
+                let m = eta0.len();
+                let mut s = vec![0.0; packed_len(m) + m];
+                s.extend(idx.iter().map(|&i| eta0[i]));
                 s
             }
         }
@@ -186,6 +237,20 @@ impl Est {
                     match idx.iter().position(|&i| i == j) {
                         Some(k) => em.set(&eta(j), &s(n + k)),
                         None => em.set(&eta(j), &s(j)),
+                    }
+                }
+            }
+            Est::FiniteTime { delta, eta0 } => finite_time_estimate(em, *delta, eta0, s, eta),
+            Est::Kreisselmeier { idx, eta0, .. } => {
+                let m = eta0.len();
+                let n = packed_len(m) + m;
+                for (j, e0) in eta0.iter().enumerate() {
+                    match idx.iter().position(|&i| i == j) {
+                        Some(k) => em.set(&eta(j), &s(n + k)),
+                        None => {
+                            let v = em.lit(*e0);
+                            em.set(&eta(j), &v)
+                        }
                     }
                 }
             }
@@ -221,6 +286,23 @@ impl Est {
             Est::Drem { ls, idx, gammas } => {
                 let eig = ls_core(em, ls, s, y, psi, ds, true).expect("DREM decomposes F");
                 drem(em, ls, idx, gammas, s, ds, &eig);
+            }
+            Est::FiniteTime { eta0, .. } => {
+                gramian(em, eta0.len(), None, s, y, psi, ds);
+            }
+            Est::Kreisselmeier {
+                a,
+                idx,
+                gammas,
+                eta0,
+            } => {
+                let m = eta0.len();
+                let np = packed_len(m);
+                gramian(em, m, Some(*a), s, y, psi, ds);
+                let eig = jacobi(em, m, &|i, j| V::n(s(packed_index(m, i, j))), true);
+                let lam: Vec<V> = eig.lambda.iter().map(|l| V::n(l.clone())).collect();
+                let q: Vec<V> = (0..m).map(|i| V::n(s(np + i))).collect();
+                drem_tail(em, &lam, &q, &eig, idx, gammas, s, ds, np + m);
             }
         }
     }
@@ -299,7 +381,7 @@ fn ls_core(
         em.set(&ds(j), &d);
     }
     let eig = if need_eigen || ls.norm == MatrixNorm::Spectral {
-        Some(jacobi(em, m, &f))
+        Some(jacobi(em, m, &f, false))
     } else {
         None
     };
@@ -375,6 +457,41 @@ fn drem(
         );
         a.push(V::N(name));
     }
+    // v = η̂ − z f0 F η0
+    let mut v = Vec::new();
+    for i in 0..m {
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j])))
+            .collect();
+        let fe = em.sum(&terms);
+        let name = format!("dr_v{i}");
+        let rhs = match em.mul(&zf0, &fe) {
+            None => s(i),
+            Some(p) => format!("{} - {}", s(i), em.atom(&p)),
+        };
+        em.decl(&name, &rhs);
+        v.push(V::N(name));
+    }
+    drem_tail(em, &a, &v, eig, idx, gammas, s, ds, n);
+}
+
+/// DREM's extended regression and scalar estimators from the factors `a_j` of the
+/// determinant (`A = Q diag(a) Qᵀ`) and the vector `v` the adjugate is applied to (the
+/// runtime's `eigen_cofactors`, `adjugate_apply` and `θ̂_i' = γ_i Δ (𝐘_i − Δ θ̂_i)`); the
+/// scalar estimators' states start at `s(n)`.
+#[allow(clippy::too_many_arguments)]
+fn drem_tail(
+    em: &mut Em,
+    a: &[V],
+    v: &[V],
+    eig: &Eigen,
+    idx: &[usize],
+    gammas: &[f64],
+    s: &dyn Fn(usize) -> String,
+    ds: &dyn Fn(usize) -> String,
+    n: usize,
+) {
+    let m = a.len();
     // Cofactor weights by prefix and suffix products (the runtime's eigen_cofactors).
     let mut pre = vec![V::Lit(1.0)];
     for j in 0..m {
@@ -414,21 +531,6 @@ fn drem(
             };
         }
     }
-    // v = η̂ − z f0 F η0
-    let mut v = Vec::new();
-    for i in 0..m {
-        let terms: Vec<Option<V>> = (0..m)
-            .map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j])))
-            .collect();
-        let fe = em.sum(&terms);
-        let name = format!("dr_v{i}");
-        let rhs = match em.mul(&zf0, &fe) {
-            None => s(i),
-            Some(p) => format!("{} - {}", s(i), em.atom(&p)),
-        };
-        em.decl(&name, &rhs);
-        v.push(V::N(name));
-    }
     // 𝐘 = Q diag(cof) Qᵀ v
     let mut w = Vec::new();
     for (k, ck) in cof.iter().enumerate() {
@@ -464,7 +566,7 @@ fn drem(
 /// `JacobiEigen::decompose` with the absolute threshold), on locals `ja_i_j` (upper triangle
 /// of the working matrix) and `jv_i_j` (rows of `V = Qᵀ`), with the basis kept in
 /// `st.jv`, `st.jhave`, `st.jwarm`.
-fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
+fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) -> Eigen {
     let a = |i: usize, j: usize| format!("ja_{}_{}", i.min(j), i.max(j));
     let v = |i: usize, j: usize| format!("jv_{i}_{j}");
     let full = |em: &Em, i: usize, j: usize| em.atom(&f(i.min(j), i.max(j)));
@@ -565,12 +667,14 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
     } else {
         format!("while j_sweeps < {MAX_SWEEPS}")
     });
-    let mut tol = em.call("fabs", &[&a(0, 0)]);
-    for k in 1..m {
-        tol = em.call("fmax", &[&tol, &em.call("fabs", &[&a(k, k)])]);
-    }
     let eps = em.eps();
-    em.decl("j_tol", &format!("{eps} * {tol}"));
+    if !relative {
+        let mut tol = em.call("fabs", &[&a(0, 0)]);
+        for k in 1..m {
+            tol = em.call("fmax", &[&tol, &em.call("fabs", &[&a(k, k)])]);
+        }
+        em.decl("j_tol", &format!("{eps} * {tol}"));
+    }
     if em.c() {
         em.line(format!("{int} j_rot = 0;"));
     } else {
@@ -580,7 +684,38 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
     let two = em.lit(2.0);
     let four = em.lit(4.0);
     for (p, r) in round_robin_pairs(m) {
-        em.if_(&format!("{} > j_tol", em.call("fabs", &[&a(p, r)])));
+        if relative {
+            // The runtime's `needs_rotation`: |a_pr| > ε sqrt(|a_pp a_rr|), tested on squares,
+            // without squaring where a_pr² underflows; NaN never rotates.
+            em.open("");
+            let (apr, app, arr) = (a(p, r), a(p, p), a(r, r));
+            em.decl("jl", &format!("{apr} * {apr}"));
+            em.decl("jprod", &em.call("fabs", &[&format!("{app} * {arr}")]));
+            let min_pos = match em.float {
+                super::Float::F64 => em.lit(f64::MIN_POSITIVE),
+                super::Float::F32 => em.lit(f32::MIN_POSITIVE as f64),
+            };
+            let big = format!("jl > {eps} * {eps} * jprod");
+            let small = format!(
+                "{apr} != {} && {} > {eps} * {}",
+                em.lit(0.0),
+                em.call("fabs", &[&apr]),
+                em.call("sqrt", &["jprod"])
+            );
+            if em.c() {
+                em.line(format!(
+                    "const int jneed = (jl >= {min_pos}) ? ({big}) : ({small});"
+                ));
+                em.if_("jneed");
+            } else {
+                em.line(format!(
+                    "let jneed: bool = if jl >= {min_pos} {{ {big} }} else {{ {small} }};"
+                ));
+                em.if_("jneed");
+            }
+        } else {
+            em.if_(&format!("{} > j_tol", em.call("fabs", &[&a(p, r)])));
+        }
         em.decl("apr", &a(p, r));
         em.decl("app", &a(p, p));
         em.decl("arr", &a(r, r));
@@ -649,6 +784,9 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
         }
         em.set("j_rot", "j_rot + 1");
         em.close();
+        if relative {
+            em.close();
+        }
     }
     em.if_("j_rot == 0");
     em.line("break;");
@@ -674,4 +812,130 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
         lambda: (0..m).map(|i| a(i, i)).collect(),
         q: (0..m).map(|i| (0..m).map(|j| v(j, i)).collect()).collect(),
     }
+}
+
+/// The Gramian-type filters' derivatives: `Ω' = [−a Ω +] ψᵀψ` (packed upper triangle, at
+/// `s(0..)`) and `b' = [−a b +] ψᵀY` (at `s(np..)`), as the runtime's `FiniteTime` (no
+/// filter) and `KreisselmeierDrem` (filter pole `a`) write them.
+fn gramian(
+    em: &mut Em,
+    m: usize,
+    pole: Option<f64>,
+    s: &dyn Fn(usize) -> String,
+    y: &[V],
+    psi: &[V],
+    ds: &dyn Fn(usize) -> String,
+) {
+    let p = y.len();
+    let np = packed_len(m);
+    let filtered = |em: &Em, k: usize, acc: V| -> String {
+        match pole {
+            None => em.v(&acc),
+            Some(a) => {
+                let decay = format!("{} * {}", em.lit(-a), s(k));
+                match acc {
+                    V::Lit(0.0) => decay,
+                    acc => format!("{decay} + {}", em.atom(&acc)),
+                }
+            }
+        }
+    };
+    for i in 0..m {
+        for j in i..m {
+            let terms: Vec<Option<V>> = (0..p)
+                .map(|r| em.mul(&psi[r * m + i], &psi[r * m + j]))
+                .collect();
+            let acc = em.sum(&terms);
+            let k = packed_index(m, i, j);
+            let rhs = filtered(em, k, acc);
+            em.set(&ds(k), &rhs);
+        }
+    }
+    for j in 0..m {
+        let terms: Vec<Option<V>> = (0..p).map(|r| em.mul(&psi[r * m + j], &y[r])).collect();
+        let acc = em.sum(&terms);
+        let rhs = filtered(em, np + j, acc);
+        em.set(&ds(np + j), &rhs);
+    }
+}
+
+/// The finite-time estimate (the runtime's `FiniteTime::estimate`): equilibrate `Ω` by
+/// `D = diag(Ω)^(-1/2)`, decompose `DΩD` (warm-started Jacobi, relative threshold), and add
+/// the excited directions' least-squares solution to `η0`.
+fn finite_time_estimate(
+    em: &mut Em,
+    delta: f64,
+    eta0: &[f64],
+    s: &dyn Fn(usize) -> String,
+    eta: &dyn Fn(usize) -> String,
+) {
+    let m = eta0.len();
+    let np = packed_len(m);
+    let om = |i: usize, j: usize| s(packed_index(m, i, j));
+    em.open("");
+    for (j, e) in eta0.iter().enumerate() {
+        let v = em.lit(*e);
+        em.set(&eta(j), &v);
+    }
+    let zero = em.lit(0.0);
+    let one = em.lit(1.0);
+    for i in 0..m {
+        let d = om(i, i);
+        let rhs = if em.c() {
+            format!(
+                "({d} > {zero}) ? {one} / {} : {zero}",
+                em.call("sqrt", &[&d])
+            )
+        } else {
+            format!(
+                "if {d} > {zero} {{ {one} / {} }} else {{ {zero} }}",
+                em.call("sqrt", &[&d])
+            )
+        };
+        em.decl(&format!("ft_d{i}"), &rhs);
+    }
+    for i in 0..m {
+        // r' = D (b − Ω η0), the products with η0's zeros left out (they add exact zeros).
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|j| em.mul(&V::n(om(i, j)), &V::Lit(eta0[j])))
+            .collect();
+        let acc = em.minus(&V::n(s(np + i)), &terms);
+        let rhs = format!("ft_d{i} * {}", em.atom(&acc));
+        em.decl(&format!("ft_r{i}"), &rhs);
+        for j in i..m {
+            em.decl(
+                &format!("ft_a_{i}_{j}"),
+                &format!("ft_d{i} * {} * ft_d{j}", om(i, j)),
+            );
+        }
+    }
+    let eig = jacobi(
+        em,
+        m,
+        &|i, j| V::n(format!("ft_a_{}_{}", i.min(j), i.max(j))),
+        true,
+    );
+    let mut lmax = em.lit(f64::NEG_INFINITY);
+    for l in &eig.lambda {
+        lmax = em.call("fmax", &[&lmax, l]);
+    }
+    em.decl("ft_lmax", &lmax);
+    // The runtime returns η0 when λmax is NaN or ≤ 0, i.e. goes on when λmax > 0.
+    em.if_(&format!("ft_lmax > {zero}"));
+    em.decl("ft_thr", &format!("{} * ft_lmax", em.lit(delta)));
+    for (j, l) in eig.lambda.iter().enumerate() {
+        em.if_(&format!("{l} > ft_thr && {l} > {zero}"));
+        let terms: Vec<Option<V>> = (0..m)
+            .map(|i| em.mul(&V::n(eig.q[i][j].clone()), &V::n(format!("ft_r{i}"))))
+            .collect();
+        let sum = em.sum(&terms);
+        em.decl("ft_c", &format!("{} / {l}", em.atom(&sum)));
+        for i in 0..m {
+            let e = eta(i);
+            em.set(&e, &format!("{e} + ft_d{i} * {} * ft_c", eig.q[i][j]));
+        }
+        em.close();
+    }
+    em.close();
+    em.close();
 }

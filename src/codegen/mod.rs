@@ -13,7 +13,9 @@
 //!   (0 or 1) are not written.
 //! - The estimator ([`estimators`]) is the runtime's, fully unrolled: least squares with
 //!   bounded-gain forgetting, DREM with the warm-started Jacobi eigen solver (the spectral
-//!   norm and the division-free adjugate), the gradient estimator.
+//!   norm and the division-free adjugate), the gradient estimator, the finite-time least
+//!   squares (equilibrated `Ω`, warm-started Jacobi with the relative threshold) and
+//!   Kreisselmeier + DREM.
 //!
 //! ```no_run
 //! use gpebo::codegen::{generate, CodegenOptions, Lang};
@@ -75,6 +77,58 @@ pub struct CodegenOptions {
     pub prefix: String,
     /// Fold the model's parameter values into the code instead of taking them at `init`.
     pub fold_parameters: bool,
+    /// Also generate this controller (`control`: `u` from the estimates at the last sample).
+    pub controller: Option<ControllerSpec>,
+}
+
+/// A scenario's controller, to generate beside the observer: one law per input over the
+/// measured outputs `y`, the estimates (`x1_hat`, ..., `phi1_hat`), `t` and the parameters,
+/// with the scenario's `[constants]` folded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControllerSpec {
+    /// The laws, one per input of the model, over the scenario's symbols.
+    pub laws: Vec<crate::expr::Expr>,
+    /// The values of the controller's constants (folded into the code).
+    pub constants: Vec<(crate::expr::SymId, f64)>,
+    /// Symbols of the scenario's table.
+    pub nsym: usize,
+}
+
+impl ControllerSpec {
+    /// The controller of `sc`.
+    ///
+    /// # Errors
+    ///
+    /// [`CodegenError::Unsupported`]: the model has no input, or a law reads a true state
+    /// (a simulation may, a deployed controller cannot).
+    pub fn of(sc: &crate::simulation::Scenario) -> Result<ControllerSpec, CodegenError> {
+        let model = &sc.design.model;
+        if model.inputs.is_empty() {
+            return Err(CodegenError::Unsupported(
+                "--with-controller: the model has no inputs, so there is no controller to generate"
+                    .into(),
+            ));
+        }
+        if sc.uses_true_state {
+            return Err(CodegenError::Unsupported(
+                "--with-controller: the scenario's controller reads true states (x1, ...), which a deployed controller does not have; write it in the estimates (x1_hat, ...)".into(),
+            ));
+        }
+        let base = crate::observer::RuntimeSymbols::of(&sc.design).table.len();
+        let constants = sc
+            .model_values
+            .iter()
+            .enumerate()
+            .skip(base)
+            .filter(|(_, v)| v.is_finite())
+            .map(|(i, v)| (crate::expr::SymId(i as u32), *v))
+            .collect();
+        Ok(ControllerSpec {
+            laws: sc.controller.clone(),
+            constants,
+            nsym: sc.symbols.len(),
+        })
+    }
 }
 
 impl CodegenOptions {
@@ -87,6 +141,7 @@ impl CodegenOptions {
             float: Float::F64,
             prefix: "gpebo_obs".to_string(),
             fold_parameters: false,
+            controller: None,
         }
     }
 }
@@ -139,10 +194,12 @@ impl CodegenError {
 }
 
 /// The estimators code generation supports.
-pub const SUPPORTED_ESTIMATORS: [EstimatorKind; 3] = [
+pub const SUPPORTED_ESTIMATORS: [EstimatorKind; 5] = [
     EstimatorKind::LsDrem,
     EstimatorKind::LeastSquares,
     EstimatorKind::Gradient,
+    EstimatorKind::FiniteTime,
+    EstimatorKind::KreisselmeierDrem,
 ];
 
 /// Generates the files for `design` with `estimator`; `xi0` is the `ξ(0)` the example

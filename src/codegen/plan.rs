@@ -53,6 +53,8 @@ pub(crate) struct Plan<'a> {
     pub xi0: Vec<f64>,
     pub tape: Tape,
     pub recovery_tape: Tape,
+    /// The controller's laws (`--with-controller`), constants and (folded) parameters folded.
+    pub controller: Option<Tape>,
     pub routes: Vec<Route>,
     pub n_angles: usize,
     /// Model parameters read at run time: (field name, symbol, default value).
@@ -173,6 +175,11 @@ impl<'a> Plan<'a> {
             }
         }
         let recovery_tape = Tape::compile(&rec_exprs, nsym, &consts);
+        let controller = opts.controller.as_ref().map(|c| {
+            let mut k = consts.clone();
+            k.extend(c.constants.iter().copied());
+            Tape::compile(&c.laws, c.nsym, &k)
+        });
 
         // Where each symbol lives.
         let mut src = vec![Src::None; nsym];
@@ -224,6 +231,7 @@ impl<'a> Plan<'a> {
             xi0: xi0.to_vec(),
             tape,
             recovery_tape,
+            controller,
             routes,
             n_angles,
             params,
@@ -254,6 +262,7 @@ impl<'a> Plan<'a> {
         let mut tapes: Vec<&Tape> = vec![&self.tape, &self.recovery_tape];
         tapes.extend(self.routes.iter().filter_map(|r| r.tape.as_ref()));
         tapes.extend(self.routes.iter().filter_map(|r| r.factor.as_ref()));
+        tapes.extend(self.controller.as_ref());
         self.jacobi().is_some()
             || self.n_angles > 0
             || tapes.iter().any(|t| !tape::calls(t).is_empty())
@@ -407,10 +416,25 @@ impl<'a> Plan<'a> {
         Ok(())
     }
 
+    /// The body of `control(st, u)` (with `t`, `y` bound to the last sample's): `u` from the
+    /// controller's laws at the estimates of the last sample.
+    pub(crate) fn control_body(&self, em: &mut Em) -> Result<(), CodegenError> {
+        let Some(tape) = &self.controller else {
+            return Ok(());
+        };
+        em.unused(&["t", "y"]);
+        let out = self.emit_tape(em, tape, "c")?;
+        for (j, v) in out.iter().enumerate() {
+            let v = em.v(v);
+            em.set(&format!("u[{j}]"), &v);
+        }
+        Ok(())
+    }
+
     /// The body of `derivative(st, t, u, y, s, ds)`.
     pub(crate) fn derivative_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
-        em.unused(&["t", "u", "y", "s"]);
+        em.unused(&["st", "t", "u", "y", "s"]);
         let out = self.emit_tape(em, &self.tape, "w")?;
         let nz = lay.nz;
         let nw = lay.w_entries.len();
@@ -638,9 +662,19 @@ impl<'a> Plan<'a> {
         out.push_str(&format!(
             "estimate (theta, z_hat, x_hat): {est_a} arithmetic + {est_c} calls\n"
         ));
+        let jacobi_in_estimate = matches!(self.est, Est::FiniteTime { .. });
         out.push_str(&format!(
-            "derivative (tape, xi', Phi', estimator{}): {der_a} arithmetic + {der_c} calls as written (a Jacobi sweep counted once)\n",
-            if self.jacobi().is_some() { " incl. Jacobi" } else { "" }
+            "derivative (tape, xi', Phi', estimator{}): {der_a} arithmetic + {der_c} calls as written{}\n",
+            if self.jacobi().is_some() && !jacobi_in_estimate { " incl. Jacobi" } else { "" },
+            if self.jacobi().is_some() {
+                if jacobi_in_estimate {
+                    " (the finite-time estimator's Jacobi is in the estimate, a sweep counted once)"
+                } else {
+                    " (a Jacobi sweep counted once)"
+                }
+            } else {
+                ""
+            }
         ));
         let evals = match self.opts.method {
             StepMethod::Rk4 => 4,
@@ -652,6 +686,13 @@ impl<'a> Plan<'a> {
             StepMethod::Euler => dim * 2,
         };
         let total = evals * (est_a + est_c + der_a + der_c) + est_a + est_c + combine;
+        if let Some(c) = &self.controller {
+            out.push_str(&format!(
+                "controller (control, once per sample, not in the step): {} ops ({})\n",
+                c.op_counts().arithmetic(),
+                c.op_counts()
+            ));
+        }
         out.push_str(&format!(
             "per step ({evals} evaluations + the estimate at the sample + the {} combination): about {total} operations\n",
             match self.opts.method {

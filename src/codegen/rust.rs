@@ -194,6 +194,19 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     em.line("Ok(())");
     em.close();
     em.line("");
+    if plan.controller.is_some() {
+        em.line("/// The scenario's controller (`--with-controller`): `u` from the estimates, `y` and `t`");
+        em.line("/// of the last sample (call it after `step`; apply `u` over the next interval).");
+        em.open(format!("pub fn control(&self) -> [{ty}; NU]"));
+        em.line("let st = self;");
+        em.line("let t = st.t;");
+        em.line("let y = &st.y;");
+        em.line(format!("let mut u = [{}; NU];", em.lit(0.0)));
+        plan.control_body(&mut em)?;
+        em.line("u");
+        em.close();
+        em.line("");
+    }
     em.line("/// x̂ at the last sample.");
     em.line(format!(
         "pub fn x_hat(&self) -> &[{ty}; N] {{ &self.x_hat }}"
@@ -214,6 +227,14 @@ fn example(plan: &Plan) -> String {
     let mut head = vec!["t".to_string()];
     head.extend(plan.state_names.iter().map(|s| format!("{s}_hat")));
     head.extend((1..=plan.lay.nz).map(|j| format!("theta{j}_hat")));
+    let control_print = if plan.controller.is_some() {
+        head.extend(plan.input_names.iter().map(|u| format!("{u}_control")));
+        "        for x in st.control().iter() {{ row.push_str(&format!(\",{{:?}}\", *x as f64)); }}\n"
+            .replace("{{", "{")
+            .replace("}}", "}")
+    } else {
+        String::new()
+    };
     format!(
         r#"//! Example and tool for the generated observer (gpebo codegen --lang rust).
 //!
@@ -271,7 +292,7 @@ fn main() {{
         let mut row = format!("{{:?}}", v[0]);
         for x in st.x_hat().iter().take(N) {{ row.push_str(&format!(",{{:?}}", *x as f64)); }}
         for x in st.theta_hat().iter() {{ row.push_str(&format!(",{{:?}}", *x as f64)); }}
-        writeln!(out, "{{row}}").unwrap();
+{control_print}        writeln!(out, "{{row}}").unwrap();
     }}
 }}
 "#,

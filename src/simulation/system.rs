@@ -194,6 +194,13 @@ impl ClosedLoop {
         let (x, obs) = s.split_at(self.n);
         let _ = x;
         self.observer.estimate(t, &self.u, &self.y, obs);
+        self.eval_controller();
+    }
+
+    /// The controller's law at the values of `self.values` (t, y set) and the observer's
+    /// current estimates, into `self.u` and the input symbols.
+    fn eval_controller(&mut self) {
+        let v = &mut self.values;
         for (&sym, &x) in self.x_hat_syms.iter().zip(self.observer.x_hat()) {
             v[sym] = x;
         }
@@ -205,6 +212,29 @@ impl ClosedLoop {
         for (j, &sym) in self.u_syms.iter().enumerate() {
             v[sym] = self.u[j];
         }
+    }
+
+    /// The controller's output for the measured `y` at time `t` and the estimates `x̂` and
+    /// `extra` (those of [`StateObserver::x_hat`] and [`StateObserver::extra`]), as the
+    /// closed loop computes it (a law that reads true states reads NaN here). For checking
+    /// a deployed controller (`gpebo codegen --with-controller`) against the runtime.
+    pub fn control(&mut self, t: f64, y: &[f64], x_hat: &[f64], extra: &[f64]) -> &[f64] {
+        let v = &mut self.values;
+        v[self.t_sym] = t;
+        for &sym in &self.x_syms {
+            v[sym] = f64::NAN;
+        }
+        for (&sym, &yj) in self.y_syms.iter().zip(y) {
+            v[sym] = yj;
+        }
+        for (&sym, &x) in self.x_hat_syms.iter().zip(x_hat) {
+            v[sym] = x;
+        }
+        for &(i, sym) in &self.extra_syms {
+            v[sym] = extra.get(i).copied().unwrap_or(f64::NAN);
+        }
+        self.controller.eval(v, &mut self.scratch, &mut self.u);
+        &self.u
     }
 
     /// Fills one output row as [`super::Columns`] lays it out: t, x, x̂, x̃, θ̂, θ̃, y

@@ -3,7 +3,10 @@
 use crate::cli::{say, Output, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
 use clap::{Args, ValueEnum};
 use gpebo::codegen::{self, CodegenError, CodegenOptions, Float, Lang};
-use gpebo::estimation::{DremConfig, EstimatorConfig, Gain, LeastSquaresConfig, MatrixNorm};
+use gpebo::estimation::{
+    DremConfig, EstimatorConfig, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
+    LeastSquaresConfig, MatrixNorm, FINITE_TIME_DELTA,
+};
 use gpebo::observer::StepMethod;
 use gpebo::simulation::{Scenario, ScenarioFile, SetupError};
 use std::path::{Path, PathBuf};
@@ -52,9 +55,11 @@ pub struct CodegenArgs {
     /// The integration method of one step.
     #[arg(long, value_enum, default_value = "rk4")]
     pub method: MethodArg,
-    /// With a model: `ls+drem`, `ls` or `gradient`, optionally with gains, e.g.
-    /// `ls+drem:gamma=10,chi0=1,f0=1,k=100,gamma_i=100,norm=frobenius` (defaults: gamma = 1,
-    /// chi0 = 1, f0 = 1, k = 1/f0 (‖I/f0‖), eta0 = 0, gamma_i = 1, spectral norm).
+    /// With a model: `ls+drem`, `ls`, `gradient`, `finite-time` or `kreisselmeier+drem`,
+    /// optionally with gains, e.g. `ls+drem:gamma=10,chi0=1,f0=1,k=100,gamma_i=100,norm=frobenius`,
+    /// `finite-time:delta=1e-10`, `kreisselmeier+drem:a=1,gamma_i=100` (defaults: gamma = 1,
+    /// chi0 = 1, f0 = 1, k = 1/f0 (‖I/f0‖), eta0 = 0, gamma_i = 1, spectral norm,
+    /// delta = 1e-10, a = 1).
     /// With a scenario it replaces the scenario's estimator.
     #[arg(long)]
     pub estimator: Option<String>,
@@ -70,7 +75,8 @@ pub struct CodegenArgs {
     /// Replace generated files in an existing output folder.
     #[arg(long)]
     pub force: bool,
-    /// Also generate the scenario's controller (not implemented yet).
+    /// Also generate the scenario's controller: `control(st, u)` computes its law from the
+    /// estimates, y and t of the last sample (a scenario only).
     #[arg(long)]
     pub with_controller: bool,
 }
@@ -78,18 +84,38 @@ pub struct CodegenArgs {
 /// An estimator from `KIND[:key=value,...]` for `m` unknowns.
 fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
     let (kind, rest) = text.split_once(':').unwrap_or((text, ""));
+    let allowed: &[&str] = match kind {
+        "ls+drem" | "drem" => &["gamma", "chi0", "f0", "k", "eta0", "gamma_i", "norm"],
+        "ls" => &["gamma", "chi0", "f0", "k", "eta0", "norm"],
+        "gradient" => &["gamma", "eta0"],
+        "finite-time" => &["delta", "eta0"],
+        "kreisselmeier+drem" => &["a", "gamma_i", "eta0"],
+        other => {
+            return Err(format!(
+                "--estimator {other}: code generation supports ls+drem, ls, gradient, finite-time and kreisselmeier+drem"
+            ))
+        }
+    };
     let mut gamma = 1.0;
     let mut chi0 = 1.0;
     let mut f0 = 1.0;
     let mut k = None;
     let mut eta0 = 0.0;
     let mut gamma_i = 1.0;
+    let mut delta = FINITE_TIME_DELTA;
+    let mut a = 1.0;
     let mut norm = MatrixNorm::Spectral;
     for kv in rest.split(',').filter(|s| !s.trim().is_empty()) {
         let (key, value) = kv
             .split_once('=')
             .ok_or_else(|| format!("`{kv}` in --estimator is not key=value"))?;
         let key = key.trim();
+        if !allowed.contains(&key) {
+            return Err(format!(
+                "unknown key `{key}` in --estimator {kind} (its keys: {})",
+                allowed.join(", ")
+            ));
+        }
         if key == "norm" {
             norm = match value.trim() {
                 "spectral" => MatrixNorm::Spectral,
@@ -109,11 +135,8 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
             "k" => k = Some(v),
             "eta0" => eta0 = v,
             "gamma_i" => gamma_i = v,
-            _ => {
-                return Err(format!(
-                    "unknown key `{key}` in --estimator (gamma, chi0, f0, k, eta0, gamma_i, norm)"
-                ))
-            }
+            "delta" => delta = v,
+            _ => a = v,
         }
     }
     let mut ls = LeastSquaresConfig::new(gamma, chi0, f0, vec![eta0; m]);
@@ -132,11 +155,16 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
             gamma: Gain::Scalar(gamma),
             eta0: vec![eta0; m],
         },
-        other => {
-            return Err(format!(
-                "--estimator {other}: code generation supports ls+drem, ls and gradient"
-            ))
-        }
+        "finite-time" => EstimatorConfig::FiniteTime(FiniteTimeConfig {
+            delta,
+            eta0: vec![eta0; m],
+        }),
+        _ => EstimatorConfig::KreisselmeierDrem(KreisselmeierDremConfig {
+            a,
+            gamma: Gain::Scalar(gamma_i),
+            indices: None,
+            eta0: vec![eta0; m],
+        }),
     })
 }
 
@@ -154,10 +182,6 @@ fn is_scenario(input: &str) -> bool {
 }
 
 pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
-    if a.with_controller {
-        say!("error: --with-controller is not implemented yet: the generated step is the observer and its estimator; compute u in your code");
-        return EXIT_INPUT;
-    }
     if let Some(dt) = a.dt {
         if !(dt.is_finite() && dt > 0.0) {
             say!("error: --dt must be a positive number, got {dt}");
@@ -166,6 +190,7 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
     }
     let (design, estimator, xi0, dt, source);
     let scenario;
+    let mut controller = None;
     if is_scenario(&a.input) {
         let file = match ScenarioFile::read(Path::new(&a.input)) {
             Ok(f) => f,
@@ -207,8 +232,21 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
         };
         xi0 = scenario.xi0.clone();
         design = scenario.design.clone();
+        if a.with_controller {
+            match codegen::ControllerSpec::of(&scenario) {
+                Ok(c) => controller = Some(c),
+                Err(e) => {
+                    say!("error: {}: {e}", a.input);
+                    return EXIT_INPUT;
+                }
+            }
+        }
         source = format!("scenario {}", a.input);
     } else {
+        if a.with_controller {
+            say!("error: --with-controller needs a scenario (its [controller] is what is generated); {} is a model", a.input);
+            return EXIT_INPUT;
+        }
         let model = match gpebo::model::resolve(&a.input) {
             Ok(m) => m,
             Err(e) => return out.input_error(&e),
@@ -255,6 +293,7 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
     };
     opts.prefix = a.prefix.clone();
     opts.fold_parameters = a.fold_parameters;
+    opts.controller = controller;
     let fail = |e: CodegenError| {
         say!("error: {e}");
         if e.is_usage() {
