@@ -25,9 +25,9 @@ W=$(mktemp -d)
 trap 'rm -rf "$W"' EXIT
 SC=$ROOT/scenarios/prismatic_robot.toml
 FLAGS="-O3 -march=native"
-"$GPEBO" -q codegen "$SC" --lang c --out "$W/f64" --dt 1e-4 --prefix obs --fold-parameters
+"$GPEBO" -q codegen "$SC" --lang c --out "$W/f64" --dt 1e-4 --prefix obs --fold-parameters --fold-gains
 "$GPEBO" -q codegen "$SC" --lang c --out "$W/f64p" --dt 1e-4 --prefix obs
-"$GPEBO" -q codegen "$SC" --lang c --out "$W/f32" --dt 1e-4 --prefix obs --fold-parameters --float f32
+"$GPEBO" -q codegen "$SC" --lang c --out "$W/f32" --dt 1e-4 --prefix obs --fold-parameters --fold-gains --float f32
 for v in f64 f64p f32; do
     $CC $FLAGS -std=c99 -I "$W/$v" "$W/$v/example_main.c" "$W/$v/obs.c" -o "$W/gpebo_$v" -lm
     $CC $FLAGS -std=c99 -fstack-usage -c "$W/$v/obs.c" -o "$W/$v/obs.o"

@@ -147,6 +147,7 @@ fn options(c: &Case, lang: Lang, float: Float, fold: bool) -> CodegenOptions {
     let mut o = CodegenOptions::new(lang, c.dt);
     o.float = float;
     o.fold_parameters = fold;
+    o.fold_gains = fold;
     o.prefix = "obs".into();
     o
 }
@@ -508,4 +509,94 @@ fn unsupported_estimators_and_bad_options_are_clear_errors() {
     )
     .unwrap_err();
     assert!(matches!(e, codegen::CodegenError::NonSeparable), "{e}");
+}
+
+/// One build, other gains: the code generated for a scenario's estimator, given other gains
+/// at run time (set in the example program after `default_gains`), equals the runtime
+/// observer built with those gains; a gain out of range is refused by `init`.
+#[test]
+fn gains_at_run_time_serve_other_gains() {
+    let tmp = tempfile::tempdir().unwrap();
+    // (scenario, the estimator the code is generated for, the one run with, the C that sets it)
+    let variants = [
+        (
+            "prismatic_robot.toml",
+            "[estimator]\nkind = \"ls+drem\"\ngamma = 1.8\nchi0 = 5.0\nf0 = 20.0\nk = 0.5\neta0 = 1.0\ngamma_i = 1100.0\n",
+            "[estimator]\nkind = \"ls+drem\"\ngamma = 3.5\nchi0 = 2.0\nf0 = 10.0\nk = 0.25\neta0 = 0.5\ngamma_i = 400.0\n",
+            "gains.gamma = 3.5; gains.chi0 = 2.0; gains.f0 = 10.0; gains.k = 0.25;\
+             for (i = 0; i < 5; ++i) gains.eta0[i] = 0.5;\
+             for (i = 0; i < 5; ++i) gains.gamma_i[i] = 400.0;",
+        ),
+        (
+            "sir.toml",
+            "[estimator]\nkind = \"finite-time\"\n",
+            "[estimator]\nkind = \"finite-time\"\ndelta = 1e-6\neta0 = 0.25\n",
+            "gains.delta = 1e-6; for (i = 0; i < (int)(sizeof gains.eta0 / sizeof gains.eta0[0]); ++i) gains.eta0[i] = 0.25;",
+        ),
+        (
+            "bernard_7_1.toml",
+            KREISSELMEIER[0].1,
+            "[estimator]\nkind = \"kreisselmeier+drem\"\na = 3.0\ngamma_i = 5e3\n",
+            "gains.a = 3.0; for (i = 0; i < (int)(sizeof gains.gamma_i / sizeof gains.gamma_i[0]); ++i) gains.gamma_i[i] = 5e3;",
+        ),
+    ];
+    for (k, (base, generated_for, run_with, set)) in variants.into_iter().enumerate() {
+        let gen = with_estimator(base, generated_for);
+        let c = case_of(
+            with_estimator(base, run_with),
+            format!("{base} other gains"),
+        )
+        .unwrap();
+        let dir = tmp.path().join(format!("g{k}"));
+        let files = codegen::generate(
+            &gen.design,
+            &gen.estimator,
+            &gen.xi0,
+            &options(&c, Lang::C, Float::F64, false),
+        )
+        .unwrap();
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in files {
+            let text = if f.name == "example_main.c" {
+                assert!(f.text.contains("obs_default_gains(&gains);"));
+                f.text.replace(
+                    "obs_default_gains(&gains);",
+                    &format!("obs_default_gains(&gains);\n    {set}"),
+                )
+            } else {
+                f.text
+            };
+            std::fs::write(dir.join(&f.name), text).unwrap();
+        }
+        let exe = compile_c(&dir, &c.name);
+        let out = run_program(&mut Command::new(&exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        eprintln!(
+            "{}: C f64 with gains set at run time, deviation {dev:.2e}",
+            c.name
+        );
+        assert!(dev <= TOL, "{}: deviates by {dev:.3e} ({at})", c.name);
+    }
+    // A gain out of range: init returns 2, the example says so.
+    let c = case(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml"))
+        .unwrap();
+    let dir = tmp.path().join("bad");
+    generate_into(&c, Lang::C, Float::F64, false, &dir);
+    let main = std::fs::read_to_string(dir.join("example_main.c")).unwrap();
+    std::fs::write(
+        dir.join("example_main.c"),
+        main.replace(
+            "obs_default_gains(&gains);",
+            "obs_default_gains(&gains);\n    gains.gamma = -1.0;",
+        ),
+    )
+    .unwrap();
+    let exe = compile_c(&dir, "bad gain");
+    let out = Command::new(exe).arg("--bench").arg("1").output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("a gain is out of the estimator's range"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

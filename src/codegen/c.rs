@@ -27,7 +27,7 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     let mut header_lines = plan.header_lines();
     header_lines.push(String::new());
     header_lines.push(format!(
-        "Use: {p}_init(&st, &params, xi0) once, then {p}_step(&st, u, y) once per sample;"
+        "Use: {p}_init(&st, &params, &gains, xi0) once, then {p}_step(&st, u, y) once per sample;"
     ));
     header_lines.push(format!(
         "{p}_x_hat(&st) and {p}_theta_hat(&st) are the estimates at the last sample. The first"
@@ -61,12 +61,36 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
         h.push_str(&format!("    {ty} {name}; /* default {v:?} */\n"));
     }
     h.push_str(&format!("}} {p}_params;\n\n"));
+    h.push_str(
+        "/* The estimator's gains (a run-time argument of init unless --fold-gains). */\ntypedef struct {\n",
+    );
+    let gains = plan.gain_fields();
+    if gains.is_empty() {
+        h.push_str("    char unused_; /* gains folded into the code (--fold-gains) */\n");
+    }
+    for f in &gains {
+        if f.scalar {
+            h.push_str(&format!(
+                "    {ty} {}; /* default {:?} */\n",
+                f.name, f.values[0]
+            ));
+        } else {
+            h.push_str(&format!(
+                "    {ty} {}[{}]; /* default {:?} */\n",
+                f.name,
+                f.values.len(),
+                f.values
+            ));
+        }
+    }
+    h.push_str(&format!("}} {p}_gains;\n\n"));
     h.push_str("/* The observer's whole state: fixed size, no pointers, copy it to checkpoint. */\ntypedef struct {\n");
     for (name, kind, len) in plan.fields() {
         let t = match kind {
             FieldKind::Float => ty.to_string(),
             FieldKind::Bool | FieldKind::Count => "int".to_string(),
             FieldKind::Params => format!("{p}_params"),
+            FieldKind::Gains => format!("{p}_gains"),
         };
         if len == 0 {
             h.push_str(&format!("    {t} {name};\n"));
@@ -77,8 +101,9 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     h.push_str(&format!("}} {p}_state;\n\n"));
     h.push_str(&format!(
         "/* The model's parameter values. */\nvoid {p}_default_params({p}_params *p);\n\
-         /* Sets the state up with xi(0) = xi0; returns 0, or 1 when xi0 is not finite. */\n\
-         int {p}_init({p}_state *st, const {p}_params *p, const {ty} xi0[{up}_NZ]);\n\
+         /* The configured estimator gains (the scenario's or --estimator's). */\nvoid {p}_default_gains({p}_gains *g);\n\
+         /* Sets the state up with xi(0) = xi0; returns 0, 1 when xi0 is not finite, or 2 when a\n   gain is out of the estimator's range (as the runtime's constructor checks it). */\n\
+         int {p}_init({p}_state *st, const {p}_params *p, const {p}_gains *g, const {ty} xi0[{up}_NZ]);\n\
          /* Takes in one sample: u ({up}_NU entries), y ({up}_NY entries), dt after the last one.\n   Returns 0, or 1 when the observer's state became non-finite (it is left as it was then). */\n\
          int {p}_step({p}_state *st, const {ty} u[], const {ty} y[]);\n\
          /* x_hat ({up}_N entries) and theta_hat ({up}_NZ entries) at the last sample. */\n\
@@ -118,16 +143,38 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     }
     em.close();
     em.line("");
+    em.open(format!("void {p}_default_gains({p}_gains *g)"));
+    if gains.is_empty() {
+        em.line("g->unused_ = 0;");
+    }
+    for f in &gains {
+        for (k, v) in f.values.iter().enumerate() {
+            let v = em.lit(*v);
+            if f.scalar {
+                em.line(format!("g->{} = {v};", f.name));
+            } else {
+                em.line(format!("g->{}[{k}] = {v};", f.name));
+            }
+        }
+    }
+    em.close();
+    em.line("");
     em.open(format!(
-        "int {p}_init({p}_state *st, const {p}_params *p, const {ty} xi0[{up}_NZ])"
+        "int {p}_init({p}_state *st, const {p}_params *p, const {p}_gains *g, const {ty} xi0[{up}_NZ])"
     ));
     em.line("int i;");
     if plan.params.is_empty() {
         em.line("(void)p;");
     }
+    if gains.is_empty() {
+        em.line("(void)g;");
+    }
     em.open(format!("for (i = 0; i < {up}_NZ; ++i)"));
     em.line("if (!isfinite(xi0[i])) return 1;");
     em.close();
+    for (cond, _) in plan.gain_checks(&em) {
+        em.line(format!("if (!({cond})) return 2;"));
+    }
     plan.init_body(&mut em)?;
     em.line("return 0;");
     em.close();
@@ -303,13 +350,16 @@ static void print_row(double t, const {p}_state *st)
 int main(int argc, char **argv)
 {{
     {p}_params params;
+    {p}_gains gains;
     {p}_state st;
     {ty} u[{nu1}], y[{ny1}];
     char line[65536];
     int i;
     {p}_default_params(&params);
-    if ({p}_init(&st, &params, xi0) != 0) {{
-        fprintf(stderr, "xi0 is not finite\n");
+    {p}_default_gains(&gains);
+    i = {p}_init(&st, &params, &gains, xi0);
+    if (i != 0) {{
+        fprintf(stderr, i == 1 ? "xi0 is not finite\n" : "a gain is out of the estimator's range\n");
         return 1;
     }}
     for (i = 0; i < {nu1}; ++i) u[i] = 0;

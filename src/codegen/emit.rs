@@ -27,6 +27,8 @@ pub(crate) struct Em {
     pub lang: Lang,
     pub float: Float,
     pub out: String,
+    /// The estimator's gains are literals (`--fold-gains`), not fields `g.…` of the state.
+    pub fold_gains: bool,
     ind: usize,
 }
 
@@ -52,6 +54,7 @@ impl Em {
             lang,
             float,
             out: String::new(),
+            fold_gains: true,
             ind: 0,
         }
     }
@@ -214,6 +217,24 @@ impl Em {
             format!("{name}({args})")
         } else {
             format!("libm::{name}({args})")
+        }
+    }
+
+    /// An estimator gain: its value (folded) or the field `g.NAME` of the state.
+    pub(crate) fn gain(&self, name: &str, v: f64) -> V {
+        if self.fold_gains {
+            V::Lit(v)
+        } else {
+            V::N(self.st(&format!("g.{name}")))
+        }
+    }
+
+    /// The negative of an estimator gain (the runtime's `-gain`, exact).
+    pub(crate) fn neg_gain(&self, name: &str, v: f64) -> V {
+        if self.fold_gains {
+            V::Lit(-v)
+        } else {
+            V::N(format!("(-{})", self.st(&format!("g.{name}"))))
         }
     }
 

@@ -57,6 +57,30 @@ pub(crate) enum Est {
     },
 }
 
+/// What the runtime's constructor requires of a gain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Check {
+    /// Finite and > 0.
+    Positive,
+    /// Finite and ≥ 0.
+    NonNegative,
+    /// Finite.
+    Finite,
+    /// Finite, > 0 and ≥ `c / other` (the LS norm bound `k ≥ ‖I/f0‖`).
+    AtLeastOver(f64, &'static str),
+}
+
+/// An estimator gain of the generated `gains` struct.
+#[derive(Clone, Debug)]
+pub(crate) struct GainField {
+    pub name: &'static str,
+    /// The configured values (the defaults of the generated struct).
+    pub values: Vec<f64>,
+    /// One value, not an array.
+    pub scalar: bool,
+    pub check: Check,
+}
+
 fn ls_of(c: &crate::estimation::LeastSquaresConfig) -> Ls {
     let m = c.eta0.len();
     let min_k = match c.norm {
@@ -213,6 +237,94 @@ impl Est {
         }
     }
 
+    /// The initial state as expressions: literals, or read from the gains `st.g` (the same
+    /// operations as the runtime's `init`: `1/f0`, copies of `η0`).
+    pub(crate) fn init_exprs(&self, em: &Em) -> Vec<String> {
+        let mut out: Vec<String> = self.init_values().iter().map(|v| em.lit(*v)).collect();
+        if em.fold_gains {
+            return out;
+        }
+        let eta0 = |j: usize| em.v(&em.gain(&format!("eta0[{j}]"), 0.0));
+        let ls_init = |out: &mut Vec<String>, m: usize| {
+            for (j, o) in out.iter_mut().enumerate().take(m) {
+                *o = eta0(j);
+            }
+            for i in 0..m {
+                out[m + packed_index(m, i, i)] =
+                    format!("{} / {}", em.lit(1.0), em.v(&em.gain("f0", 0.0)));
+            }
+        };
+        match self {
+            Est::Gradient { eta0: e, .. } => {
+                for (j, o) in out.iter_mut().enumerate().take(e.len()) {
+                    *o = eta0(j);
+                }
+            }
+            Est::Ls(ls) => ls_init(&mut out, ls.m),
+            Est::Drem { ls, idx, .. } => {
+                ls_init(&mut out, ls.m);
+                let n = ls.m + packed_len(ls.m) + 1;
+                for (k, &i) in idx.iter().enumerate() {
+                    out[n + k] = eta0(i);
+                }
+            }
+            Est::FiniteTime { .. } => {}
+            Est::Kreisselmeier { idx, eta0: e, .. } => {
+                let n = packed_len(e.len()) + e.len();
+                for (k, &i) in idx.iter().enumerate() {
+                    out[n + k] = eta0(i);
+                }
+            }
+        }
+        out
+    }
+
+    /// The gains as run-time fields: name, values (one = a scalar), and the runtime's check.
+    pub(crate) fn gain_fields(&self) -> Vec<GainField> {
+        let f = |name: &'static str, values: Vec<f64>, scalar: bool, check: Check| GainField {
+            name,
+            values,
+            scalar,
+            check,
+        };
+        let ls_fields = |ls: &Ls| {
+            let min_k = match ls.norm {
+                MatrixNorm::Spectral => 1.0,
+                MatrixNorm::Frobenius => (ls.m as f64).sqrt(),
+            };
+            vec![
+                f("gamma", vec![ls.gamma], true, Check::Positive),
+                f("chi0", vec![ls.chi0], true, Check::NonNegative),
+                f("f0", vec![ls.f0], true, Check::Positive),
+                f("k", vec![ls.k], true, Check::AtLeastOver(min_k, "f0")),
+                f("eta0", ls.eta0.clone(), false, Check::Finite),
+            ]
+        };
+        match self {
+            Est::Gradient { gamma, eta0 } => vec![
+                f("gamma", gamma.clone(), false, Check::Positive),
+                f("eta0", eta0.clone(), false, Check::Finite),
+            ],
+            Est::Ls(ls) => ls_fields(ls),
+            Est::Drem { ls, gammas, .. } => {
+                let mut v = ls_fields(ls);
+                v.push(f("gamma_i", gammas.clone(), false, Check::Positive));
+                v
+            }
+            Est::FiniteTime { delta, eta0 } => vec![
+                f("delta", vec![*delta], true, Check::Positive),
+                f("eta0", eta0.clone(), false, Check::Finite),
+            ],
+            Est::Kreisselmeier {
+                a, gammas, eta0, ..
+            } => vec![
+                f("a", vec![*a], true, Check::Positive),
+                f("gamma_i", gammas.clone(), false, Check::Positive),
+                f("eta0", eta0.clone(), false, Check::Finite),
+            ],
+        }
+    }
+
     /// `η̂` from the state: `eta(j)` is the place to write entry `j`.
     pub(crate) fn estimate(
         &self,
@@ -248,7 +360,7 @@ impl Est {
                     match idx.iter().position(|&i| i == j) {
                         Some(k) => em.set(&eta(j), &s(n + k)),
                         None => {
-                            let v = em.lit(*e0);
+                            let v = em.v(&em.gain(&format!("eta0[{j}]"), *e0));
                             em.set(&eta(j), &v)
                         }
                     }
@@ -275,7 +387,8 @@ impl Est {
                     let terms: Vec<Option<V>> =
                         (0..p).map(|r| em.mul(&psi[r * m + j], &err[r])).collect();
                     let acc = em.sum(&terms);
-                    let d = em.mul(&V::Lit(*g), &acc).unwrap_or(V::Lit(0.0));
+                    let g = em.gain(&format!("gamma[{j}]"), *g);
+                    let d = em.mul(&g, &acc).unwrap_or(V::Lit(0.0));
                     let d = em.v(&d);
                     em.set(&ds(j), &d);
                 }
@@ -376,7 +489,9 @@ fn ls_core(
     for j in 0..m {
         let terms: Vec<Option<V>> = (0..p).map(|r| em.mul(&b[r * m + j], &err[r])).collect();
         let acc = em.sum(&terms);
-        let d = em.mul(&V::Lit(ls.gamma), &acc).unwrap_or(V::Lit(0.0));
+        let d = em
+            .mul(&em.gain("gamma", ls.gamma), &acc)
+            .unwrap_or(V::Lit(0.0));
         let d = em.v(&d);
         em.set(&ds(j), &d);
     }
@@ -408,9 +523,9 @@ fn ls_core(
     em.decl("ls_norm", &norm);
     let chi = format!(
         "{} * ({} - ls_norm / {})",
-        em.lit(ls.chi0),
+        em.atom(&em.gain("chi0", ls.chi0)),
         em.lit(1.0),
-        em.lit(ls.k)
+        em.atom(&em.gain("k", ls.k))
     );
     em.decl("ls_chi", &chi);
     // F' = −γ Bᵀ B + χ F, upper triangle.
@@ -421,7 +536,7 @@ fn ls_core(
                 .collect();
             let acc = em.sum(&terms);
             let chif = format!("ls_chi * {}", em.atom(&f(i, j)));
-            let rhs = match em.mul(&V::Lit(-ls.gamma), &acc) {
+            let rhs = match em.mul(&em.neg_gain("gamma", ls.gamma), &acc) {
                 None => chif,
                 Some(g) => format!("{} + {chif}", em.v(&g)),
             };
@@ -446,7 +561,10 @@ fn drem(
     let np = packed_len(m);
     let n = m + np + 1;
     let f = |i: usize, j: usize| V::n(s(m + packed_index(m, i, j)));
-    em.decl("dr_zf0", &format!("{} * {}", s(m + np), em.lit(ls.f0)));
+    em.decl(
+        "dr_zf0",
+        &format!("{} * {}", s(m + np), em.atom(&em.gain("f0", ls.f0))),
+    );
     let zf0 = V::n("dr_zf0");
     let mut a = Vec::new();
     for j in 0..m {
@@ -461,7 +579,7 @@ fn drem(
     let mut v = Vec::new();
     for i in 0..m {
         let terms: Vec<Option<V>> = (0..m)
-            .map(|j| em.mul(&f(i, j), &V::Lit(ls.eta0[j])))
+            .map(|j| em.mul(&f(i, j), &em.gain(&format!("eta0[{j}]"), ls.eta0[j])))
             .collect();
         let fe = em.sum(&terms);
         let name = format!("dr_v{i}");
@@ -555,7 +673,7 @@ fn drem_tail(
         em.decl(&name, &t);
         let rhs = format!(
             "{} * {delta_t} * ({name} - {delta_t} * {})",
-            em.lit(*g),
+            em.atom(&em.gain(&format!("gamma_i[{k}]"), *g)),
             s(n + k)
         );
         em.set(&ds(n + k), &rhs);
@@ -832,7 +950,7 @@ fn gramian(
         match pole {
             None => em.v(&acc),
             Some(a) => {
-                let decay = format!("{} * {}", em.lit(-a), s(k));
+                let decay = format!("{} * {}", em.atom(&em.neg_gain("a", a)), s(k));
                 match acc {
                     V::Lit(0.0) => decay,
                     acc => format!("{decay} + {}", em.atom(&acc)),
@@ -874,7 +992,7 @@ fn finite_time_estimate(
     let om = |i: usize, j: usize| s(packed_index(m, i, j));
     em.open("");
     for (j, e) in eta0.iter().enumerate() {
-        let v = em.lit(*e);
+        let v = em.v(&em.gain(&format!("eta0[{j}]"), *e));
         em.set(&eta(j), &v);
     }
     let zero = em.lit(0.0);
@@ -897,7 +1015,7 @@ fn finite_time_estimate(
     for i in 0..m {
         // r' = D (b − Ω η0), the products with η0's zeros left out (they add exact zeros).
         let terms: Vec<Option<V>> = (0..m)
-            .map(|j| em.mul(&V::n(om(i, j)), &V::Lit(eta0[j])))
+            .map(|j| em.mul(&V::n(om(i, j)), &em.gain(&format!("eta0[{j}]"), eta0[j])))
             .collect();
         let acc = em.minus(&V::n(s(np + i)), &terms);
         let rhs = format!("ft_d{i} * {}", em.atom(&acc));
@@ -922,7 +1040,10 @@ fn finite_time_estimate(
     em.decl("ft_lmax", &lmax);
     // The runtime returns η0 when λmax is NaN or ≤ 0, i.e. goes on when λmax > 0.
     em.if_(&format!("ft_lmax > {zero}"));
-    em.decl("ft_thr", &format!("{} * ft_lmax", em.lit(delta)));
+    em.decl(
+        "ft_thr",
+        &format!("{} * ft_lmax", em.atom(&em.gain("delta", delta))),
+    );
     for (j, l) in eig.lambda.iter().enumerate() {
         em.if_(&format!("{l} > ft_thr && {l} > {zero}"));
         let terms: Vec<Option<V>> = (0..m)

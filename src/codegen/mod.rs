@@ -77,6 +77,9 @@ pub struct CodegenOptions {
     pub prefix: String,
     /// Fold the model's parameter values into the code instead of taking them at `init`.
     pub fold_parameters: bool,
+    /// Fold the estimator's gains into the code instead of taking them at `init` (a
+    /// `gains` struct with the configured values as defaults).
+    pub fold_gains: bool,
     /// Also generate this controller (`control`: `u` from the estimates at the last sample).
     pub controller: Option<ControllerSpec>,
 }
@@ -132,7 +135,7 @@ impl ControllerSpec {
 }
 
 impl CodegenOptions {
-    /// `lang` with step `dt`, RK4, f64, prefix `gpebo_obs`, parameters at run time.
+    /// `lang` with step `dt`, RK4, f64, prefix `gpebo_obs`, parameters and gains at run time.
     pub fn new(lang: Lang, dt: f64) -> Self {
         CodegenOptions {
             lang,
@@ -141,6 +144,7 @@ impl CodegenOptions {
             float: Float::F64,
             prefix: "gpebo_obs".to_string(),
             fold_parameters: false,
+            fold_gains: false,
             controller: None,
         }
     }

@@ -314,6 +314,7 @@ impl<'a> Plan<'a> {
     /// The body of `estimate(st, t, u, y, s)`: `η̂`, `θ̂`, `ẑ` and `x̂` at the stage state `s`.
     pub(crate) fn estimate_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
+        em.fold_gains = self.opts.fold_gains;
         em.unused(&["t", "u", "y", "s"]);
         let off = lay.off_est;
         let est_s = |k: usize| format!("s[{}]", off + k);
@@ -434,6 +435,7 @@ impl<'a> Plan<'a> {
     /// The body of `derivative(st, t, u, y, s, ds)`.
     pub(crate) fn derivative_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
+        em.fold_gains = self.opts.fold_gains;
         em.unused(&["st", "t", "u", "y", "s"]);
         let out = self.emit_tape(em, &self.tape, "w")?;
         let nz = lay.nz;
@@ -507,6 +509,9 @@ impl<'a> Plan<'a> {
         if !self.params.is_empty() {
             f.push(("p", FieldKind::Params, 0));
         }
+        if !self.opts.fold_gains {
+            f.push(("g", FieldKind::Gains, 0));
+        }
         f.push(("started", FieldKind::Bool, 0));
         f
     }
@@ -514,10 +519,14 @@ impl<'a> Plan<'a> {
     /// The body of `init(st, p, xi0)` after the checks: every field set.
     pub(crate) fn init_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
+        em.fold_gains = self.opts.fold_gains;
         let zero = em.lit(0.0);
         let nan = em.lit(f64::NAN);
         if !self.params.is_empty() {
             em.set(&em.st("p"), "*p");
+        }
+        if !self.opts.fold_gains {
+            em.set(&em.st("g"), "*g");
         }
         for i in 0..lay.nz {
             em.set(&em.st(&format!("xi0[{i}]")), &format!("xi0[{i}]"));
@@ -529,9 +538,8 @@ impl<'a> Plan<'a> {
             let v = em.lit(if i == j { 1.0 } else { 0.0 });
             em.set(&em.st(&format!("s[{}]", lay.off_phi + k)), &v);
         }
-        for (k, v) in self.est.init_values().iter().enumerate() {
-            let v = em.lit(*v);
-            em.set(&em.st(&format!("s[{}]", lay.off_est + k)), &v);
+        for (k, v) in self.est.init_exprs(em).iter().enumerate() {
+            em.set(&em.st(&format!("s[{}]", lay.off_est + k)), v);
         }
         for i in 0..lay.n {
             em.set(&em.st(&format!("x_hat[{i}]")), &zero);
@@ -577,6 +585,44 @@ impl<'a> Plan<'a> {
         let f = if em.c() { "0" } else { "false" };
         em.set(&em.st("started"), f);
         Ok(())
+    }
+
+    /// The gains of the generated `gains` struct (none when folded).
+    pub(crate) fn gain_fields(&self) -> Vec<super::estimators::GainField> {
+        if self.opts.fold_gains {
+            Vec::new()
+        } else {
+            self.est.gain_fields()
+        }
+    }
+
+    /// The conditions a valid `gains` argument `g` meets (the runtime constructor's checks),
+    /// with the gain's name; `g` is `g->` (C) or `g.` (Rust).
+    pub(crate) fn gain_checks(&self, em: &Em) -> Vec<(String, &'static str)> {
+        use super::estimators::Check;
+        let g = if em.c() { "g->" } else { "g." };
+        let zero = em.lit(0.0);
+        let mut out = Vec::new();
+        for f in self.gain_fields() {
+            for k in 0..f.values.len() {
+                let x = if f.scalar {
+                    format!("{g}{}", f.name)
+                } else {
+                    format!("{g}{}[{k}]", f.name)
+                };
+                let fin = em.isfinite(&x);
+                let cond = match f.check {
+                    Check::Finite => fin,
+                    Check::Positive => format!("{fin} && {x} > {zero}"),
+                    Check::NonNegative => format!("{fin} && {x} >= {zero}"),
+                    Check::AtLeastOver(c, other) => {
+                        format!("{fin} && {x} > {zero} && {x} >= {} / {g}{other}", em.lit(c))
+                    }
+                };
+                out.push((cond, f.name));
+            }
+        }
+        out
     }
 
     /// Literals of the step: `h`, `h/2`, `h/6` as the runtime computes them.
@@ -626,7 +672,7 @@ impl<'a> Plan<'a> {
                     Float::F32 => "single precision",
                 },
                 if self.opts.fold_parameters { "folded" } else { "given to init" }
-            ),
+            ) + if self.opts.fold_gains { ", estimator gains folded" } else { ", estimator gains given to init" },
             format!(
                 "Inputs u = ({}), outputs y = ({}), states x = ({})",
                 self.input_names.join(", "),
@@ -711,6 +757,7 @@ pub(crate) enum FieldKind {
     Bool,
     Count,
     Params,
+    Gains,
 }
 
 /// Arithmetic operators and calls in generated C text (statements, not comments).

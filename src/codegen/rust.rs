@@ -50,7 +50,7 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
         out.push('\n');
     }
     out.push_str(
-        "//!\n//! Use: `State::new(&Params::default(), &xi0)` once, then `step(&u, &y)` once per sample;\n\
+        "//!\n//! Use: `State::new(&Params::default(), &Gains::default(), &xi0)` once, then `step(&u, &y)` once per sample;\n\
          //! `x_hat()` and `theta_hat()` are the estimates at the last sample. The first step only\n\
          //! takes in the first sample.\n\
          #![no_std]\n#![forbid(unsafe_code)]\n\
@@ -79,7 +79,35 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
         out.push_str(&format!("            {n}: {},\n", em.lit(*v)));
     }
     out.push_str("        }\n    }\n}\n\n");
-    out.push_str("/// The observer's state became NaN or infinite (or ξ(0) is not finite).\n#[derive(Clone, Copy, Debug, PartialEq, Eq)]\npub struct NonFinite;\n\n");
+    let gains = plan.gain_fields();
+    out.push_str("/// The estimator's gains (a run-time argument of `State::new` unless `--fold-gains`).\n#[derive(Clone, Copy, Debug, PartialEq)]\npub struct Gains {\n");
+    for f in &gains {
+        if f.scalar {
+            out.push_str(&format!(
+                "    /// Gain `{}`.\n    pub {}: {ty},\n",
+                f.name, f.name
+            ));
+        } else {
+            out.push_str(&format!(
+                "    /// Gain `{}`.\n    pub {}: [{ty}; {}],\n",
+                f.name,
+                f.name,
+                f.values.len()
+            ));
+        }
+    }
+    out.push_str("}\n\nimpl Default for Gains {\n    /// The configured gains.\n    fn default() -> Self {\n        Gains {\n");
+    for f in &gains {
+        let vals: Vec<String> = f.values.iter().map(|v| em.lit(*v)).collect();
+        if f.scalar {
+            out.push_str(&format!("            {}: {},\n", f.name, vals[0]));
+        } else {
+            out.push_str(&format!("            {}: [{}],\n", f.name, vals.join(", ")));
+        }
+    }
+    out.push_str("        }\n    }\n}\n\n");
+    out.push_str("/// The observer's state became NaN or infinite.\n#[derive(Clone, Copy, Debug, PartialEq, Eq)]\npub struct NonFinite;\n\n");
+    out.push_str("/// Why `State::new` refused.\n#[derive(Clone, Copy, Debug, PartialEq, Eq)]\npub enum InitError {\n    /// ξ(0) is not finite.\n    NonFinite,\n    /// A gain (named) is out of the estimator's range.\n    BadGain(&'static str),\n}\n\n");
     out.push_str("/// The observer's whole state (fixed size; copy it to checkpoint).\n#[derive(Clone, Copy, Debug)]\npub struct State {\n");
     let mut zero_init = String::new();
     for (n, kind, len) in plan.fields() {
@@ -88,6 +116,7 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
             FieldKind::Bool => ("bool".to_string(), "false".to_string()),
             FieldKind::Count => ("u32".to_string(), "0".to_string()),
             FieldKind::Params => ("Params".to_string(), "*p".to_string()),
+            FieldKind::Gains => ("Gains".to_string(), "*g".to_string()),
         };
         if len == 0 {
             out.push_str(&format!("    {n}: {t},\n"));
@@ -112,19 +141,24 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     em.close();
     em.line("");
     em.open("impl State");
-    em.line("/// Sets the observer up with ξ(0) = `xi0`.");
+    em.line("/// Sets the observer up with the parameters `p`, the estimator's gains `g` and ξ(0) = `xi0`.");
     em.open(format!(
-        "pub fn new(p: &Params, xi0: &[{ty}; NZ]) -> Result<State, NonFinite>"
+        "pub fn new(p: &Params, g: &Gains, xi0: &[{ty}; NZ]) -> Result<State, InitError>"
     ));
     em.open("if xi0.iter().any(|v| !v.is_finite())");
-    em.line("return Err(NonFinite);");
+    em.line("return Err(InitError::NonFinite);");
     em.close();
+    for (cond, name) in plan.gain_checks(&em) {
+        em.open(format!("if !({cond})"));
+        em.line(format!("return Err(InitError::BadGain(\"{name}\"));"));
+        em.close();
+    }
     em.line("let mut st = State {");
     for l in zero_init.lines() {
         em.line(l.trim_start());
     }
     em.line("};");
-    em.line("let _ = p;");
+    em.line("let _ = (p, g);");
     plan.init_body(&mut em)?;
     em.line("Ok(st)");
     em.close();
@@ -242,12 +276,12 @@ fn example(plan: &Plan) -> String {
 //!       stdin: a header line (t, inputs, outputs), then one line per sample, DT apart
 //!       stdout: {header}
 //!   cargo run --release --example main -- --bench N
-use {name}::{{Params, State, N, NU, NY, NZ}};
+use {name}::{{Gains, Params, State, N, NU, NY, NZ}};
 use std::io::{{BufRead, Write}};
 
 fn main() {{
     let xi0: [{ty}; NZ] = [{xi0}];
-    let mut st = State::new(&Params::default(), &xi0).expect("xi0 is finite");
+    let mut st = State::new(&Params::default(), &Gains::default(), &xi0).expect("xi0 is finite and the gains in range");
     let args: Vec<String> = std::env::args().collect();
     let (mut u, mut y) = ([0.0 as {ty}; NU], [0.0 as {ty}; NY]);
     if args.len() >= 3 && args[1] == "--bench" {{

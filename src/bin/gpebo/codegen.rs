@@ -72,6 +72,10 @@ pub struct CodegenArgs {
     /// Fold the model's parameter values into the code.
     #[arg(long)]
     pub fold_parameters: bool,
+    /// Fold the estimator's gains into the code (by default they are a `gains` argument of
+    /// init, with the scenario's or --estimator's values as defaults).
+    #[arg(long)]
+    pub fold_gains: bool,
     /// Replace generated files in an existing output folder.
     #[arg(long)]
     pub force: bool,
@@ -293,6 +297,7 @@ pub(crate) fn run(out: &Output, a: &CodegenArgs) -> u8 {
     };
     opts.prefix = a.prefix.clone();
     opts.fold_parameters = a.fold_parameters;
+    opts.fold_gains = a.fold_gains;
     opts.controller = controller;
     let fail = |e: CodegenError| {
         say!("error: {e}");
