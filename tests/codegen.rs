@@ -600,3 +600,101 @@ fn gains_at_run_time_serve_other_gains() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// A clang to compile with: `$GPEBO_CLANG` (a command line), `clang`, or the clang that the
+/// `ziglang` PyPI package ships (`python3 -m ziglang cc`; `.ci/run` installs it).
+fn clang() -> Option<Vec<String>> {
+    let candidates: Vec<Vec<String>> = match std::env::var("GPEBO_CLANG") {
+        Ok(c) if !c.trim().is_empty() => vec![c.split_whitespace().map(String::from).collect()],
+        _ => vec![
+            vec!["clang".into()],
+            vec!["python3".into(), "-m".into(), "ziglang".into(), "cc".into()],
+        ],
+    };
+    candidates.into_iter().find(|c| {
+        Command::new(&c[0])
+            .args(&c[1..])
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| {
+                o.status.success() && String::from_utf8_lossy(&o.stdout).contains("clang")
+            })
+    })
+}
+
+/// The generated C of every case (parameters and gains at run time, the controller where
+/// there is one; and one f32 build) compiles under clang with `-std=c99 -Wall -Wextra -Werror
+/// -pedantic`, and for three cases (LS+DREM, finite-time, Kreisselmeier + DREM) the clang
+/// build's estimates equal the runtime's as gcc's do.
+#[test]
+fn generated_c_compiles_under_clang_and_equals_the_runtime() {
+    let Some(cc) = clang() else {
+        eprintln!(
+            "no clang found (set GPEBO_CLANG, install clang, or pip install ziglang): skipped"
+        );
+        return;
+    };
+    let flags = [
+        "-std=c99",
+        "-O2",
+        "-ffp-contract=off",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-pedantic",
+    ];
+    let compile = |dir: &Path, args: &[&str], what: &str| {
+        let out = Command::new(&cc[0])
+            .args(&cc[1..])
+            .args(flags)
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{what}: clang: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    let run = ["prismatic_robot", "sir", "bernard_7_1+kreisselmeier"];
+    let mut ran = 0;
+    for (k, c) in cases.enumerate() {
+        let dir = tmp.path().join(format!("c{k}"));
+        generate_with(&c, options_with_controller(&c, Lang::C, false), &dir);
+        if run.contains(&c.name.as_str()) {
+            compile(
+                &dir,
+                &["example_main.c", "obs.c", "-o", "observer", "-lm"],
+                &c.name,
+            );
+            let out = run_program(&mut Command::new(dir.join("observer")), &input_text(&c));
+            let (dev, at) = deviation(&c, &out);
+            eprintln!("{}: clang C f64 deviation {dev:.2e}", c.name);
+            assert!(
+                dev <= TOL,
+                "{}: the clang build deviates by {dev:.3e} ({at})",
+                c.name
+            );
+            ran += 1;
+        } else {
+            compile(&dir, &["-c", "obs.c", "-o", "obs.o"], &c.name);
+        }
+        if c.name == "prismatic_robot" {
+            let dir = tmp.path().join("f32");
+            generate_into(&c, Lang::C, Float::F32, false, &dir);
+            compile(&dir, &["-c", "obs.c", "-o", "obs.o"], "prismatic_robot f32");
+            compile(
+                &dir,
+                &["-c", "example_main.c", "-o", "main.o"],
+                "prismatic_robot f32 main",
+            );
+        }
+    }
+    assert_eq!(ran, run.len());
+}
