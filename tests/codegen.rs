@@ -698,3 +698,111 @@ fn generated_c_compiles_under_clang_and_equals_the_runtime() {
     }
     assert_eq!(ran, run.len());
 }
+
+/// The command line: bad requests of the new options are clear errors with exit code 2, and
+/// `--with-controller`, `--fold-gains` and the new estimators generate.
+#[test]
+fn cli_controller_gains_and_estimators() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let sc = |n: &str| {
+        root.join("scenarios")
+            .join(n)
+            .to_string_lossy()
+            .into_owned()
+    };
+    let gpebo = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gpebo"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out_dir = |n: &str| tmp.path().join(n).to_string_lossy().into_owned();
+    let bad: [(Vec<String>, &str); 4] = [
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--with-controller".into(),
+            ],
+            "--with-controller needs a scenario",
+        ),
+        (
+            vec![sc("levine_marino.toml"), "--with-controller".into()],
+            "the model has no inputs",
+        ),
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--estimator".into(),
+                "finite-time:gamma=2".into(),
+            ],
+            "unknown key `gamma` in --estimator finite-time",
+        ),
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--estimator".into(),
+                "kreisselmeier+drem:a=-1".into(),
+            ],
+            "`a` must be > 0",
+        ),
+    ];
+    for (k, (args, msg)) in bad.iter().enumerate() {
+        let o = out_dir(&format!("bad{k}"));
+        let mut a: Vec<&str> = vec!["codegen"];
+        a.extend(args.iter().map(|s| s.as_str()));
+        a.extend(["--lang", "c", "--out", &o]);
+        let r = gpebo(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains(msg), "{a:?}: {err}");
+    }
+    let o = out_dir("ok");
+    let r = gpebo(&[
+        "codegen",
+        &sc("pmsm.toml"),
+        "--lang",
+        "c",
+        "--out",
+        &o,
+        "--with-controller",
+        "--fold-gains",
+        "--prefix",
+        "obs",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let h = std::fs::read_to_string(tmp.path().join("ok/obs.h")).unwrap();
+    assert!(
+        h.contains("void obs_control(const obs_state *st, double u[]);"),
+        "{h}"
+    );
+    assert!(
+        h.contains("gains folded into the code (--fold-gains)"),
+        "{h}"
+    );
+    let o = out_dir("ft");
+    let r = gpebo(&[
+        "codegen",
+        "prismatic_robot",
+        "--dt",
+        "1e-3",
+        "--lang",
+        "rust",
+        "--out",
+        &o,
+        "--estimator",
+        "finite-time:delta=1e-8",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lib = std::fs::read_to_string(tmp.path().join("ft/lib.rs")).unwrap();
+    assert!(
+        lib.contains("pub delta: f64,") && lib.contains("delta: 1e-8,"),
+        "{lib}"
+    );
+}
