@@ -464,16 +464,27 @@ fn generated_rust_equals_the_runtime() {
 #[test]
 fn generated_f32_c_deviation_is_reported() {
     let tmp = tempfile::tempdir().unwrap();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
-    let c = case(&path).unwrap();
-    let dir = tmp.path().join("f32");
-    generate_into(&c, Lang::C, Float::F32, false, &dir);
-    let exe = compile_c(&dir, "prismatic_robot f32");
-    let out = run_program(&mut Command::new(exe), &input_text(&c));
-    let (dev, at) = deviation(&c, &out);
-    // Not asserted tight: single precision.
-    eprintln!("prismatic_robot: C f32 deviation {dev:.2e} relative to each signal's peak ({at})");
-    assert!(dev.is_finite());
+    let bundled = |name: &str| {
+        case(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"))).unwrap()
+    };
+    // LS+DREM, finite-time, Kreisselmeier + DREM.
+    for c in [
+        bundled("prismatic_robot"),
+        bundled("sir"),
+        kreisselmeier_case(0),
+    ] {
+        let dir = tmp.path().join(format!("{}-f32", c.name));
+        generate_into(&c, Lang::C, Float::F32, false, &dir);
+        let exe = compile_c(&dir, &format!("{} f32", c.name));
+        let out = run_program(&mut Command::new(exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        // Not asserted tight: single precision.
+        eprintln!(
+            "{}: C f32 deviation {dev:.2e} relative to each signal's peak ({at})",
+            c.name
+        );
+        assert!(dev.is_finite());
+    }
 }
 
 #[test]
