@@ -5,12 +5,13 @@
 //!
 //! The step is a power of two near the scenario's integration step (so that the sample times
 //! `k·dt` are exact and the runtime's step `t_k − t_{k−1}` is exactly `dt`, as in the
-//! generated code); runs are cut at 4 s (and 100 000 samples). Rust is built for two scenarios (cargo is slow).
+//! generated code); runs are cut at 4 s (and 100 000 samples). Rust is built for every case too (parameters at run time).
 #![allow(clippy::needless_range_loop)]
 
-use gpebo::codegen::{self, CodegenOptions, Float, Lang, SUPPORTED_ESTIMATORS};
+use gpebo::codegen::{self, CodegenOptions, ControllerSpec, Float, Lang, SUPPORTED_ESTIMATORS};
 use gpebo::observer::{OnlineConfig, StepMethod};
 use gpebo::simulation::setup::Method;
+use gpebo::simulation::system::ClosedLoop;
 use gpebo::simulation::{run, Columns, Recorder, Scenario, ScenarioFile};
 use gpebo::Observer;
 use std::io::Write;
@@ -30,6 +31,9 @@ struct Case {
     samples: Vec<Vec<f64>>,
     /// The runtime's `x̂…, θ̂…` per row.
     expected: Vec<Vec<f64>>,
+    /// The runtime controller's `u…` at each row's estimates, `y` and `t` (a scenario with
+    /// inputs whose controller reads no true state).
+    controls: Option<Vec<Vec<f64>>>,
 }
 
 fn scenario_paths() -> Vec<PathBuf> {
@@ -43,12 +47,47 @@ fn scenario_paths() -> Vec<PathBuf> {
     v
 }
 
+/// A bundled scenario with its `[estimator]` block replaced.
+fn with_estimator(base: &str, block: &str) -> Scenario {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let text = std::fs::read_to_string(dir.join(base)).unwrap();
+    let start = text.find("[estimator]").unwrap();
+    let end = start + text[start + 1..].find("\n[").unwrap() + 1;
+    let text = format!("{}{}{}", &text[..start], block, &text[end..]);
+    let file = ScenarioFile::parse(base, std::sync::Arc::new(text), Some(&dir)).unwrap();
+    Scenario::resolve(file).unwrap()
+}
+
+/// The Kreisselmeier + DREM variants (no bundled scenario uses it): Bernard 7.1 (the
+/// reference loop's variant) and the prismatic robot.
+const KREISSELMEIER: [(&str, &str); 2] = [
+    (
+        "bernard_7_1.toml",
+        "[estimator]\nkind = \"kreisselmeier+drem\"\na = 1.0\ngamma_i = 1e3\n",
+    ),
+    (
+        "prismatic_robot.toml",
+        "[estimator]\nkind = \"kreisselmeier+drem\"\na = 2.0\ngamma_i = 1e6\neta0 = 1.0\n",
+    ),
+];
+
+fn kreisselmeier_case(k: usize) -> Case {
+    let (base, block) = KREISSELMEIER[k];
+    let sc = with_estimator(base, block);
+    let stem = base.trim_end_matches(".toml");
+    case_of(sc, format!("{stem}+kreisselmeier")).unwrap()
+}
+
 fn case(path: &Path) -> Option<Case> {
-    let mut sc = Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap();
+    let sc = Scenario::resolve(ScenarioFile::read(path).unwrap()).unwrap();
+    let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+    case_of(sc, name)
+}
+
+fn case_of(mut sc: Scenario, name: String) -> Option<Case> {
     if !SUPPORTED_ESTIMATORS.contains(&sc.estimator.kind()) {
         return None;
     }
-    let name = path.file_stem().unwrap().to_string_lossy().into_owned();
     let h = match sc.method {
         Method::Rk4 { dt } => dt,
         _ => sc.sample,
@@ -77,6 +116,8 @@ fn case(path: &Path) -> Option<Case> {
         .unwrap()
         .with_config(OnlineConfig::default().method(StepMethod::Rk4));
     let mut expected = Vec::new();
+    let mut lp = (nu > 0 && !sc.uses_true_state).then(|| ClosedLoop::new(&sc));
+    let mut controls = Vec::new();
     for s in &samples {
         if obs.update(s[0], &s[1..1 + nu], &s[1 + nu..]).is_err() {
             break;
@@ -84,14 +125,21 @@ fn case(path: &Path) -> Option<Case> {
         let mut e = obs.x_hat().to_vec();
         e.extend_from_slice(obs.theta_hat());
         expected.push(e);
+        if let Some(lp) = &mut lp {
+            let x_hat = obs.x_hat().to_vec();
+            let extra = obs.inner().extra().to_vec();
+            controls.push(lp.control(s[0], &s[1 + nu..], &x_hat, &extra).to_vec());
+        }
     }
     samples.truncate(expected.len());
+    let controls = lp.map(|_| controls);
     Some(Case {
         name,
         sc,
         dt,
         samples,
         expected,
+        controls,
     })
 }
 
@@ -99,6 +147,7 @@ fn options(c: &Case, lang: Lang, float: Float, fold: bool) -> CodegenOptions {
     let mut o = CodegenOptions::new(lang, c.dt);
     o.float = float;
     o.fold_parameters = fold;
+    o.fold_gains = fold;
     o.prefix = "obs".into();
     o
 }
@@ -137,6 +186,27 @@ fn run_program(cmd: &mut Command, input: &str) -> String {
 
 /// Largest deviation relative to each signal's peak over the run.
 fn deviation(c: &Case, output: &str) -> (f64, String) {
+    deviation_of(c, &c.expected, output)
+}
+
+/// Largest deviation of the controller's columns (after `x̂`, `θ̂`) relative to each one's peak.
+fn control_deviation(c: &Case, output: &str) -> (f64, String) {
+    let controls = c.controls.as_ref().expect("a controller");
+    let skip = c.expected[0].len();
+    // Only the controller's columns: t, then u….
+    let output: String = output
+        .lines()
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let mut w = vec![v[0]];
+            w.extend_from_slice(&v[1 + skip..]);
+            w.join(",") + "\n"
+        })
+        .collect();
+    deviation_of(c, controls, &output)
+}
+
+fn deviation_of(c: &Case, expected: &[Vec<f64>], output: &str) -> (f64, String) {
     let rows: Vec<Vec<f64>> = output
         .lines()
         .skip(1)
@@ -144,20 +214,19 @@ fn deviation(c: &Case, output: &str) -> (f64, String) {
         .collect();
     assert_eq!(
         rows.len(),
-        c.expected.len(),
+        expected.len(),
         "{}: one output line per sample",
         c.name
     );
-    let width = c.expected[0].len();
+    let width = expected[0].len();
     let mut worst = (0.0, String::new());
     for k in 0..width {
-        let peak = c
-            .expected
+        let peak = expected
             .iter()
             .map(|r| r[k].abs())
             .fold(0.0, f64::max)
             .max(1e-300);
-        for (i, (r, e)) in rows.iter().zip(&c.expected).enumerate() {
+        for (i, (r, e)) in rows.iter().zip(expected).enumerate() {
             let d = (r[1 + k] - e[k]).abs() / peak;
             let d = if d.is_nan() { f64::INFINITY } else { d };
             if d > worst.0 {
@@ -172,13 +241,21 @@ fn deviation(c: &Case, output: &str) -> (f64, String) {
 }
 
 fn generate_into(c: &Case, lang: Lang, float: Float, fold: bool, dir: &Path) {
-    let files = codegen::generate(
-        &c.sc.design,
-        &c.sc.estimator,
-        &c.sc.xi0,
-        &options(c, lang, float, fold),
-    )
-    .unwrap_or_else(|e| panic!("{}: {e}", c.name));
+    generate_with(c, options(c, lang, float, fold), dir)
+}
+
+/// With the scenario's controller when it has one the test checks.
+fn options_with_controller(c: &Case, lang: Lang, fold: bool) -> CodegenOptions {
+    let mut o = options(c, lang, Float::F64, fold);
+    if c.controls.is_some() {
+        o.controller = Some(ControllerSpec::of(&c.sc).unwrap());
+    }
+    o
+}
+
+fn generate_with(c: &Case, opts: CodegenOptions, dir: &Path) {
+    let files = codegen::generate(&c.sc.design, &c.sc.estimator, &c.sc.xi0, &opts)
+        .unwrap_or_else(|e| panic!("{}: {e}", c.name));
     std::fs::create_dir_all(dir).unwrap();
     for f in files {
         std::fs::write(dir.join(&f.name), f.text).unwrap();
@@ -251,8 +328,11 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
     let tmp = tempfile::tempdir().unwrap();
     let mut checked = Vec::new();
     let mut failures = Vec::new();
-    for path in scenario_paths() {
-        let Some(c) = case(&path) else { continue };
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    for c in cases {
         assert!(
             c.samples.len() > 10,
             "{}: only {} samples",
@@ -262,25 +342,36 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         let input = input_text(&c);
         for fold in [false, true] {
             let dir = tmp.path().join(format!("{}-{fold}", c.name));
-            generate_into(&c, Lang::C, Float::F64, fold, &dir);
+            // With the scenario's controller where it has one (its columns follow θ̂).
+            generate_with(&c, options_with_controller(&c, Lang::C, fold), &dir);
             let exe = compile_c(&dir, &c.name);
             let out = run_program(&mut Command::new(exe), &input);
             let (dev, at) = deviation(&c, &out);
+            // Folded, the generated arithmetic is the runtime's (which folds the parameters):
+            // equal to rounding. With the parameters at run time, products of parameters
+            // are rounded in another order; over the 262 144 steps of maglev at 1e-5 s that
+            // grows to ~1e-10, and the finite-time estimator of smib_flux_decay, which
+            // switches a direction in when its eigenvalue passes 1e-10 of the largest,
+            // amplifies it to ~6e-6 at that moment; elsewhere it stays below 1e-12.
+            let tol = tolerance(&c, fold);
+            let ctrl = if c.controls.is_some() {
+                let (d, at) = control_deviation(&c, &out);
+                if d > tol {
+                    failures.push(format!(
+                        "{} (fold {fold}): the generated C controller deviates by {d:.3e} ({at})",
+                        c.name
+                    ));
+                }
+                format!(", controller {d:.2e}")
+            } else {
+                String::new()
+            };
             eprintln!(
-                "{}: {} samples, C f64 (parameters {}) deviation {dev:.2e}",
+                "{}: {} samples, C f64 (parameters {}) deviation {dev:.2e}{ctrl}",
                 c.name,
                 c.samples.len(),
                 if fold { "folded" } else { "at run time" }
             );
-            // Folded, the generated arithmetic is the runtime's (which folds the parameters):
-            // equal to rounding. With the parameters at run time, products of parameters
-            // are rounded in another order; over the 262 144 steps of maglev at 1e-5 s that
-            // grows to ~1e-10, elsewhere it stays below 1e-12.
-            let tol = if fold || c.name != "maglev" {
-                TOL
-            } else {
-                1e-9
-            };
             if dev > tol {
                 failures.push(format!(
                     "{} (fold {fold}): generated C deviates by {dev:.3e} ({at})",
@@ -291,18 +382,38 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         checked.push(c.name);
     }
     assert!(failures.is_empty(), "{failures:#?}");
-    assert!(checked.len() >= 9, "only {checked:?}");
+    // All 13 bundled scenarios (10 LS(+DREM), 3 finite-time) and 2 Kreisselmeier variants.
+    assert!(checked.len() >= 15, "only {checked:?}");
+}
+
+/// The tolerance of a case: 1e-12, except where parameters at run time round products of
+/// parameters in another order than the runtime's folding and the run amplifies that (see
+/// the C test).
+fn tolerance(c: &Case, fold: bool) -> f64 {
+    match (fold, c.name.as_str()) {
+        (true, _) => TOL,
+        (false, "maglev") => 1e-9,
+        (false, "smib_flux_decay") => 1e-5,
+        _ => TOL,
+    }
 }
 
 #[test]
 fn generated_rust_equals_the_runtime() {
     let tmp = tempfile::tempdir().unwrap();
     let target = tmp.path().join("target");
-    for name in ["prismatic_robot", "pmsm"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"));
-        let c = case(&path).unwrap();
+    // Every case the C test checks, parameters at run time, with the controller where the
+    // scenario has one; the crates share one target folder (libm is built once).
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    for c in cases {
+        let name = c.name.as_str();
         let dir = tmp.path().join(name);
-        generate_into(&c, Lang::Rust, Float::F64, false, &dir);
+        generate_with(&c, options_with_controller(&c, Lang::Rust, false), &dir);
         let lib = std::fs::read_to_string(dir.join("lib.rs")).unwrap();
         assert!(lib.contains("#![no_std]") && lib.contains("#![forbid(unsafe_code)]"));
         let out = Command::new("cargo")
@@ -326,41 +437,70 @@ fn generated_rust_equals_the_runtime() {
         let exe = target.join("release/examples/main");
         let out = run_program(&mut Command::new(exe), &input_text(&c));
         let (dev, at) = deviation(&c, &out);
-        eprintln!("{name}: Rust f64 deviation {dev:.2e}");
-        assert!(
-            dev <= TOL,
-            "{name}: generated Rust deviates by {dev:.3e} ({at})"
-        );
+        let tol = tolerance(&c, false);
+        if dev > tol {
+            failures.push(format!(
+                "{name}: generated Rust deviates by {dev:.3e} ({at})"
+            ));
+        }
+        let ctrl = if c.controls.is_some() {
+            let (d, at) = control_deviation(&c, &out);
+            if d > tol {
+                failures.push(format!(
+                    "{name}: the generated Rust controller deviates by {d:.3e} ({at})"
+                ));
+            }
+            format!(", controller {d:.2e}")
+        } else {
+            String::new()
+        };
+        eprintln!("{name}: Rust f64 deviation {dev:.2e}{ctrl}");
+        checked += 1;
     }
+    assert!(failures.is_empty(), "{failures:#?}");
+    assert!(checked >= 15, "only {checked}");
 }
 
 #[test]
 fn generated_f32_c_deviation_is_reported() {
     let tmp = tempfile::tempdir().unwrap();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
-    let c = case(&path).unwrap();
-    let dir = tmp.path().join("f32");
-    generate_into(&c, Lang::C, Float::F32, false, &dir);
-    let exe = compile_c(&dir, "prismatic_robot f32");
-    let out = run_program(&mut Command::new(exe), &input_text(&c));
-    let (dev, at) = deviation(&c, &out);
-    // Not asserted tight: single precision.
-    eprintln!("prismatic_robot: C f32 deviation {dev:.2e} relative to each signal's peak ({at})");
-    assert!(dev.is_finite());
+    let bundled = |name: &str| {
+        case(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"))).unwrap()
+    };
+    // LS+DREM, finite-time, Kreisselmeier + DREM.
+    for c in [
+        bundled("prismatic_robot"),
+        bundled("sir"),
+        kreisselmeier_case(0),
+    ] {
+        let dir = tmp.path().join(format!("{}-f32", c.name));
+        generate_into(&c, Lang::C, Float::F32, false, &dir);
+        let exe = compile_c(&dir, &format!("{} f32", c.name));
+        let out = run_program(&mut Command::new(exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        // Not asserted tight: single precision.
+        eprintln!(
+            "{}: C f32 deviation {dev:.2e} relative to each signal's peak ({at})",
+            c.name
+        );
+        assert!(dev.is_finite());
+    }
 }
 
 #[test]
 fn unsupported_estimators_and_bad_options_are_clear_errors() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sir.toml");
     let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
+    // A held estimate (a batch fit's) is no estimator to generate.
+    let fixed = gpebo::EstimatorConfig::Fixed(vec![0.0; sc.design.regression.g.len()]);
     let e = codegen::generate(
         &sc.design,
-        &sc.estimator,
+        &fixed,
         &sc.xi0,
         &CodegenOptions::new(Lang::C, 1e-3),
     )
     .unwrap_err();
-    assert!(e.to_string().contains("finite-time"), "{e}");
+    assert!(e.to_string().contains("fixed"), "{e}");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml");
     let sc = Scenario::resolve(ScenarioFile::read(&path).unwrap()).unwrap();
     let mut o = CodegenOptions::new(Lang::C, 1e-3);
@@ -380,4 +520,300 @@ fn unsupported_estimators_and_bad_options_are_clear_errors() {
     )
     .unwrap_err();
     assert!(matches!(e, codegen::CodegenError::NonSeparable), "{e}");
+}
+
+/// One build, other gains: the code generated for a scenario's estimator, given other gains
+/// at run time (set in the example program after `default_gains`), equals the runtime
+/// observer built with those gains; a gain out of range is refused by `init`.
+#[test]
+fn gains_at_run_time_serve_other_gains() {
+    let tmp = tempfile::tempdir().unwrap();
+    // (scenario, the estimator the code is generated for, the one run with, the C that sets it)
+    let variants = [
+        (
+            "prismatic_robot.toml",
+            "[estimator]\nkind = \"ls+drem\"\ngamma = 1.8\nchi0 = 5.0\nf0 = 20.0\nk = 0.5\neta0 = 1.0\ngamma_i = 1100.0\n",
+            "[estimator]\nkind = \"ls+drem\"\ngamma = 3.5\nchi0 = 2.0\nf0 = 10.0\nk = 0.25\neta0 = 0.5\ngamma_i = 400.0\n",
+            "gains.gamma = 3.5; gains.chi0 = 2.0; gains.f0 = 10.0; gains.k = 0.25;\
+             for (i = 0; i < 5; ++i) gains.eta0[i] = 0.5;\
+             for (i = 0; i < 5; ++i) gains.gamma_i[i] = 400.0;",
+        ),
+        (
+            "sir.toml",
+            "[estimator]\nkind = \"finite-time\"\n",
+            "[estimator]\nkind = \"finite-time\"\ndelta = 1e-6\neta0 = 0.25\n",
+            "gains.delta = 1e-6; for (i = 0; i < (int)(sizeof gains.eta0 / sizeof gains.eta0[0]); ++i) gains.eta0[i] = 0.25;",
+        ),
+        (
+            "bernard_7_1.toml",
+            KREISSELMEIER[0].1,
+            "[estimator]\nkind = \"kreisselmeier+drem\"\na = 3.0\ngamma_i = 5e3\n",
+            "gains.a = 3.0; for (i = 0; i < (int)(sizeof gains.gamma_i / sizeof gains.gamma_i[0]); ++i) gains.gamma_i[i] = 5e3;",
+        ),
+    ];
+    for (k, (base, generated_for, run_with, set)) in variants.into_iter().enumerate() {
+        let gen = with_estimator(base, generated_for);
+        let c = case_of(
+            with_estimator(base, run_with),
+            format!("{base} other gains"),
+        )
+        .unwrap();
+        let dir = tmp.path().join(format!("g{k}"));
+        let files = codegen::generate(
+            &gen.design,
+            &gen.estimator,
+            &gen.xi0,
+            &options(&c, Lang::C, Float::F64, false),
+        )
+        .unwrap();
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in files {
+            let text = if f.name == "example_main.c" {
+                assert!(f.text.contains("obs_default_gains(&gains);"));
+                f.text.replace(
+                    "obs_default_gains(&gains);",
+                    &format!("obs_default_gains(&gains);\n    {set}"),
+                )
+            } else {
+                f.text
+            };
+            std::fs::write(dir.join(&f.name), text).unwrap();
+        }
+        let exe = compile_c(&dir, &c.name);
+        let out = run_program(&mut Command::new(&exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        eprintln!(
+            "{}: C f64 with gains set at run time, deviation {dev:.2e}",
+            c.name
+        );
+        assert!(dev <= TOL, "{}: deviates by {dev:.3e} ({at})", c.name);
+    }
+    // A gain out of range: init returns 2, the example says so.
+    let c = case(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/prismatic_robot.toml"))
+        .unwrap();
+    let dir = tmp.path().join("bad");
+    generate_into(&c, Lang::C, Float::F64, false, &dir);
+    let main = std::fs::read_to_string(dir.join("example_main.c")).unwrap();
+    std::fs::write(
+        dir.join("example_main.c"),
+        main.replace(
+            "obs_default_gains(&gains);",
+            "obs_default_gains(&gains);\n    gains.gamma = -1.0;",
+        ),
+    )
+    .unwrap();
+    let exe = compile_c(&dir, "bad gain");
+    let out = Command::new(exe).arg("--bench").arg("1").output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("a gain is out of the estimator's range"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A clang to compile with: `$GPEBO_CLANG` (a command line), `clang`, or the clang that the
+/// `ziglang` PyPI package ships (`python3 -m ziglang cc`; `.ci/run` installs it).
+fn clang() -> Option<Vec<String>> {
+    let candidates: Vec<Vec<String>> = match std::env::var("GPEBO_CLANG") {
+        Ok(c) if !c.trim().is_empty() => vec![c.split_whitespace().map(String::from).collect()],
+        _ => vec![
+            vec!["clang".into()],
+            vec!["python3".into(), "-m".into(), "ziglang".into(), "cc".into()],
+        ],
+    };
+    candidates.into_iter().find(|c| {
+        Command::new(&c[0])
+            .args(&c[1..])
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| {
+                o.status.success() && String::from_utf8_lossy(&o.stdout).contains("clang")
+            })
+    })
+}
+
+/// The generated C of every case (parameters and gains at run time, the controller where
+/// there is one; and one f32 build) compiles under clang with `-std=c99 -Wall -Wextra -Werror
+/// -pedantic`, and for three cases (LS+DREM, finite-time, Kreisselmeier + DREM) the clang
+/// build's estimates equal the runtime's as gcc's do.
+#[test]
+fn generated_c_compiles_under_clang_and_equals_the_runtime() {
+    let Some(cc) = clang() else {
+        eprintln!(
+            "no clang found (set GPEBO_CLANG, install clang, or pip install ziglang): skipped"
+        );
+        return;
+    };
+    let flags = [
+        "-std=c99",
+        "-O2",
+        "-ffp-contract=off",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-pedantic",
+    ];
+    let compile = |dir: &Path, args: &[&str], what: &str| {
+        let out = Command::new(&cc[0])
+            .args(&cc[1..])
+            .args(flags)
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{what}: clang: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let cases = scenario_paths()
+        .into_iter()
+        .filter_map(|p| case(&p))
+        .chain((0..KREISSELMEIER.len()).map(kreisselmeier_case));
+    let run = ["prismatic_robot", "sir", "bernard_7_1+kreisselmeier"];
+    let mut ran = 0;
+    for (k, c) in cases.enumerate() {
+        let dir = tmp.path().join(format!("c{k}"));
+        generate_with(&c, options_with_controller(&c, Lang::C, false), &dir);
+        if run.contains(&c.name.as_str()) {
+            compile(
+                &dir,
+                &["example_main.c", "obs.c", "-o", "observer", "-lm"],
+                &c.name,
+            );
+            let out = run_program(&mut Command::new(dir.join("observer")), &input_text(&c));
+            let (dev, at) = deviation(&c, &out);
+            eprintln!("{}: clang C f64 deviation {dev:.2e}", c.name);
+            assert!(
+                dev <= TOL,
+                "{}: the clang build deviates by {dev:.3e} ({at})",
+                c.name
+            );
+            ran += 1;
+        } else {
+            compile(&dir, &["-c", "obs.c", "-o", "obs.o"], &c.name);
+        }
+        if c.name == "prismatic_robot" {
+            let dir = tmp.path().join("f32");
+            generate_into(&c, Lang::C, Float::F32, false, &dir);
+            compile(&dir, &["-c", "obs.c", "-o", "obs.o"], "prismatic_robot f32");
+            compile(
+                &dir,
+                &["-c", "example_main.c", "-o", "main.o"],
+                "prismatic_robot f32 main",
+            );
+        }
+    }
+    assert_eq!(ran, run.len());
+}
+
+/// The command line: bad requests of the new options are clear errors with exit code 2, and
+/// `--with-controller`, `--fold-gains` and the new estimators generate.
+#[test]
+fn cli_controller_gains_and_estimators() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let sc = |n: &str| {
+        root.join("scenarios")
+            .join(n)
+            .to_string_lossy()
+            .into_owned()
+    };
+    let gpebo = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gpebo"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out_dir = |n: &str| tmp.path().join(n).to_string_lossy().into_owned();
+    let bad: [(Vec<String>, &str); 4] = [
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--with-controller".into(),
+            ],
+            "--with-controller needs a scenario",
+        ),
+        (
+            vec![sc("levine_marino.toml"), "--with-controller".into()],
+            "the model has no inputs",
+        ),
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--estimator".into(),
+                "finite-time:gamma=2".into(),
+            ],
+            "unknown key `gamma` in --estimator finite-time",
+        ),
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--estimator".into(),
+                "kreisselmeier+drem:a=-1".into(),
+            ],
+            "`a` must be > 0",
+        ),
+    ];
+    for (k, (args, msg)) in bad.iter().enumerate() {
+        let o = out_dir(&format!("bad{k}"));
+        let mut a: Vec<&str> = vec!["codegen"];
+        a.extend(args.iter().map(|s| s.as_str()));
+        a.extend(["--lang", "c", "--out", &o]);
+        let r = gpebo(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains(msg), "{a:?}: {err}");
+    }
+    let o = out_dir("ok");
+    let r = gpebo(&[
+        "codegen",
+        &sc("pmsm.toml"),
+        "--lang",
+        "c",
+        "--out",
+        &o,
+        "--with-controller",
+        "--fold-gains",
+        "--prefix",
+        "obs",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let h = std::fs::read_to_string(tmp.path().join("ok/obs.h")).unwrap();
+    assert!(
+        h.contains("void obs_control(const obs_state *st, double u[]);"),
+        "{h}"
+    );
+    assert!(
+        h.contains("gains folded into the code (--fold-gains)"),
+        "{h}"
+    );
+    let o = out_dir("ft");
+    let r = gpebo(&[
+        "codegen",
+        "prismatic_robot",
+        "--dt",
+        "1e-3",
+        "--lang",
+        "rust",
+        "--out",
+        &o,
+        "--estimator",
+        "finite-time:delta=1e-8",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lib = std::fs::read_to_string(tmp.path().join("ft/lib.rs")).unwrap();
+    assert!(
+        lib.contains("pub delta: f64,") && lib.contains("delta: 1e-8,"),
+        "{lib}"
+    );
 }

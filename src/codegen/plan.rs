@@ -53,6 +53,8 @@ pub(crate) struct Plan<'a> {
     pub xi0: Vec<f64>,
     pub tape: Tape,
     pub recovery_tape: Tape,
+    /// The controller's laws (`--with-controller`), constants and (folded) parameters folded.
+    pub controller: Option<Tape>,
     pub routes: Vec<Route>,
     pub n_angles: usize,
     /// Model parameters read at run time: (field name, symbol, default value).
@@ -173,6 +175,11 @@ impl<'a> Plan<'a> {
             }
         }
         let recovery_tape = Tape::compile(&rec_exprs, nsym, &consts);
+        let controller = opts.controller.as_ref().map(|c| {
+            let mut k = consts.clone();
+            k.extend(c.constants.iter().copied());
+            Tape::compile(&c.laws, c.nsym, &k)
+        });
 
         // Where each symbol lives.
         let mut src = vec![Src::None; nsym];
@@ -224,6 +231,7 @@ impl<'a> Plan<'a> {
             xi0: xi0.to_vec(),
             tape,
             recovery_tape,
+            controller,
             routes,
             n_angles,
             params,
@@ -254,6 +262,7 @@ impl<'a> Plan<'a> {
         let mut tapes: Vec<&Tape> = vec![&self.tape, &self.recovery_tape];
         tapes.extend(self.routes.iter().filter_map(|r| r.tape.as_ref()));
         tapes.extend(self.routes.iter().filter_map(|r| r.factor.as_ref()));
+        tapes.extend(self.controller.as_ref());
         self.jacobi().is_some()
             || self.n_angles > 0
             || tapes.iter().any(|t| !tape::calls(t).is_empty())
@@ -305,6 +314,7 @@ impl<'a> Plan<'a> {
     /// The body of `estimate(st, t, u, y, s)`: `η̂`, `θ̂`, `ẑ` and `x̂` at the stage state `s`.
     pub(crate) fn estimate_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
+        em.fold_gains = self.opts.fold_gains;
         em.unused(&["t", "u", "y", "s"]);
         let off = lay.off_est;
         let est_s = |k: usize| format!("s[{}]", off + k);
@@ -407,10 +417,26 @@ impl<'a> Plan<'a> {
         Ok(())
     }
 
+    /// The body of `control(st, u)` (with `t`, `y` bound to the last sample's): `u` from the
+    /// controller's laws at the estimates of the last sample.
+    pub(crate) fn control_body(&self, em: &mut Em) -> Result<(), CodegenError> {
+        let Some(tape) = &self.controller else {
+            return Ok(());
+        };
+        em.unused(&["t", "y"]);
+        let out = self.emit_tape(em, tape, "c")?;
+        for (j, v) in out.iter().enumerate() {
+            let v = em.v(v);
+            em.set(&format!("u[{j}]"), &v);
+        }
+        Ok(())
+    }
+
     /// The body of `derivative(st, t, u, y, s, ds)`.
     pub(crate) fn derivative_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
-        em.unused(&["t", "u", "y", "s"]);
+        em.fold_gains = self.opts.fold_gains;
+        em.unused(&["st", "t", "u", "y", "s"]);
         let out = self.emit_tape(em, &self.tape, "w")?;
         let nz = lay.nz;
         let nw = lay.w_entries.len();
@@ -483,6 +509,9 @@ impl<'a> Plan<'a> {
         if !self.params.is_empty() {
             f.push(("p", FieldKind::Params, 0));
         }
+        if !self.opts.fold_gains {
+            f.push(("g", FieldKind::Gains, 0));
+        }
         f.push(("started", FieldKind::Bool, 0));
         f
     }
@@ -490,10 +519,14 @@ impl<'a> Plan<'a> {
     /// The body of `init(st, p, xi0)` after the checks: every field set.
     pub(crate) fn init_body(&self, em: &mut Em) -> Result<(), CodegenError> {
         let lay = &self.lay;
+        em.fold_gains = self.opts.fold_gains;
         let zero = em.lit(0.0);
         let nan = em.lit(f64::NAN);
         if !self.params.is_empty() {
             em.set(&em.st("p"), "*p");
+        }
+        if !self.opts.fold_gains {
+            em.set(&em.st("g"), "*g");
         }
         for i in 0..lay.nz {
             em.set(&em.st(&format!("xi0[{i}]")), &format!("xi0[{i}]"));
@@ -505,9 +538,8 @@ impl<'a> Plan<'a> {
             let v = em.lit(if i == j { 1.0 } else { 0.0 });
             em.set(&em.st(&format!("s[{}]", lay.off_phi + k)), &v);
         }
-        for (k, v) in self.est.init_values().iter().enumerate() {
-            let v = em.lit(*v);
-            em.set(&em.st(&format!("s[{}]", lay.off_est + k)), &v);
+        for (k, v) in self.est.init_exprs(em).iter().enumerate() {
+            em.set(&em.st(&format!("s[{}]", lay.off_est + k)), v);
         }
         for i in 0..lay.n {
             em.set(&em.st(&format!("x_hat[{i}]")), &zero);
@@ -553,6 +585,44 @@ impl<'a> Plan<'a> {
         let f = if em.c() { "0" } else { "false" };
         em.set(&em.st("started"), f);
         Ok(())
+    }
+
+    /// The gains of the generated `gains` struct (none when folded).
+    pub(crate) fn gain_fields(&self) -> Vec<super::estimators::GainField> {
+        if self.opts.fold_gains {
+            Vec::new()
+        } else {
+            self.est.gain_fields()
+        }
+    }
+
+    /// The conditions a valid `gains` argument `g` meets (the runtime constructor's checks),
+    /// with the gain's name; `g` is `g->` (C) or `g.` (Rust).
+    pub(crate) fn gain_checks(&self, em: &Em) -> Vec<(String, &'static str)> {
+        use super::estimators::Check;
+        let g = if em.c() { "g->" } else { "g." };
+        let zero = em.lit(0.0);
+        let mut out = Vec::new();
+        for f in self.gain_fields() {
+            for k in 0..f.values.len() {
+                let x = if f.scalar {
+                    format!("{g}{}", f.name)
+                } else {
+                    format!("{g}{}[{k}]", f.name)
+                };
+                let fin = em.isfinite(&x);
+                let cond = match f.check {
+                    Check::Finite => fin,
+                    Check::Positive => format!("{fin} && {x} > {zero}"),
+                    Check::NonNegative => format!("{fin} && {x} >= {zero}"),
+                    Check::AtLeastOver(c, other) => {
+                        format!("{fin} && {x} > {zero} && {x} >= {} / {g}{other}", em.lit(c))
+                    }
+                };
+                out.push((cond, f.name));
+            }
+        }
+        out
     }
 
     /// Literals of the step: `h`, `h/2`, `h/6` as the runtime computes them.
@@ -602,7 +672,7 @@ impl<'a> Plan<'a> {
                     Float::F32 => "single precision",
                 },
                 if self.opts.fold_parameters { "folded" } else { "given to init" }
-            ),
+            ) + if self.opts.fold_gains { ", estimator gains folded" } else { ", estimator gains given to init" },
             format!(
                 "Inputs u = ({}), outputs y = ({}), states x = ({})",
                 self.input_names.join(", "),
@@ -638,9 +708,19 @@ impl<'a> Plan<'a> {
         out.push_str(&format!(
             "estimate (theta, z_hat, x_hat): {est_a} arithmetic + {est_c} calls\n"
         ));
+        let jacobi_in_estimate = matches!(self.est, Est::FiniteTime { .. });
         out.push_str(&format!(
-            "derivative (tape, xi', Phi', estimator{}): {der_a} arithmetic + {der_c} calls as written (a Jacobi sweep counted once)\n",
-            if self.jacobi().is_some() { " incl. Jacobi" } else { "" }
+            "derivative (tape, xi', Phi', estimator{}): {der_a} arithmetic + {der_c} calls as written{}\n",
+            if self.jacobi().is_some() && !jacobi_in_estimate { " incl. Jacobi" } else { "" },
+            if self.jacobi().is_some() {
+                if jacobi_in_estimate {
+                    " (the finite-time estimator's Jacobi is in the estimate, a sweep counted once)"
+                } else {
+                    " (a Jacobi sweep counted once)"
+                }
+            } else {
+                ""
+            }
         ));
         let evals = match self.opts.method {
             StepMethod::Rk4 => 4,
@@ -652,6 +732,13 @@ impl<'a> Plan<'a> {
             StepMethod::Euler => dim * 2,
         };
         let total = evals * (est_a + est_c + der_a + der_c) + est_a + est_c + combine;
+        if let Some(c) = &self.controller {
+            out.push_str(&format!(
+                "controller (control, once per sample, not in the step): {} ops ({})\n",
+                c.op_counts().arithmetic(),
+                c.op_counts()
+            ));
+        }
         out.push_str(&format!(
             "per step ({evals} evaluations + the estimate at the sample + the {} combination): about {total} operations\n",
             match self.opts.method {
@@ -670,6 +757,7 @@ pub(crate) enum FieldKind {
     Bool,
     Count,
     Params,
+    Gains,
 }
 
 /// Arithmetic operators and calls in generated C text (statements, not comments).
