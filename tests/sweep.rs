@@ -341,3 +341,93 @@ fn the_commands_write_their_files_and_refuse_bad_input() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown observer `kf`"));
 }
+
+#[test]
+fn merged_shards_are_the_unsharded_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = dir.path().join("robot.toml");
+    let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
+        .unwrap()
+        .replacen("t_end = 10.0", "t_end = 0.3", 1)
+        .replacen(
+            "model = \"../models/prismatic_robot.toml\"",
+            &format!(
+                "model = \"{}\"",
+                std::fs::canonicalize("models/prismatic_robot.toml")
+                    .unwrap()
+                    .display()
+            ),
+            1,
+        );
+    std::fs::write(&sc, text).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        let o = gpebo()
+            .arg("sweep")
+            .arg(&sc)
+            .args([
+                "--runs",
+                "7",
+                "--vary",
+                "x0_hat=ball(0.5|5)",
+                "--vary",
+                "a=uniform(0.9,1.1)",
+                "--no-plots",
+            ])
+            .args(extra)
+            .args(["--out", dir.path().join(out).to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&[], "whole");
+    run(&["--shard", "0/3"], "s0");
+    run(&["--shard", "1/3"], "s1");
+    run(&["--shard", "2/3", "--threads", "1"], "s2");
+    let p = |d: &str| dir.path().join(d).to_str().unwrap().to_string();
+    let merge = |dirs: &[&str], out: &str| {
+        gpebo()
+            .arg("merge")
+            .args(dirs.iter().map(|d| p(d)))
+            .args(["--no-plots", "--out", &p(out)])
+            .output()
+            .unwrap()
+    };
+    // Any order of the shards.
+    let o = merge(&["s2", "s0", "s1"], "merged");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let whole = std::fs::read(dir.path().join("whole/runs.csv")).unwrap();
+    assert_eq!(
+        std::fs::read(dir.path().join("merged/runs.csv")).unwrap(),
+        whole
+    );
+    let js = |d: &str| -> serde_json::Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(d).join("sweep.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    let (a, b) = (js("whole"), js("merged"));
+    for k in [
+        "runs",
+        "converged",
+        "failed",
+        "t_1pct_median",
+        "by_level",
+        "total_steps",
+    ] {
+        assert_eq!(a["summary"][k], b["summary"][k], "{k}");
+    }
+    assert!(b["shard"].is_null());
+    // A missing shard, a shard twice, shards of another sweep: exit 2, nothing written.
+    let o = merge(&["s0", "s2"], "bad1");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("2 of 7 runs are missing (runs 1, 4)"));
+    let o = merge(&["s0", "s0", "s1", "s2"], "bad2");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("run 0 is in"));
+    run(&["--shard", "1/3", "--seed", "9"], "other");
+    let o = merge(&["s0", "other", "s2"], "bad3");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("are not shards of one sweep: `seed`"));
+    for d in ["bad1", "bad2", "bad3"] {
+        assert!(!dir.path().join(d).exists());
+    }
+}

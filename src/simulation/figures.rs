@@ -8,7 +8,7 @@ use crate::files::{FileError, OutputSet};
 use crate::plot::{write_figure, Figure, Panel, PlotError, Series};
 
 /// Draws one figure into the set, or notes why it is skipped.
-fn figure(
+pub(crate) fn figure(
     set: &OutputSet,
     fig: &Figure,
     stem: &str,

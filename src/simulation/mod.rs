@@ -4,7 +4,7 @@
 pub mod builder;
 pub mod columns;
 #[cfg(feature = "plot")]
-mod figures;
+pub(crate) mod figures;
 pub mod output;
 pub mod run;
 pub mod scenario;

@@ -7,7 +7,13 @@
 //! every observer, so a comparison measures the same thing) without keeping the trajectory.
 //! A run that fails is a row with its reason and time, never a missing row.
 
+#[cfg(feature = "plot")]
+mod figures;
+pub mod merge;
 pub mod spec;
+
+#[cfg(feature = "plot")]
+pub use figures::{figures, FIGURE_FILES};
 
 pub use spec::{draw, Distribution, Draw, SpecError, Target, Vary};
 
@@ -295,6 +301,10 @@ pub struct SweepSummary {
     pub by_level: Vec<LevelSummary>,
     /// Mean wall time per integration step, microseconds (over runs with steps).
     pub us_per_step: Option<f64>,
+    /// Integration steps of all runs (with the wall time, what merging shards needs).
+    pub total_steps: u64,
+    /// Wall time of all runs' integrations, seconds.
+    pub total_wall_time: f64,
 }
 
 /// The runs of one level.
@@ -379,6 +389,8 @@ impl SweepSummary {
             final_error_median: quantile(&mut fe, 0.5),
             by_level,
             us_per_step: (steps > 0).then(|| 1e6 * wall / steps as f64),
+            total_steps: steps,
+            total_wall_time: wall,
         }
     }
 }

@@ -153,6 +153,22 @@ pub enum Command {
         after_help = "Example:\n  gpebo compare scenarios/prismatic_robot_compare.toml --with gpebo,ekf,ukf --runs 200 --vary 'x0_hat=ball(0.1|1|10|100)' --out out/compare"
     )]
     Compare(CompareArgs),
+    /// Merge the outputs of `sweep --shard i/N` into what one unsharded sweep writes.
+    #[command(
+        after_help = "Example:\n  gpebo merge out/shard0 out/shard1 out/shard2 out/shard3 --out out/sweep\n\nThe rows of runs.csv come out in the order of the run index, byte for byte as one unsharded run writes them; every run must be in exactly one shard."
+    )]
+    Merge(MergeArgs),
+}
+
+/// Arguments of `merge`.
+#[derive(Args, Debug, Clone)]
+pub struct MergeArgs {
+    /// The shards' output folders (each with runs.csv and sweep.json).
+    #[arg(required = true)]
+    pub dirs: Vec<std::path::PathBuf>,
+    /// Where results go.
+    #[command(flatten)]
+    pub output: OutputDir,
 }
 
 /// What a sweep draws and how it runs.
@@ -380,6 +396,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Codegen(a) => crate::codegen::run(&out, a),
         Command::Sweep(a) => crate::sweep::sweep(&out, a),
         Command::Compare(a) => crate::sweep::compare(&out, a),
+        Command::Merge(a) => crate::sweep::merge(&out, a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             let mut script = Vec::new();

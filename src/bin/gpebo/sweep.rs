@@ -1,12 +1,12 @@
 //! `gpebo sweep` and `gpebo compare`: Monte Carlo runs of a scenario on all cores.
 
 use crate::cli::{
-    say, CompareArgs, Output, SweepArgs, SweepOptions, EXIT_FAILED, EXIT_INPUT, EXIT_OK,
+    say, CompareArgs, MergeArgs, Output, SweepArgs, SweepOptions, EXIT_FAILED, EXIT_INPUT, EXIT_OK,
 };
 use crate::simulate::{begin, load, write_error};
 use gpebo::files::SetKind;
 use gpebo::report::Format;
-use gpebo::simulation::output::OutputError;
+use gpebo::simulation::output::{OutputError, Written};
 use gpebo::simulation::{ObserverKind, Scenario};
 use gpebo::sweep::{self, RunOutcome, Shard, SweepConfig, SweepSummary, Vary};
 use std::io::IsTerminal;
@@ -14,7 +14,16 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The files of a sweep.
 const SWEEP_SET: SetKind = SetKind {
-    own: &["runs.csv", "sweep.json"],
+    own: &[
+        "runs.csv",
+        "sweep.json",
+        "convergence_ecdf.png",
+        "convergence_ecdf.svg",
+        "success_rate.png",
+        "success_rate.svg",
+        "final_error.png",
+        "final_error.svg",
+    ],
 };
 
 /// The files of a comparison.
@@ -24,6 +33,12 @@ const COMPARE_SET: SetKind = SetKind {
         "runs-ekf.csv",
         "runs-ukf.csv",
         "compare.json",
+        "convergence_ecdf.png",
+        "convergence_ecdf.svg",
+        "success_rate.png",
+        "success_rate.svg",
+        "final_error.png",
+        "final_error.svg",
     ],
 };
 
@@ -105,8 +120,97 @@ fn sweep_json(sc: &Scenario, cfg: &SweepConfig, s: &SweepSummary) -> serde_json:
         "vary": cfg.vary.iter().map(|v| v.text.clone()).collect::<Vec<_>>(),
         "shard": cfg.shard.map(|s| format!("{}/{}", s.index, s.count)),
         "measured_states": sweep::measured_states(sc).iter().map(|&i| state_names(sc)[i].clone()).collect::<Vec<_>>(),
+        "model_states": state_names(sc),
+        "model_parameters": sc.model().parameters.iter().map(|(p, _)| sc.model().name_of(*p)).collect::<Vec<_>>(),
         "summary": s,
     })
+}
+
+/// The limit on each file `merge` reads.
+const MERGE_READ_LIMIT: u64 = 1 << 30;
+
+pub(crate) fn merge(out: &Output, a: &MergeArgs) -> u8 {
+    let mut shards = Vec::new();
+    for dir in &a.dirs {
+        let read = |name: &str| -> Result<String, String> {
+            let path = dir.join(name);
+            let bytes = gpebo::files::read_bounded(&path, MERGE_READ_LIMIT)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+            String::from_utf8(bytes).map_err(|_| format!("{}: not UTF-8 text", path.display()))
+        };
+        let files = read("runs.csv").and_then(|csv| {
+            let json = read("sweep.json")?;
+            let v: serde_json::Value = serde_json::from_str(&json).map_err(|e| {
+                format!(
+                    "{}: line {}, column {}: {e}",
+                    dir.join("sweep.json").display(),
+                    e.line(),
+                    e.column()
+                )
+            })?;
+            Ok(sweep::merge::ShardFiles {
+                origin: dir.display().to_string(),
+                runs_csv: csv,
+                sweep_json: v,
+            })
+        });
+        match files {
+            Ok(f) => shards.push(f),
+            Err(e) => {
+                say!("error: {e}");
+                return EXIT_INPUT;
+            }
+        }
+    }
+    let merged = match sweep::merge::merge(&shards) {
+        Ok(m) => m,
+        Err(e) => {
+            say!("error: {e}");
+            return EXIT_INPUT;
+        }
+    };
+    let set = match begin(&a.output, SWEEP_SET) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    let mut written = Written::default();
+    let result = set
+        .write("runs.csv", |w| w.write_all(merged.runs_csv.as_bytes()))
+        .and_then(|p| {
+            written.files.push(p);
+            set.write("sweep.json", |w| {
+                serde_json::to_writer_pretty(&mut *w, &merged.sweep_json)?;
+                w.write_all(b"\n")
+            })
+        })
+        .map_err(OutputError::from)
+        .and_then(|p| {
+            written.files.push(p);
+            if !a.output.no_plots {
+                gpebo::sweep::figures(
+                    &set,
+                    &[(merged.observer, &merged.runs)],
+                    &merged.vary,
+                    &mut written,
+                )?;
+            }
+            set.commit().map_err(OutputError::from)
+        });
+    if let Err(e) = result {
+        return write_error(&e);
+    }
+    for n in &written.notes {
+        say!("note: {n}");
+    }
+    match out.format {
+        Format::Json => out.json(&merged.sweep_json),
+        _ => {
+            let mut text = table(std::slice::from_ref(&merged.summary));
+            text.push_str(&crate::simulate::wrote(&written.files));
+            out.print(&text);
+        }
+    }
+    EXIT_OK
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -184,7 +288,8 @@ pub(crate) fn sweep(out: &Output, a: &SweepArgs) -> u8 {
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     let csv = sweep::csv(&names, &cfg.vary, &runs);
     let json = sweep_json(&sc, &cfg, &summary);
-    let written = set
+    let mut written = Written::default();
+    let files = set
         .write("runs.csv", |w| w.write_all(csv.as_bytes()))
         .and_then(|a| {
             set.write("sweep.json", |w| {
@@ -193,12 +298,21 @@ pub(crate) fn sweep(out: &Output, a: &SweepArgs) -> u8 {
             })
             .map(|b| vec![a, b])
         })
-        .map_err(OutputError::from)
-        .and_then(|w| set.commit().map(|()| w).map_err(OutputError::from));
-    let written = match written {
-        Ok(w) => w,
-        Err(e) => return write_error(&e),
-    };
+        .map_err(OutputError::from);
+    let result = files.and_then(|f| {
+        written.files = f;
+        if !a.output.no_plots {
+            gpebo::sweep::figures(&set, &[(sc.observer, &runs)], &cfg.vary, &mut written)?;
+        }
+        set.commit().map_err(OutputError::from)
+    });
+    if let Err(e) = result {
+        return write_error(&e);
+    }
+    for n in &written.notes {
+        say!("note: {n}");
+    }
+    let written = written.files;
     match out.format {
         Format::Json => out.json(&json),
         _ => {
@@ -253,6 +367,7 @@ pub(crate) fn compare(out: &Output, a: &CompareArgs) -> u8 {
     let names = state_names(&base);
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut summaries = Vec::new();
+    let mut all_runs = Vec::new();
     let mut written = Vec::new();
     for sc in &scenarios {
         let runs = match run_sweep(out, sc, &cfg, a.sweep.threads, sc.observer.name()) {
@@ -270,6 +385,7 @@ pub(crate) fn compare(out: &Output, a: &CompareArgs) -> u8 {
             Err(e) => return write_error(&OutputError::File(e)),
         }
         summaries.push(SweepSummary::of(sc.observer, &runs, &cfg.vary));
+        all_runs.push((sc.observer, runs));
     }
     let json = serde_json::json!({
         "scenario": base.source,
@@ -287,8 +403,20 @@ pub(crate) fn compare(out: &Output, a: &CompareArgs) -> u8 {
         Ok(p) => written.push(p),
         Err(e) => return write_error(&OutputError::File(e)),
     }
+    let mut figs = Written::default();
+    if !a.output.no_plots {
+        let results: Vec<(ObserverKind, &[RunOutcome])> =
+            all_runs.iter().map(|(k, r)| (*k, r.as_slice())).collect();
+        if let Err(e) = gpebo::sweep::figures(&set, &results, &cfg.vary, &mut figs) {
+            return write_error(&e);
+        }
+    }
+    written.extend(figs.files);
     if let Err(e) = set.commit() {
         return write_error(&OutputError::Set(e));
+    }
+    for n in &figs.notes {
+        say!("note: {n}");
     }
     match out.format {
         Format::Json => out.json(&json),
