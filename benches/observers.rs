@@ -52,7 +52,14 @@ fn closed_loop_steps(c: &mut Criterion) {
 }
 
 fn filter_samples(c: &mut Criterion) {
-    let sc = robot("10.0");
+    // filterpy's script uses the same filters' settings: P0 = I, Q = diag(1e-8, 1e-8, 1e-6,
+    // 1e-6)·dt (continuous intensity here), R = 1e-4 I (a larger R than the scenario's keeps
+    // one RK4 step of 10 ms of the UKF's covariance flow positive definite on these
+    // synthetic measurements).
+    let mut sc = robot("10.0");
+    if let Some(k) = &mut sc.kalman {
+        k.config.r = vec![1e-4; 2];
+    }
     for kind in [ObserverKind::Ekf, ObserverKind::Ukf] {
         let inner = sc.observer_of(kind).unwrap();
         let mut obs = Observer::from_observer(inner, 2, 2, OnlineConfig::default());

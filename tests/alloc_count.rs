@@ -183,16 +183,23 @@ impl gpebo::simulation::Monitor for CountBetweenSamples {
 #[test]
 fn closed_loop_runs_do_not_allocate() {
     use gpebo::simulation::setup::Method;
-    use gpebo::simulation::{run, Scenario, ScenarioFile};
+    use gpebo::simulation::{run, ObserverKind, Scenario, ScenarioFile};
     let mut paths: Vec<_> = std::fs::read_dir("scenarios")
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
     paths.sort();
     let mut checked = 0;
+    let mut kalman_checked = 0;
     for p in paths {
-        for dopri in [false, true] {
-            let mut sc = Scenario::resolve(ScenarioFile::read(&p).unwrap()).unwrap();
+        let base = Scenario::resolve(ScenarioFile::read(&p).unwrap()).unwrap();
+        // The scenario's own observer, and the Kalman filters where it has their settings.
+        let mut kinds = vec![base.observer];
+        if base.kalman.is_some() {
+            kinds.extend([ObserverKind::Ekf, ObserverKind::Ukf]);
+        }
+        for (kind, dopri) in kinds.into_iter().flat_map(|k| [(k, false), (k, true)]) {
+            let mut sc = base.with_observer(kind).unwrap();
             sc.t_end = sc.t_end.min(0.05).min(20.0 * sc.sample);
             if dopri {
                 sc.method = Method::DormandPrince {
@@ -210,18 +217,21 @@ fn closed_loop_runs_do_not_allocate() {
                 continue;
             }
             checked += 1;
+            kalman_checked += usize::from(kind != ObserverKind::Gpebo);
             assert!(obs.samples >= 3, "{}: {} samples", p.display(), obs.samples);
             assert!(stats.steps > 0);
             assert_eq!(
                 obs.count_at_last,
                 0,
-                "{} ({}): allocations during the run",
+                "{} ({}, {}): allocations during the run",
                 p.display(),
+                kind.name(),
                 if dopri { "dopri5" } else { "rk4" }
             );
         }
     }
     assert!(checked >= 18, "{checked}");
+    assert!(kalman_checked >= 8, "{kalman_checked}");
 }
 
 /// The observer fed sample by sample (`Observer::update`) allocates nothing, for every
@@ -288,4 +298,30 @@ fn ekf_updates_do_not_allocate() {
         }
     });
     assert_eq!(count, 0, "the EKF allocated {count} times");
+}
+
+/// The same for the UKF (sigma points, Cholesky factors and the update in preallocated
+/// scratch).
+#[test]
+fn ukf_updates_do_not_allocate() {
+    use gpebo::observer::{KalmanConfig, Observer, OnlineConfig, SigmaPoints, Ukf};
+    let model = gpebo::model::resolve("pendulum_velocity").unwrap();
+    let n = model.n();
+    let ukf = Ukf::new(
+        &model,
+        &model.parameter_values(),
+        KalmanConfig::new(vec![0.1; n], vec![1.0; n], vec![0.01; n], vec![0.1]),
+        SigmaPoints::default(),
+    )
+    .unwrap();
+    let mut obs = Observer::from_observer(Box::new(ukf), 1, 1, OnlineConfig::default());
+    obs.update(0.0, &[0.0], &[0.0]).unwrap();
+    let count = allocations(|| {
+        for k in 1..200 {
+            let t = k as f64 * 1e-3;
+            let _ = obs.update(t, &[t.sin()], &[t.cos()]);
+            std::hint::black_box(obs.x_hat());
+        }
+    });
+    assert_eq!(count, 0, "the UKF allocated {count} times");
 }
