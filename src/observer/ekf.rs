@@ -7,7 +7,7 @@
 //! The Jacobians are the symbolic derivatives of the model's `f` and `h`, compiled into tapes
 //! once (exact, not finite differences); an update allocates nothing.
 
-use super::kalman::{chol_solve, cholesky, model_functions, KalmanConfig};
+use super::kalman::{chol_solve, cholesky, model_functions, mul, mul_bt, KalmanConfig};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::expr::Expr;
@@ -41,6 +41,7 @@ pub struct Ekf {
     ikh: Vec<f64>,
     tmp: Vec<f64>,
     p_new: Vec<f64>,
+    kr: Vec<f64>,
     failure: Option<&'static str>,
 }
 
@@ -112,6 +113,7 @@ impl Ekf {
             ikh: vec![0.0; n * n],
             tmp: vec![0.0; n * n],
             p_new: vec![0.0; n * n],
+            kr: vec![0.0; n * p],
             failure: None,
         })
     }
@@ -159,20 +161,12 @@ impl StateObserver for Ekf {
         self.a
             .eval(&self.values, &mut self.scratch, &mut self.a_now);
         // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ).
-        for i in 0..n {
-            for j in 0..n {
-                let mut ap = 0.0;
-                for k in 0..n {
-                    ap += self.a_now[i * n + k] * pm[k * n + j];
-                }
-                self.tmp[i * n + j] = ap;
+        mul(&self.a_now, pm, &mut self.tmp, n, n);
+        for (i, dp_row) in dp.chunks_exact_mut(n).enumerate() {
+            for (j, d) in dp_row.iter_mut().enumerate() {
+                *d = self.tmp[i * n + j] + self.tmp[j * n + i];
             }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                dp[i * n + j] = self.tmp[i * n + j] + self.tmp[j * n + i];
-            }
-            dp[i * n + i] += self.cfg.q[i];
+            dp_row[i] += self.cfg.q[i];
         }
     }
 
@@ -189,16 +183,10 @@ impl StateObserver for Ekf {
             .eval(&self.values, &mut self.scratch, &mut self.hx_now);
         let hx = &self.hx_now;
         // PHᵀ (n × p), S = H P Hᵀ + R (p × p).
-        for i in 0..n {
-            for j in 0..p {
-                self.ph[i * p + j] = (0..n).map(|k| pm[i * n + k] * hx[j * n + k]).sum();
-            }
-        }
-        for i in 0..p {
-            for j in 0..p {
-                self.s[i * p + j] = (0..n).map(|k| hx[i * n + k] * self.ph[k * p + j]).sum();
-            }
-            self.s[i * p + i] += self.cfg.r[i];
+        mul_bt(pm, hx, &mut self.ph, n, p);
+        mul(hx, &self.ph, &mut self.s, n, p);
+        for (i, r) in self.cfg.r.iter().enumerate() {
+            self.s[i * p + i] += r;
         }
         // Cholesky of S; a S that is not positive definite poisons the state, so the runner
         // reports the covariance with the time.
@@ -221,27 +209,23 @@ impl StateObserver for Ekf {
             *xi += dx;
         }
         // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
-        for i in 0..n {
-            for j in 0..n {
-                let kh: f64 = (0..p).map(|l| self.k[i * p + l] * hx[l * n + j]).sum();
-                self.ikh[i * n + j] = if i == j { 1.0 } else { 0.0 } - kh;
+        mul(&self.k, hx, &mut self.ikh, p, n);
+        for (i, row) in self.ikh.chunks_exact_mut(n).enumerate() {
+            for v in row.iter_mut() {
+                *v = -*v;
+            }
+            row[i] += 1.0;
+        }
+        mul(&self.ikh, pm, &mut self.tmp, n, n);
+        mul_bt(&self.tmp, &self.ikh, &mut self.p_new, n, n);
+        for (kr_row, k_row) in self.kr.chunks_exact_mut(p).zip(self.k.chunks_exact(p)) {
+            for ((o, kv), r) in kr_row.iter_mut().zip(k_row).zip(&self.cfg.r) {
+                *o = kv * r;
             }
         }
-        for i in 0..n {
-            for j in 0..n {
-                self.tmp[i * n + j] = (0..n).map(|k| self.ikh[i * n + k] * pm[k * n + j]).sum();
-            }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                let mut v: f64 = (0..n)
-                    .map(|k| self.tmp[i * n + k] * self.ikh[j * n + k])
-                    .sum();
-                for l in 0..p {
-                    v += self.k[i * p + l] * self.cfg.r[l] * self.k[j * p + l];
-                }
-                self.p_new[i * n + j] = v;
-            }
+        mul_bt(&self.kr, &self.k, &mut self.tmp, p, n);
+        for (o, v) in self.p_new.iter_mut().zip(&self.tmp) {
+            *o += v;
         }
         // Exactly symmetric.
         for i in 0..n {

@@ -98,6 +98,28 @@ pub(crate) fn model_functions(
     (f, h, consts)
 }
 
+/// `out (m × c) = a (m × k) · b (k × c)`, row-major. The inner loops run over rows as slices
+/// (`i-k-j` order), so they have no bounds checks and vectorise.
+pub(crate) fn mul(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) {
+    for (out_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
+        out_row.fill(0.0);
+        for (aik, b_row) in a_row.iter().zip(b.chunks_exact(c)) {
+            for (o, bv) in out_row.iter_mut().zip(b_row) {
+                *o += aik * bv;
+            }
+        }
+    }
+}
+
+/// `out (m × c) = a (m × k) · bᵀ` with `b` of `c × k`, row-major: dot products of rows.
+pub(crate) fn mul_bt(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) {
+    for (out_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
+        for (o, b_row) in out_row.iter_mut().zip(b.chunks_exact(k)) {
+            *o = a_row.iter().zip(b_row).map(|(x, y)| x * y).sum();
+        }
+    }
+}
+
 /// Lower Cholesky factor of the symmetric `p × p` matrix `a` into `l`; `false` when `a` is
 /// not (numerically) positive definite.
 pub(crate) fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
