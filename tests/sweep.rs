@@ -431,3 +431,37 @@ fn merged_shards_are_the_unsharded_sweep() {
         assert!(!dir.path().join(d).exists());
     }
 }
+
+#[test]
+fn the_scenario_s_sweep_table_is_the_default_and_checked_where_written() {
+    let sc = robot_compare("0.3");
+    assert_eq!(sc.sweep.len(), 1);
+    assert_eq!(sc.sweep[0].text, "x0_hat=ball(0.1|1|10|100)");
+    let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
+        .unwrap()
+        .replacen("x0_hat=ball(0.1|1|10|100)", "x0_hat=ball(0.1|1|-10)", 1);
+    let file = ScenarioFile::parse(
+        "robot_compare.toml",
+        Arc::new(text.clone()),
+        Some(Path::new("scenarios")),
+    )
+    .unwrap();
+    let e = match Scenario::resolve(file) {
+        Ok(_) => panic!("resolved"),
+        Err(gpebo::simulation::SetupError::Input(e)) => e,
+        Err(e) => panic!("{e}"),
+    };
+    assert!(
+        e.message
+            .contains("[sweep] vary: a size cannot be negative, got -10"),
+        "{}",
+        e.message
+    );
+    let line = text
+        .lines()
+        .position(|l| l.contains("ball(0.1|1|-10)"))
+        .unwrap()
+        + 1;
+    assert_eq!(e.line, line);
+    assert!(e.column > 1);
+}

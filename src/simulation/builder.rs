@@ -352,6 +352,7 @@ impl ScenarioBuilder {
             estimator,
             observer: self.observer,
             kalman,
+            sweep: Vec::new(),
             controller,
             t_end: self.t_end,
             sample: self.sample,

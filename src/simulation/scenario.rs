@@ -50,6 +50,17 @@ pub struct RawScenario {
     /// Bounds on signals that end the run as a failure when left.
     #[serde(default)]
     pub limits: BTreeMap<Spanned<String>, Spanned<Vec<f64>>>,
+    /// What `gpebo sweep` and `gpebo compare` vary when no `--vary` is given.
+    pub sweep: Option<Spanned<RawSweep>>,
+}
+
+/// `[sweep]`.
+#[derive(Deserialize, Debug)]
+#[serde(deny_unknown_fields)]
+pub struct RawSweep {
+    /// Specifications, as `--vary` takes them (`x0_hat=ball(0.1|1|10)`).
+    #[serde(default)]
+    pub vary: Vec<Spanned<String>>,
 }
 
 /// `[design]`.

@@ -116,6 +116,8 @@ pub struct Scenario {
     pub observer: ObserverKind,
     /// The EKF's and UKF's settings, when the scenario gives them.
     pub kalman: Option<KalmanSettings>,
+    /// What a sweep of this scenario varies by default (`[sweep] vary`).
+    pub sweep: Vec<crate::sweep::Vary>,
     /// Controller law per input.
     pub controller: Vec<Expr>,
     /// The controller reads true states (not realisable; said in the output).
@@ -264,6 +266,7 @@ pub(crate) struct Parts {
     pub(crate) estimator: EstimatorConfig,
     pub(crate) observer: ObserverKind,
     pub(crate) kalman: Option<KalmanSettings>,
+    pub(crate) sweep: Vec<crate::sweep::Vary>,
     pub(crate) controller: Controller,
     pub(crate) t_end: f64,
     pub(crate) sample: f64,
@@ -369,6 +372,7 @@ impl Scenario {
         let (t_end, sample, method, blow_up) = integration(&file, &design)?;
         let noise = noise(&file, &model)?;
         let limits = limits(&file, &super::Columns::of_kind(&design, kind))?;
+        let sweep = sweep_spec(&file, &model)?;
         Scenario::assemble(Parts {
             source: file.path.clone(),
             design,
@@ -379,6 +383,7 @@ impl Scenario {
             estimator,
             observer: kind,
             kalman,
+            sweep,
             controller,
             t_end,
             sample,
@@ -407,6 +412,7 @@ impl Scenario {
             estimator,
             observer,
             kalman,
+            sweep,
             controller,
             t_end,
             sample,
@@ -469,6 +475,7 @@ impl Scenario {
             estimator,
             observer,
             kalman,
+            sweep,
             controller: controller.laws,
             uses_true_state: controller.uses_true_state,
             t_end,
@@ -1224,6 +1231,23 @@ fn noise(file: &ScenarioFile, model: &Model) -> Result<(Vec<f64>, u64), InputErr
         std[j] = sd;
     }
     Ok((std, seed))
+}
+
+/// `[sweep] vary`: the default specifications of a sweep, each checked where it is written.
+fn sweep_spec(file: &ScenarioFile, model: &Model) -> Result<Vec<crate::sweep::Vary>, InputError> {
+    let Some(t) = &file.raw.sweep else {
+        return Ok(Vec::new());
+    };
+    let states: Vec<&str> = model.states.iter().map(|s| model.name_of(*s)).collect();
+    let params = parameter_names(model);
+    t.get_ref()
+        .vary
+        .iter()
+        .map(|v| {
+            crate::sweep::Vary::parse(v.get_ref(), &states, &params)
+                .map_err(|e| file.at(v.span(), format!("[sweep] vary: {}", e.why)))
+        })
+        .collect()
 }
 
 /// `[limits]`: bounds on recorded signals.

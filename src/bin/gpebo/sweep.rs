@@ -53,11 +53,15 @@ fn config(sc: &Scenario, o: &SweepOptions) -> Result<SweepConfig, String> {
     let m = sc.model();
     let states: Vec<&str> = m.states.iter().map(|s| m.name_of(*s)).collect();
     let params: Vec<&str> = m.parameters.iter().map(|(s, _)| m.name_of(*s)).collect();
-    let vary = o
-        .vary
-        .iter()
-        .map(|v| Vary::parse(v, &states, &params).map_err(|e| e.to_string()))
-        .collect::<Result<Vec<_>, _>>()?;
+    // The scenario's `[sweep] vary` unless the command line gives its own.
+    let vary = if o.vary.is_empty() {
+        sc.sweep.clone()
+    } else {
+        o.vary
+            .iter()
+            .map(|v| Vary::parse(v, &states, &params).map_err(|e| e.to_string()))
+            .collect::<Result<Vec<_>, _>>()?
+    };
     let shard = o.shard.as_deref().map(Shard::parse).transpose()?;
     Ok(SweepConfig {
         runs: o.runs,
