@@ -276,52 +276,32 @@ fn observer_updates_do_not_allocate() {
     }
 }
 
-/// The EKF's prediction and update allocate nothing either.
+/// The Kalman filters fed sample by sample allocate nothing (the EKF's Jacobians and update,
+/// the UKF's sigma points and factorisations are in preallocated scratch).
 #[test]
-fn ekf_updates_do_not_allocate() {
-    use gpebo::observer::{Ekf, EkfConfig, Observer, OnlineConfig};
+fn kalman_updates_do_not_allocate() {
+    use gpebo::observer::{
+        Ekf, KalmanConfig, Observer, OnlineConfig, SigmaPoints, StateObserver, Ukf,
+    };
     let model = gpebo::model::resolve("pendulum_velocity").unwrap();
     let n = model.n();
-    let ekf = Ekf::new(
-        &model,
-        &model.parameter_values(),
-        EkfConfig::new(vec![0.1; n], vec![1.0; n], vec![0.01; n], vec![0.1]),
-    )
-    .unwrap();
-    let mut obs = Observer::from_observer(Box::new(ekf), 1, 1, OnlineConfig::default());
-    obs.update(0.0, &[0.0], &[0.0]).unwrap();
-    let count = allocations(|| {
-        for k in 1..200 {
-            let t = k as f64 * 1e-3;
-            let _ = obs.update(t, &[t.sin()], &[t.cos()]);
-            std::hint::black_box(obs.x_hat());
-        }
-    });
-    assert_eq!(count, 0, "the EKF allocated {count} times");
-}
-
-/// The same for the UKF (sigma points, Cholesky factors and the update in preallocated
-/// scratch).
-#[test]
-fn ukf_updates_do_not_allocate() {
-    use gpebo::observer::{KalmanConfig, Observer, OnlineConfig, SigmaPoints, Ukf};
-    let model = gpebo::model::resolve("pendulum_velocity").unwrap();
-    let n = model.n();
-    let ukf = Ukf::new(
-        &model,
-        &model.parameter_values(),
-        KalmanConfig::new(vec![0.1; n], vec![1.0; n], vec![0.01; n], vec![0.1]),
-        SigmaPoints::default(),
-    )
-    .unwrap();
-    let mut obs = Observer::from_observer(Box::new(ukf), 1, 1, OnlineConfig::default());
-    obs.update(0.0, &[0.0], &[0.0]).unwrap();
-    let count = allocations(|| {
-        for k in 1..200 {
-            let t = k as f64 * 1e-3;
-            let _ = obs.update(t, &[t.sin()], &[t.cos()]);
-            std::hint::black_box(obs.x_hat());
-        }
-    });
-    assert_eq!(count, 0, "the UKF allocated {count} times");
+    let v = model.parameter_values();
+    let cfg = KalmanConfig::new(vec![0.1; n], vec![1.0; n], vec![0.01; n], vec![0.1]);
+    let filters: [Box<dyn StateObserver>; 2] = [
+        Box::new(Ekf::new(&model, &v, cfg.clone()).unwrap()),
+        Box::new(Ukf::new(&model, &v, cfg, SigmaPoints::default()).unwrap()),
+    ];
+    for filter in filters {
+        let name = filter.name();
+        let mut obs = Observer::from_observer(filter, 1, 1, OnlineConfig::default());
+        obs.update(0.0, &[0.0], &[0.0]).unwrap();
+        let count = allocations(|| {
+            for k in 1..200 {
+                let t = k as f64 * 1e-3;
+                let _ = obs.update(t, &[t.sin()], &[t.cos()]);
+                std::hint::black_box(obs.x_hat());
+            }
+        });
+        assert_eq!(count, 0, "the {name} allocated {count} times");
+    }
 }

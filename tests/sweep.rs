@@ -220,14 +220,10 @@ fn failed_runs_are_rows_with_their_reason() {
         .ends_with("positive definite at t = 0.01 s"));
 }
 
-fn gpebo() -> Command {
-    Command::cargo_bin("gpebo").unwrap()
-}
-
-#[test]
-fn the_commands_write_their_files_and_refuse_bad_input() {
-    let dir = tempfile::tempdir().unwrap();
-    let sc = dir.path().join("robot.toml");
+/// The robot comparison scenario shortened to 0.3 s, written into `dir` (its model by an
+/// absolute path).
+fn short_robot_file(dir: &Path) -> std::path::PathBuf {
+    let sc = dir.join("robot.toml");
     let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
         .unwrap()
         .replacen("t_end = 10.0", "t_end = 0.3", 1)
@@ -242,6 +238,17 @@ fn the_commands_write_their_files_and_refuse_bad_input() {
             1,
         );
     std::fs::write(&sc, text).unwrap();
+    sc
+}
+
+fn gpebo() -> Command {
+    Command::cargo_bin("gpebo").unwrap()
+}
+
+#[test]
+fn the_commands_write_their_files_and_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = short_robot_file(dir.path());
     let out = dir.path().join("s");
     let o = gpebo()
         .args([
@@ -345,21 +352,7 @@ fn the_commands_write_their_files_and_refuse_bad_input() {
 #[test]
 fn merged_shards_are_the_unsharded_sweep() {
     let dir = tempfile::tempdir().unwrap();
-    let sc = dir.path().join("robot.toml");
-    let text = std::fs::read_to_string("scenarios/prismatic_robot_compare.toml")
-        .unwrap()
-        .replacen("t_end = 10.0", "t_end = 0.3", 1)
-        .replacen(
-            "model = \"../models/prismatic_robot.toml\"",
-            &format!(
-                "model = \"{}\"",
-                std::fs::canonicalize("models/prismatic_robot.toml")
-                    .unwrap()
-                    .display()
-            ),
-            1,
-        );
-    std::fs::write(&sc, text).unwrap();
+    let sc = short_robot_file(dir.path());
     let run = |extra: &[&str], out: &str| {
         let o = gpebo()
             .arg("sweep")

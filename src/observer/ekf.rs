@@ -7,7 +7,7 @@
 //! The Jacobians are the symbolic derivatives of the model's `f` and `h`, compiled into tapes
 //! once (exact, not finite differences); an update allocates nothing.
 
-use super::kalman::{chol_solve, cholesky, model_functions, mul, mul_bt, KalmanConfig};
+use super::kalman::{chol_solve, cholesky, model_functions, mul, mul_bt, Joseph, KalmanConfig};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::expr::Expr;
@@ -38,10 +38,10 @@ pub struct Ekf {
     s: Vec<f64>,
     s_chol: Vec<f64>,
     k: Vec<f64>,
-    ikh: Vec<f64>,
     tmp: Vec<f64>,
-    p_new: Vec<f64>,
-    kr: Vec<f64>,
+    joseph: Joseph,
+    /// `R` as a full matrix (the Joseph update's argument).
+    r_full: Vec<f64>,
     failure: Option<&'static str>,
 }
 
@@ -86,6 +86,10 @@ impl Ekf {
         ];
         let scratch = tapes.iter().map(Tape::scratch_len).max().unwrap_or(0);
         let [f, a, h, hx] = tapes;
+        let mut r_full = vec![0.0; p * p];
+        for (i, v) in cfg.r.iter().enumerate() {
+            r_full[i * p + i] = *v;
+        }
         let mut values = vec![f64::NAN; nsym];
         for (s, v) in &consts {
             values[s.index()] = *v;
@@ -110,10 +114,9 @@ impl Ekf {
             s: vec![0.0; p * p],
             s_chol: vec![0.0; p * p],
             k: vec![0.0; n * p],
-            ikh: vec![0.0; n * n],
             tmp: vec![0.0; n * n],
-            p_new: vec![0.0; n * n],
-            kr: vec![0.0; n * p],
+            joseph: Joseph::new(n, p),
+            r_full,
             failure: None,
         })
     }
@@ -140,12 +143,8 @@ impl StateObserver for Ekf {
     fn init(&mut self, s: &mut [f64]) {
         let n = self.n;
         self.failure = None;
-        self.x_hat.copy_from_slice(&self.cfg.x0_hat);
-        s[..n].copy_from_slice(&self.cfg.x0_hat);
-        s[n..].fill(0.0);
-        for i in 0..n {
-            s[n + i * n + i] = self.cfg.p0[i];
-        }
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
+        self.cfg.initial_state(s);
     }
 
     fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
@@ -209,30 +208,7 @@ impl StateObserver for Ekf {
             *xi += dx;
         }
         // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
-        mul(&self.k, hx, &mut self.ikh, p, n);
-        for (i, row) in self.ikh.chunks_exact_mut(n).enumerate() {
-            for v in row.iter_mut() {
-                *v = -*v;
-            }
-            row[i] += 1.0;
-        }
-        mul(&self.ikh, pm, &mut self.tmp, n, n);
-        mul_bt(&self.tmp, &self.ikh, &mut self.p_new, n, n);
-        for (kr_row, k_row) in self.kr.chunks_exact_mut(p).zip(self.k.chunks_exact(p)) {
-            for ((o, kv), r) in kr_row.iter_mut().zip(k_row).zip(&self.cfg.r) {
-                *o = kv * r;
-            }
-        }
-        mul_bt(&self.kr, &self.k, &mut self.tmp, p, n);
-        for (o, v) in self.p_new.iter_mut().zip(&self.tmp) {
-            *o += v;
-        }
-        // Exactly symmetric.
-        for i in 0..n {
-            for j in 0..n {
-                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
-            }
-        }
+        self.joseph.update(pm, &self.k, hx, &self.r_full);
         self.x_hat.copy_from_slice(x);
     }
 

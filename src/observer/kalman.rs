@@ -98,6 +98,69 @@ pub(crate) fn model_functions(
     (f, h, consts)
 }
 
+impl KalmanConfig {
+    /// The filter's initial state: `x̂(0)`, then `P(0) = diag(P0)` row-major.
+    pub(crate) fn initial_state(&self, s: &mut [f64]) {
+        let n = self.x0_hat.len();
+        s[..n].copy_from_slice(&self.x0_hat);
+        s[n..].fill(0.0);
+        for (i, p) in self.p0.iter().enumerate() {
+            s[n + i * n + i] = *p;
+        }
+    }
+}
+
+/// The covariance update in Joseph form, `P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`, made exactly
+/// symmetric, with its scratch (no allocation per update). The EKF passes its `H = ∂h/∂x` and
+/// `R`; the UKF its statistical linearisation `H̃ = CᵀP⁻¹` and `R̃ = S − H̃C`.
+#[derive(Clone, Debug)]
+pub(crate) struct Joseph {
+    n: usize,
+    p: usize,
+    ikh: Vec<f64>,
+    tmp: Vec<f64>,
+    p_new: Vec<f64>,
+    kr: Vec<f64>,
+}
+
+impl Joseph {
+    /// For `n` states and `p` outputs.
+    pub(crate) fn new(n: usize, p: usize) -> Joseph {
+        Joseph {
+            n,
+            p,
+            ikh: vec![0.0; n * n],
+            tmp: vec![0.0; n * n],
+            p_new: vec![0.0; n * n],
+            kr: vec![0.0; n * p],
+        }
+    }
+
+    /// `pm ← (I − K H) pm (I − K H)ᵀ + K R Kᵀ` with `K` (n × p), `H` (p × n), `R` (p × p).
+    pub(crate) fn update(&mut self, pm: &mut [f64], k: &[f64], h: &[f64], r: &[f64]) {
+        let (n, p) = (self.n, self.p);
+        mul(k, h, &mut self.ikh, p, n);
+        for (i, row) in self.ikh.chunks_exact_mut(n).enumerate() {
+            for v in row.iter_mut() {
+                *v = -*v;
+            }
+            row[i] += 1.0;
+        }
+        mul(&self.ikh, pm, &mut self.tmp, n, n);
+        mul_bt(&self.tmp, &self.ikh, &mut self.p_new, n, n);
+        mul(k, r, &mut self.kr, p, p);
+        mul_bt(&self.kr, k, &mut self.tmp, p, n);
+        for (o, v) in self.p_new.iter_mut().zip(&self.tmp) {
+            *o += v;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
+            }
+        }
+    }
+}
+
 /// `out (m × c) = a (m × k) · b (k × c)`, row-major. The inner loops run over rows as slices
 /// (`i-k-j` order), so they have no bounds checks and vectorise.
 pub(crate) fn mul(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) {

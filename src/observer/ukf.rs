@@ -23,7 +23,7 @@
 // Matrix arithmetic on flat row-major slices reads as the formulas with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-use super::kalman::{chol_solve, cholesky, model_functions, KalmanConfig};
+use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::model::Model;
@@ -116,10 +116,11 @@ pub struct Ukf {
     c: Vec<f64>,
     k: Vec<f64>,
     ht: Vec<f64>,
-    ikh: Vec<f64>,
     tmp: Vec<f64>,
+    /// `H̃` (p × n), from its transpose.
+    h_lin: Vec<f64>,
+    joseph: Joseph,
     rt: Vec<f64>,
-    p_new: Vec<f64>,
     failure: Option<&'static str>,
 }
 
@@ -191,10 +192,10 @@ impl Ukf {
             c: vec![0.0; n * p],
             k: vec![0.0; n * p],
             ht: vec![0.0; n * p],
-            ikh: vec![0.0; n * n],
             tmp: vec![0.0; n * n],
+            h_lin: vec![0.0; p * n],
+            joseph: Joseph::new(n, p),
             rt: vec![0.0; p * p],
-            p_new: vec![0.0; n * n],
             failure: None,
         })
     }
@@ -258,12 +259,8 @@ impl StateObserver for Ukf {
     fn init(&mut self, s: &mut [f64]) {
         let n = self.n;
         self.failure = None;
-        self.x_hat.copy_from_slice(&self.cfg.x0_hat);
-        s[..n].copy_from_slice(&self.cfg.x0_hat);
-        s[n..].fill(0.0);
-        for i in 0..n {
-            s[n + i * n + i] = self.cfg.p0[i];
-        }
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
+        self.cfg.initial_state(s);
     }
 
     fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
@@ -378,36 +375,13 @@ impl StateObserver for Ukf {
                 .sum();
             *mi += dx;
         }
-        // P ← (I − K H̃) P (I − K H̃)ᵀ + K R̃ Kᵀ.
-        for i in 0..n {
-            for j in 0..n {
-                let kh: f64 = (0..p).map(|l| self.k[i * p + l] * self.ht[j * p + l]).sum();
-                self.ikh[i * n + j] = if i == j { 1.0 } else { 0.0 } - kh;
+        // P ← (I − K H̃) P (I − K H̃)ᵀ + K R̃ Kᵀ, H̃ = (H̃ᵀ)ᵀ.
+        for a in 0..p {
+            for i in 0..n {
+                self.h_lin[a * n + i] = self.ht[i * p + a];
             }
         }
-        for i in 0..n {
-            for j in 0..n {
-                self.tmp[i * n + j] = (0..n).map(|k| self.ikh[i * n + k] * pm[k * n + j]).sum();
-            }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                let mut v: f64 = (0..n)
-                    .map(|k| self.tmp[i * n + k] * self.ikh[j * n + k])
-                    .sum();
-                for a in 0..p {
-                    for b in 0..p {
-                        v += self.k[i * p + a] * self.rt[a * p + b] * self.k[j * p + b];
-                    }
-                }
-                self.p_new[i * n + j] = v;
-            }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
-            }
-        }
+        self.joseph.update(pm, &self.k, &self.h_lin, &self.rt);
         self.x_hat.copy_from_slice(m);
     }
 

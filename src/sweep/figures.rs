@@ -9,16 +9,6 @@ use crate::simulation::figures::figure;
 use crate::simulation::output::{OutputError, Written};
 use crate::simulation::ObserverKind;
 
-/// The files the figures may write.
-pub const FIGURE_FILES: [&str; 6] = [
-    "convergence_ecdf.png",
-    "convergence_ecdf.svg",
-    "success_rate.png",
-    "success_rate.svg",
-    "final_error.png",
-    "final_error.svg",
-];
-
 /// Draws the figures of `results` (one entry per observer, the same draws) into `set`; a
 /// figure that has nothing to show is skipped with a note.
 ///
@@ -61,25 +51,14 @@ pub fn figures(
                     .collect()
             })
             .collect();
-        let fig = Figure {
-            title: "runs whose ‖x̃‖ stays below 1 % of its initial value by time t".into(),
-            x_label: "t [s]".into(),
-            time: &grid,
-            panels: vec![Panel {
-                title: String::new(),
-                y_label: "fraction of runs".into(),
-                series: results
-                    .iter()
-                    .zip(&ecdf)
-                    .map(|((k, _), v)| Series {
-                        label: k.display().into(),
-                        values: v,
-                    })
-                    .collect(),
-            }],
-            width: 1200,
-            height: 600,
-        };
+        let fig = lines(
+            "runs whose ‖x̃‖ stays below 1 % of its initial value by time t",
+            "t [s]".into(),
+            &grid,
+            "fraction of runs",
+            results,
+            &ecdf,
+        );
         figure(set, &fig, "convergence_ecdf", written)?;
     }
     let Some((i, v)) = vary
@@ -164,26 +143,38 @@ pub fn figures(
             ));
             continue;
         }
-        let fig = Figure {
-            title: title.into(),
-            x_label: x_label.clone(),
-            time: &x,
-            panels: vec![Panel {
-                title: String::new(),
-                y_label: y_label.into(),
-                series: results
-                    .iter()
-                    .zip(data)
-                    .map(|((k, _), v)| Series {
-                        label: k.display().into(),
-                        values: v,
-                    })
-                    .collect(),
-            }],
-            width: 1200,
-            height: 600,
-        };
+        let fig = lines(title, x_label.clone(), &x, y_label, results, data);
         figure(set, &fig, stem, written)?;
     }
     Ok(())
+}
+
+/// One panel, one line per observer over the shared axis `x`.
+fn lines<'a>(
+    title: &str,
+    x_label: String,
+    x: &'a [f64],
+    y_label: &str,
+    results: &[(ObserverKind, &[RunOutcome])],
+    data: &'a [Vec<f64>],
+) -> Figure<'a> {
+    Figure {
+        title: title.into(),
+        x_label,
+        time: x,
+        panels: vec![Panel {
+            title: String::new(),
+            y_label: y_label.into(),
+            series: results
+                .iter()
+                .zip(data)
+                .map(|((k, _), v)| Series {
+                    label: k.display().into(),
+                    values: v,
+                })
+                .collect(),
+        }],
+        width: 1200,
+        height: 600,
+    }
 }

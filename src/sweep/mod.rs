@@ -13,7 +13,58 @@ pub mod merge;
 pub mod spec;
 
 #[cfg(feature = "plot")]
-pub use figures::{figures, FIGURE_FILES};
+pub use figures::figures;
+
+use crate::files::SetKind;
+
+/// The figures' files, listed once, appended to the data files of a set.
+macro_rules! with_figures {
+    ($($file:expr),* $(,)?) => {
+        SetKind {
+            own: &[
+                $($file,)*
+                "convergence_ecdf.png",
+                "convergence_ecdf.svg",
+                "success_rate.png",
+                "success_rate.svg",
+                "final_error.png",
+                "final_error.svg",
+            ],
+        }
+    };
+}
+
+/// Every file of a sweep (and of a merge): the set replaced as a whole.
+pub const SWEEP_SET: SetKind = with_figures!("runs.csv", "sweep.json");
+
+/// Every file of a comparison.
+pub const COMPARE_SET: SetKind = with_figures!(
+    "runs-gpebo.csv",
+    "runs-ekf.csv",
+    "runs-ukf.csv",
+    "compare.json",
+);
+
+/// The configuration part of `sweep.json` / `compare.json`: the scenario, the draws, the
+/// names `merge` needs to read the rows back.
+pub fn config_json(sc: &Scenario, cfg: &SweepConfig) -> serde_json::Map<String, serde_json::Value> {
+    let m = sc.model();
+    let states: Vec<&str> = m.states.iter().map(|s| m.name_of(*s)).collect();
+    let v = serde_json::json!({
+        "scenario": sc.source,
+        "runs_total": cfg.runs,
+        "seed": cfg.seed,
+        "vary": cfg.vary.iter().map(|v| v.text.clone()).collect::<Vec<_>>(),
+        "shard": cfg.shard.map(|s| format!("{}/{}", s.index, s.count)),
+        "measured_states": measured_states(sc).iter().map(|&i| states[i]).collect::<Vec<_>>(),
+        "model_states": states,
+        "model_parameters": m.parameters.iter().map(|(p, _)| m.name_of(*p)).collect::<Vec<_>>(),
+    });
+    match v {
+        serde_json::Value::Object(o) => o,
+        _ => serde_json::Map::new(),
+    }
+}
 
 pub use spec::{draw, Distribution, Draw, SpecError, Target, Vary};
 

@@ -4,43 +4,14 @@ use crate::cli::{
     say, CompareArgs, MergeArgs, Output, SweepArgs, SweepOptions, EXIT_FAILED, EXIT_INPUT, EXIT_OK,
 };
 use crate::simulate::{begin, load, write_error};
-use gpebo::files::SetKind;
 use gpebo::report::Format;
 use gpebo::simulation::output::{OutputError, Written};
 use gpebo::simulation::{ObserverKind, Scenario};
-use gpebo::sweep::{self, RunOutcome, Shard, SweepConfig, SweepSummary, Vary};
+use gpebo::sweep::{
+    self, RunOutcome, Shard, SweepConfig, SweepSummary, Vary, COMPARE_SET, SWEEP_SET,
+};
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicUsize, Ordering};
-
-/// The files of a sweep.
-const SWEEP_SET: SetKind = SetKind {
-    own: &[
-        "runs.csv",
-        "sweep.json",
-        "convergence_ecdf.png",
-        "convergence_ecdf.svg",
-        "success_rate.png",
-        "success_rate.svg",
-        "final_error.png",
-        "final_error.svg",
-    ],
-};
-
-/// The files of a comparison.
-const COMPARE_SET: SetKind = SetKind {
-    own: &[
-        "runs-gpebo.csv",
-        "runs-ekf.csv",
-        "runs-ukf.csv",
-        "compare.json",
-        "convergence_ecdf.png",
-        "convergence_ecdf.svg",
-        "success_rate.png",
-        "success_rate.svg",
-        "final_error.png",
-        "final_error.svg",
-    ],
-};
 
 /// The sweep's configuration from the arguments, validated once.
 fn config(sc: &Scenario, o: &SweepOptions) -> Result<SweepConfig, String> {
@@ -116,18 +87,10 @@ fn state_names(sc: &Scenario) -> Vec<String> {
 
 /// The JSON of a sweep: its configuration and its statistics.
 fn sweep_json(sc: &Scenario, cfg: &SweepConfig, s: &SweepSummary) -> serde_json::Value {
-    serde_json::json!({
-        "scenario": sc.source,
-        "observer": sc.observer,
-        "runs_total": cfg.runs,
-        "seed": cfg.seed,
-        "vary": cfg.vary.iter().map(|v| v.text.clone()).collect::<Vec<_>>(),
-        "shard": cfg.shard.map(|s| format!("{}/{}", s.index, s.count)),
-        "measured_states": sweep::measured_states(sc).iter().map(|&i| state_names(sc)[i].clone()).collect::<Vec<_>>(),
-        "model_states": state_names(sc),
-        "model_parameters": sc.model().parameters.iter().map(|(p, _)| sc.model().name_of(*p)).collect::<Vec<_>>(),
-        "summary": s,
-    })
+    let mut o = sweep::config_json(sc, cfg);
+    o.insert("observer".into(), serde_json::json!(sc.observer));
+    o.insert("summary".into(), serde_json::json!(s));
+    serde_json::Value::Object(o)
 }
 
 /// The limit on each file `merge` reads.
@@ -391,15 +354,9 @@ pub(crate) fn compare(out: &Output, a: &CompareArgs) -> u8 {
         summaries.push(SweepSummary::of(sc.observer, &runs, &cfg.vary));
         all_runs.push((sc.observer, runs));
     }
-    let json = serde_json::json!({
-        "scenario": base.source,
-        "runs_total": cfg.runs,
-        "seed": cfg.seed,
-        "vary": cfg.vary.iter().map(|v| v.text.clone()).collect::<Vec<_>>(),
-        "shard": cfg.shard.map(|s| format!("{}/{}", s.index, s.count)),
-        "measured_states": sweep::measured_states(&base).iter().map(|&i| names[i]).collect::<Vec<_>>(),
-        "observers": summaries,
-    });
+    let mut json = sweep::config_json(&base, &cfg);
+    json.insert("observers".into(), serde_json::json!(summaries));
+    let json = serde_json::Value::Object(json);
     match set.write("compare.json", |w| {
         serde_json::to_writer_pretty(&mut *w, &json)?;
         w.write_all(b"\n")
