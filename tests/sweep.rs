@@ -41,10 +41,9 @@ fn the_rows_do_not_depend_on_threads_or_shards() {
         Vary::parse("a=uniform(0.9,1.1)", &st, &pa).unwrap(),
     ];
     let cfg = SweepConfig {
-        runs: 6,
         seed: 7,
         vary: vary.clone(),
-        shard: None,
+        ..SweepConfig::new(6)
     };
     let one = sweep::sweep(&sc, &cfg, Some(1), &|_| {}).unwrap();
     let two = sweep::sweep(&sc, &cfg, Some(2), &|_| {}).unwrap();
@@ -457,4 +456,36 @@ fn the_scenario_s_sweep_table_is_the_default_and_checked_where_written() {
         + 1;
     assert_eq!(e.line, line);
     assert!(e.column > 1);
+}
+
+#[test]
+fn kept_trajectories_are_the_runs_themselves() {
+    let sc = robot_compare("0.2");
+    let (st, pa) = names(&sc);
+    let cfg = SweepConfig {
+        vary: vec![Vary::parse("x0_hat=ball(1)", &st, &pa).unwrap()],
+        keep_trajectories: true,
+        ..SweepConfig::new(3)
+    };
+    let runs = sweep::sweep(&sc, &cfg, Some(2), &|_| {}).unwrap();
+    // Run 2 again by hand from its draw: the same samples.
+    let d = &runs[2].draw;
+    let mut again = sc.with_x0_hat(&d.x0_hat).unwrap();
+    again.noise.1 = d.noise_seed;
+    let mut rec = gpebo::simulation::Recorder::default();
+    let (_, r) = gpebo::simulation::run(&again, &mut [&mut rec]);
+    assert!(r.is_ok());
+    assert_eq!(runs[2].trajectory.as_ref().unwrap(), &rec);
+    let csv = sweep::trajectories_csv(sc.columns().names(), &runs);
+    let rows_per_run = rec.rows();
+    assert_eq!(csv.lines().count(), 1 + 3 * rows_per_run);
+    assert!(csv.starts_with("run,t,x1,"));
+    assert!(csv
+        .lines()
+        .nth(1 + 2 * rows_per_run)
+        .unwrap()
+        .starts_with("2,0,"));
+    // Off by default: nothing kept.
+    let plain = sweep::run_one(&sc, &SweepConfig::new(3), 0);
+    assert!(plain.trajectory.is_none());
 }

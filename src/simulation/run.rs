@@ -20,7 +20,7 @@ pub trait Monitor {
 }
 
 /// Keeps every sample in memory.
-#[derive(Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Recorder {
     /// Row-major samples.
     pub data: Vec<f64>,

@@ -274,5 +274,6 @@ fn parse_row(line: &str, n: usize, vary: &[Vary]) -> Result<RunOutcome, String> 
         failure_time,
         steps: 0,
         wall_time: 0.0,
+        trajectory: None,
     })
 }

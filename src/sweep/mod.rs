@@ -35,7 +35,7 @@ macro_rules! with_figures {
 }
 
 /// Every file of a sweep (and of a merge): the set replaced as a whole.
-pub const SWEEP_SET: SetKind = with_figures!("runs.csv", "sweep.json");
+pub const SWEEP_SET: SetKind = with_figures!("runs.csv", "sweep.json", "trajectories.csv");
 
 /// Every file of a comparison.
 pub const COMPARE_SET: SetKind = with_figures!(
@@ -43,6 +43,9 @@ pub const COMPARE_SET: SetKind = with_figures!(
     "runs-ekf.csv",
     "runs-ukf.csv",
     "compare.json",
+    "trajectories-gpebo.csv",
+    "trajectories-ekf.csv",
+    "trajectories-ukf.csv",
 );
 
 /// The configuration part of `sweep.json` / `compare.json`: the scenario, the draws, the
@@ -127,6 +130,9 @@ pub struct SweepConfig {
     pub vary: Vec<Vary>,
     /// Only this shard's runs (all when `None`).
     pub shard: Option<Shard>,
+    /// Keep every run's samples ([`RunOutcome::trajectory`]): memory grows with runs ×
+    /// samples, so off by default.
+    pub keep_trajectories: bool,
 }
 
 impl SweepConfig {
@@ -137,6 +143,7 @@ impl SweepConfig {
             seed: 1,
             vary: Vec::new(),
             shard: None,
+            keep_trajectories: false,
         }
     }
 
@@ -173,6 +180,9 @@ pub struct RunOutcome {
     pub steps: u64,
     /// Wall time of the integration, seconds (not in `runs.csv`: it differs between machines).
     pub wall_time: f64,
+    /// The run's samples (the layout of [`Scenario::columns`]), when the sweep keeps them.
+    #[serde(skip)]
+    pub trajectory: Option<crate::simulation::Recorder>,
 }
 
 /// Watches `‖x̃‖` over some states and `max |u|`, keeping no trajectory.
@@ -261,6 +271,7 @@ pub fn run_one(sc: &Scenario, cfg: &SweepConfig, k: usize) -> RunOutcome {
         failure_time: Some(0.0),
         steps: 0,
         wall_time: 0.0,
+        trajectory: None,
     };
     let mut run_sc = match sc.with_x0_hat(&d.x0_hat) {
         Ok(s) => s,
@@ -278,7 +289,12 @@ pub fn run_one(sc: &Scenario, cfg: &SweepConfig, k: usize) -> RunOutcome {
     let cols = run_sc.columns();
     let mut tracker =
         ErrorTracker::new(&cols, &states, sc.design.model.inputs.len(), initial_error);
-    let (stats, result) = run(&run_sc, &mut [&mut tracker]);
+    let mut rec = crate::simulation::Recorder::default();
+    let (stats, result) = if cfg.keep_trajectories {
+        run(&run_sc, &mut [&mut tracker, &mut rec])
+    } else {
+        run(&run_sc, &mut [&mut tracker])
+    };
     let ok = result.is_ok();
     RunOutcome {
         draw: d,
@@ -292,7 +308,31 @@ pub fn run_one(sc: &Scenario, cfg: &SweepConfig, k: usize) -> RunOutcome {
         failure_time: result.as_ref().err().and_then(|e| e.time()),
         steps: stats.steps,
         wall_time: stats.wall_time,
+        trajectory: cfg.keep_trajectories.then_some(rec),
     }
+}
+
+/// Every kept trajectory as one CSV: a column `run`, then the scenario's columns, the runs in
+/// the order given (runs without a trajectory are left out).
+pub fn trajectories_csv(columns: &[String], runs: &[RunOutcome]) -> String {
+    let mut s = String::from("run");
+    for c in columns {
+        s.push(',');
+        s.push_str(&crate::escape::csv_field(c));
+    }
+    s.push('\n');
+    for r in runs {
+        let Some(rec) = &r.trajectory else { continue };
+        for row in rec.data.chunks(rec.width.max(1)) {
+            s.push_str(&r.draw.run.to_string());
+            for v in row {
+                s.push(',');
+                s.push_str(&crate::simulation::output::csv_number(*v));
+            }
+            s.push('\n');
+        }
+    }
+    s
 }
 
 /// Runs the sweep on `threads` threads (all cores when `None`), calling `done` after each run

@@ -189,6 +189,10 @@ pub struct SweepOptions {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Also write every run's samples (trajectories.csv: a column `run`, then the columns of
+    /// simulation.csv); memory grows with runs × samples.
+    #[arg(long)]
+    pub keep_trajectories: bool,
 }
 
 /// Arguments of `sweep`.

@@ -39,6 +39,7 @@ fn config(sc: &Scenario, o: &SweepOptions) -> Result<SweepConfig, String> {
         seed: o.seed,
         vary,
         shard,
+        keep_trajectories: o.keep_trajectories,
     })
 }
 
@@ -266,7 +267,11 @@ pub(crate) fn sweep(out: &Output, a: &SweepArgs) -> u8 {
             .map(|b| vec![a, b])
         })
         .map_err(OutputError::from);
-    let result = files.and_then(|f| {
+    let result = files.and_then(|mut f| {
+        if cfg.keep_trajectories {
+            let text = sweep::trajectories_csv(sc.columns().names(), &runs);
+            f.push(set.write("trajectories.csv", |w| w.write_all(text.as_bytes()))?);
+        }
         written.files = f;
         if !a.output.no_plots {
             gpebo::sweep::figures(&set, &[(sc.observer, &runs)], &cfg.vary, &mut written)?;
@@ -350,6 +355,15 @@ pub(crate) fn compare(out: &Output, a: &CompareArgs) -> u8 {
         }) {
             Ok(p) => written.push(p),
             Err(e) => return write_error(&OutputError::File(e)),
+        }
+        if cfg.keep_trajectories {
+            let text = sweep::trajectories_csv(sc.columns().names(), &runs);
+            match set.write(&format!("trajectories-{}.csv", sc.observer.name()), |w| {
+                w.write_all(text.as_bytes())
+            }) {
+                Ok(p) => written.push(p),
+                Err(e) => return write_error(&OutputError::File(e)),
+            }
         }
         summaries.push(SweepSummary::of(sc.observer, &runs, &cfg.vary));
         all_runs.push((sc.observer, runs));
