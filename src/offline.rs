@@ -269,6 +269,11 @@ pub struct Reconstructor {
     half: Vec<f64>,
     theta_jac: Option<Vec<f64>>,
     dep: Vec<bool>,
+    /// `x̂` affine in `θ̂` ([`Gpebo::x_hat_affine_in_theta`]): after the first sample the
+    /// sensitivity is `−Φ J` by the chain rule instead of `m` more reconstructions.
+    affine: bool,
+    /// `∂x̂/∂θ̂` at the last sample (`n × n_z`), for the affine case.
+    sx: Vec<f64>,
 }
 
 impl Reconstructor {
@@ -284,7 +289,8 @@ impl Reconstructor {
         cfg: &BatchConfig,
         fit: &BatchFit,
     ) -> Result<Reconstructor, OfflineError> {
-        let obs = observer(d, xi0, &cfg.online, fit.eta.clone())?;
+        let mut obs = observer(d, xi0, &cfg.online, fit.eta.clone())?;
+        let affine = gpebo_of(&mut obs).x_hat_affine_in_theta();
         let (n, nz, m) = (d.model.n(), d.immersion.nz(), fit.eta.len());
         let mut undetermined = vec![false; m];
         for &k in &fit.undetermined {
@@ -307,6 +313,8 @@ impl Reconstructor {
             half: vec![f64::NAN; n],
             theta_jac: None,
             dep: vec![false; n * m],
+            affine,
+            sx: vec![0.0; n * nz],
             obs,
         })
     }
@@ -332,6 +340,27 @@ impl Reconstructor {
             .inner()
             .as_gpebo()
             .unwrap_or_else(|| unreachable!("built as a GPEBO"));
+        if !first && self.affine {
+            // x̂ = ξ − Φ θ̂(η): ∂x̂/∂η = (∂x̂/∂θ̂) J, J = ∂θ̂/∂η (constant: θ̂ depends on η̂ only).
+            g.x_hat_theta_sensitivity(&mut self.sx);
+            let j = self.theta_jac.as_deref().unwrap_or_default();
+            for i in 0..n {
+                let sx = &self.sx[i * nz..(i + 1) * nz];
+                for k in 0..m {
+                    let mut acc = 0.0;
+                    for (q, &s) in sx.iter().enumerate() {
+                        acc += s * j[q * m + k];
+                    }
+                    self.a[i * m + k] = acc;
+                    let dx = acc * self.step[k];
+                    if self.undetermined[k] && dx.abs() > 1e-10 * self.x0[i].abs() {
+                        self.dep[i * m + k] = true;
+                    }
+                }
+            }
+            self.bands();
+            return Ok(());
+        }
         for k in 0..m {
             let h = self.step[k];
             self.eta_k[k] = self.eta[k] + h;
@@ -357,6 +386,13 @@ impl Reconstructor {
         if first {
             self.theta_jac = Some(jac);
         }
+        self.bands();
+        Ok(())
+    }
+
+    /// The half-widths from the sensitivities `a` at the last sample.
+    fn bands(&mut self) {
+        let (n, m) = (self.n, self.m);
         for i in 0..n {
             let a = &self.a[i * m..(i + 1) * m];
             let blind = (0..m).any(|k| {
@@ -371,7 +407,6 @@ impl Reconstructor {
                 }
             };
         }
-        Ok(())
     }
 
     /// `x̂` at the last sample.

@@ -701,6 +701,44 @@ impl Gpebo {
         self.reconstruct(s);
     }
 
+    /// Whether every estimate is `x̂_i = ẑ_i = ξ_i − Φ_i θ̂` (the theta route for every state,
+    /// no reconstruction map, no angle): `x̂` is then affine in `θ̂`, with the coefficients
+    /// of [`Gpebo::x_hat_theta_sensitivity`].
+    pub fn x_hat_affine_in_theta(&self) -> bool {
+        self.routes
+            .iter()
+            .all(|r| r.tape.is_none() && r.period.is_none())
+    }
+
+    /// `∂x̂_i/∂θ̂_j = −Φ_ij` at the last point, row-major `n × n_z` into `out` (the rows of
+    /// states the observer does not estimate are NaN). Meaningful when
+    /// [`Gpebo::x_hat_affine_in_theta`].
+    ///
+    /// # Panics
+    ///
+    /// If `out` does not have `n · n_z` entries.
+    pub fn x_hat_theta_sensitivity(&self, out: &mut [f64]) {
+        let nz = self.nz;
+        assert_eq!(
+            out.len(),
+            self.n * nz,
+            "x_hat_theta_sensitivity: n·n_z entries"
+        );
+        out.fill(f64::NAN);
+        for r in &self.routes {
+            if r.state >= self.n {
+                continue;
+            }
+            let row = &mut out[r.state * nz..(r.state + 1) * nz];
+            row.fill(0.0);
+            if let Some((_, cols)) = self.z_hat_rows.iter().find(|(k, _)| *k == r.state) {
+                for &j in cols {
+                    row[j] = -self.phi_now[r.state * nz + j];
+                }
+            }
+        }
+    }
+
     /// The current `η̂` (the estimate of `G(θ)`, length `m`).
     pub fn eta(&self) -> &[f64] {
         &self.eta
@@ -755,6 +793,12 @@ impl StateObserver for Gpebo {
         self.load(t, u, y, s);
         self.estimator.estimate(&s[self.off_est..], &mut self.eta);
         self.reconstruct(s);
+    }
+
+    /// `ξ̇`, `Φ̇` and the estimator's flow read `ξ`, `Φ`, `y`, `u` and the estimator's own
+    /// state, never `x̂` or `θ̂`: loading the point is enough (the reconstruction is skipped).
+    fn prepare(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        self.load(t, u, y, s);
     }
 
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {

@@ -53,7 +53,15 @@ pub trait StateObserver: Send {
     /// Computes the estimates at `(t, u, y, s)`: afterwards [`x_hat`](Self::x_hat) and the
     /// others are current.
     fn estimate(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]);
-    /// `ds/dt` at the point of the last [`estimate`](Self::estimate), with input `u`.
+    /// Readies the observer for [`derivative`](Self::derivative) at `(t, u, y, s)` when the
+    /// estimates themselves are not wanted there (a driver's inner stages, where no
+    /// controller reads them). The default computes them ([`estimate`](Self::estimate));
+    /// an observer whose flow does not depend on its estimates may do less.
+    fn prepare(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        self.estimate(t, u, y, s);
+    }
+    /// `ds/dt` at the point of the last [`estimate`](Self::estimate) (or
+    /// [`prepare`](Self::prepare)), with input `u`.
     fn derivative(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64], ds: &mut [f64]);
     /// A discrete update at a measurement taken at `t` (a Kalman filter's correction). The
     /// default does nothing: a continuous-time observer takes `y` through its flow.

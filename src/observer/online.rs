@@ -352,7 +352,8 @@ impl Observer {
                 &self.tmp
             }
         };
-        self.inner.estimate(a, &self.u_at, &self.y_at, s);
+        // No controller reads the estimates of an inner stage: only what the flow needs.
+        self.inner.prepare(a, &self.u_at, &self.y_at, s);
         self.inner.derivative(a, &self.u_at, &self.y_at, s, out);
     }
 
