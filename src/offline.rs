@@ -224,6 +224,23 @@ pub fn fit(
     cfg: &BatchConfig,
     src: &mut dyn SampleSource,
 ) -> Result<Fit, OfflineError> {
+    fit_spilling(d, xi0, cfg, src, None)
+}
+
+/// As [`fit`], also writing every sample and the GPEBO's state after it into `spill`, so
+/// that the reconstruction ([`Reconstructor::update_at_state`]) reads them back instead of
+/// reading and integrating the log a second time.
+///
+/// # Errors
+///
+/// As [`fit`]; a failed write to the spill only abandons it ([`Spill::abandoned`]).
+pub fn fit_spilling(
+    d: &Design,
+    xi0: &[f64],
+    cfg: &BatchConfig,
+    src: &mut dyn SampleSource,
+    mut spill: Option<&mut Spill>,
+) -> Result<Fit, OfflineError> {
     check_batch(d)?;
     let m = d.regression.g.len();
     let mut obs = observer(d, xi0, &cfg.online, vec![0.0; m])?;
@@ -238,6 +255,9 @@ pub fn fit(
     while let Some(t) = src.next_sample(&mut u, &mut y)? {
         obs.update(t, &u, &y)
             .map_err(|source| OfflineError::Update { t, source })?;
+        if let Some(sp) = spill.as_deref_mut() {
+            sp.push(t, &u, &y, obs.state());
+        }
         rows += 1;
         if cfg.window.map_or(true, |(a, b)| a <= t && t <= b) {
             gpebo_of(&mut obs).regression(&mut yv, &mut psi);
@@ -329,9 +349,43 @@ impl Reconstructor {
         self.obs
             .update(t, u, y)
             .map_err(|source| OfflineError::Update { t, source })?;
+        self.s.copy_from_slice(self.obs.state());
+        self.after_update(t, u, y)
+    }
+
+    /// As [`Reconstructor::update`] at a sample whose GPEBO state `s` (`ξ`, the varying
+    /// entries of `Φ`) is already known: a [`Spill`] of the fit's pass gives them, so nothing
+    /// is integrated again. The estimates are bit for bit those of [`Reconstructor::update`]
+    /// fed the same samples.
+    ///
+    /// # Errors
+    ///
+    /// [`OfflineError::Update`] when `s` has the wrong length.
+    pub fn update_at_state(
+        &mut self,
+        t: f64,
+        u: &[f64],
+        y: &[f64],
+        s: &[f64],
+    ) -> Result<(), OfflineError> {
+        if s.len() != self.s.len() {
+            return Err(OfflineError::Update {
+                t,
+                source: UpdateError::Length {
+                    what: "the GPEBO state",
+                    got: s.len(),
+                    expected: self.s.len(),
+                },
+            });
+        }
+        self.s.copy_from_slice(s);
+        self.obs.inner().estimate(t, u, y, s);
+        self.after_update(t, u, y)
+    }
+
+    fn after_update(&mut self, t: f64, u: &[f64], y: &[f64]) -> Result<(), OfflineError> {
         self.x0.copy_from_slice(self.obs.x_hat());
         self.theta0.copy_from_slice(self.obs.theta_hat());
-        self.s.copy_from_slice(self.obs.state());
         let (n, m, nz) = (self.n, self.m, self.nz);
         let first = self.theta_jac.is_none();
         let mut jac = if first { vec![0.0; nz * m] } else { Vec::new() };
@@ -412,6 +466,11 @@ impl Reconstructor {
     /// `x̂` at the last sample.
     pub fn x_hat(&self) -> &[f64] {
         self.obs.x_hat()
+    }
+
+    /// Entries of the GPEBO state ([`Reconstructor::update_at_state`]).
+    pub fn state_len(&self) -> usize {
+        self.s.len()
     }
 
     /// `θ̂` (from the fixed `η̂`, as the runtime maps it).
@@ -534,4 +593,147 @@ pub fn undetermined_statements(
         }
     }
     out
+}
+
+/// The samples of a fit's pass and the GPEBO state after each, in a temporary file (removed
+/// when dropped; on Linux it has no name at all), so that the reconstruction needs neither a
+/// second read of the log nor a second integration. Process memory stays one buffer
+/// (64 KiB) whatever the log's length; the file takes `8 (1 + n_u + n_y + dim)` bytes per
+/// row (maglev: 104 B, 104 MB for 10⁶ rows). Past `limit` bytes, or at a failed write, the
+/// spill is abandoned (the caller then reads the log again).
+#[derive(Debug)]
+pub struct Spill {
+    w: Option<std::io::BufWriter<std::fs::File>>,
+    rec: Vec<f64>,
+    bytes: u64,
+    limit: u64,
+    rows: u64,
+}
+
+/// Default size limit of a [`Spill`]: 2 GiB (2·10⁷ maglev rows).
+pub const SPILL_LIMIT: u64 = 2 << 30;
+
+impl Spill {
+    /// A spill in the system's temporary folder for samples of `n_u` inputs, `n_y` outputs
+    /// and a GPEBO state of `dim` entries, abandoned past `limit` bytes.
+    ///
+    /// # Errors
+    ///
+    /// The temporary file could not be created.
+    pub fn new(n_u: usize, n_y: usize, dim: usize, limit: u64) -> std::io::Result<Spill> {
+        let f = tempfile::tempfile()?;
+        Ok(Spill {
+            w: Some(std::io::BufWriter::with_capacity(1 << 16, f)),
+            rec: vec![0.0; 1 + n_u + n_y + dim],
+            bytes: 0,
+            limit,
+            rows: 0,
+        })
+    }
+
+    /// The spill for the GPEBO of `d` started at `xi0`: see [`Spill::new`].
+    ///
+    /// # Errors
+    ///
+    /// As [`Spill::new`].
+    pub fn for_design(d: &Design, xi0: &[f64], limit: u64) -> Result<Spill, OfflineError> {
+        let g = Gpebo::new(
+            d,
+            &EstimatorConfig::Fixed(vec![0.0; d.regression.g.len()]),
+            xi0,
+        )?;
+        let dim = g.state_dim();
+        Spill::new(d.model.inputs.len(), d.model.outputs.len(), dim, limit)
+            .map_err(|e| OfflineError::NotSupported(format!("cannot create a temporary file: {e}")))
+    }
+
+    fn push(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        let Some(w) = self.w.as_mut() else {
+            return;
+        };
+        let n = self.rec.len();
+        if 1 + u.len() + y.len() + s.len() != n || self.bytes + 8 * n as u64 > self.limit {
+            self.w = None;
+            return;
+        }
+        self.rec[0] = t;
+        let (a, rest) = self.rec[1..].split_at_mut(u.len());
+        a.copy_from_slice(u);
+        let (b, c) = rest.split_at_mut(y.len());
+        b.copy_from_slice(y);
+        c.copy_from_slice(s);
+        let mut buf = [0u8; 8];
+        for v in &self.rec {
+            buf.copy_from_slice(&v.to_le_bytes());
+            if std::io::Write::write_all(w, &buf).is_err() {
+                self.w = None;
+                return;
+            }
+        }
+        self.bytes += 8 * n as u64;
+        self.rows += 1;
+    }
+
+    /// Whether the spill was given up (too large, or a write failed).
+    pub fn abandoned(&self) -> bool {
+        self.w.is_none()
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// The spill to read back from its start; `None` if it was abandoned or cannot be
+    /// reread (then read the log again).
+    pub fn into_reader(self) -> Option<SpillReader> {
+        use std::io::Seek;
+        let w = self.w?;
+        let mut f = w.into_inner().ok()?;
+        f.rewind().ok()?;
+        Some(SpillReader {
+            r: std::io::BufReader::with_capacity(1 << 16, f),
+            rec: self.rec,
+            rows: self.rows,
+        })
+    }
+}
+
+/// Reads back a [`Spill`], row by row.
+#[derive(Debug)]
+pub struct SpillReader {
+    r: std::io::BufReader<std::fs::File>,
+    rec: Vec<f64>,
+    rows: u64,
+}
+
+impl SpillReader {
+    /// The next row: its time, and `u`, `y`, the GPEBO state `s` filled in; `Ok(None)` at the
+    /// end.
+    ///
+    /// # Errors
+    ///
+    /// A failed read or a truncated file.
+    pub fn next_row(
+        &mut self,
+        u: &mut [f64],
+        y: &mut [f64],
+        s: &mut [f64],
+    ) -> std::io::Result<Option<f64>> {
+        use std::io::Read;
+        if self.rows == 0 {
+            return Ok(None);
+        }
+        let mut buf = [0u8; 8];
+        for v in &mut self.rec {
+            self.r.read_exact(&mut buf)?;
+            *v = f64::from_le_bytes(buf);
+        }
+        self.rows -= 1;
+        let (nu, ny) = (u.len(), y.len());
+        u.copy_from_slice(&self.rec[1..1 + nu]);
+        y.copy_from_slice(&self.rec[1 + nu..1 + nu + ny]);
+        s.copy_from_slice(&self.rec[1 + nu + ny..]);
+        Ok(Some(self.rec[0]))
+    }
 }

@@ -7,7 +7,7 @@ use gpebo::design::Design;
 use gpebo::estimation::EstimatorConfig;
 use gpebo::files::SetKind;
 use gpebo::observer::{Hold, Observer, OnlineConfig, Via};
-use gpebo::offline::{self, BatchConfig, OfflineError, Reconstructor};
+use gpebo::offline::{self, BatchConfig, OfflineError, Reconstructor, Spill};
 use gpebo::report::Format;
 use gpebo::simulation::output::OutputError;
 use serde_json::{json, Value};
@@ -444,7 +444,11 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
     let cfg = BatchConfig::default()
         .online(p.online.clone())
         .window(p.window);
-    let f = match offline::fit(d, &p.xi0, &cfg, &mut reader) {
+    // Pass 1 keeps each sample and the GPEBO's state after it in a temporary file, so that
+    // pass 2 neither parses nor integrates the log again (if the file cannot be made or grows
+    // past its limit, pass 2 reads the log again).
+    let mut spill = Spill::for_design(d, &p.xi0, offline::SPILL_LIMIT).ok();
+    let f = match offline::fit_spilling(d, &p.xi0, &cfg, &mut reader, spill.as_mut()) {
         Ok(f) => f,
         Err(e) => return stop_code(out, Stop::Offline(e)),
     };
@@ -456,10 +460,15 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         Ok(r) => r,
         Err(e) => return stop_code(out, Stop::Offline(e)),
     };
-    let mut reader = match open(out, d, &a.data, &p.spec) {
-        Ok(r) => r,
-        Err(c) => return c,
-    };
+    let mut spilled = spill.and_then(Spill::into_reader);
+    let mut again = None;
+    if spilled.is_none() {
+        again = match open(out, d, &a.data, &p.spec) {
+            Ok(r) => Some(r),
+            Err(c) => return c,
+        };
+    }
+    let mut s_row = vec![0.0; rec.state_len()];
     let mut cols = Vec::new();
     for &i in &delivered {
         cols.push(format!("{}_hat", states[i]));
@@ -476,15 +485,29 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         let refs: Vec<&str> = cols.iter().map(String::as_str).collect();
         let mut lw = LogWriter::new(w, &LogHeader::new(&[], &[]).with_extra(&refs))?;
         loop {
-            let t = match reader.next_into(&mut u, &mut y) {
-                Ok(Some(t)) => t,
-                Ok(None) => break,
-                Err(e) => {
-                    stop = Some(Stop::Offline(OfflineError::Input(e)));
-                    return Err(std::io::Error::other("stopped"));
-                }
+            let next = match (&mut spilled, &mut again) {
+                (Some(sp), _) => sp
+                    .next_row(&mut u, &mut y, &mut s_row)
+                    .map(|t| t.map(|t| (t, true))),
+                (None, Some(r)) => match r.next_into(&mut u, &mut y) {
+                    Ok(t) => Ok(t.map(|t| (t, false))),
+                    Err(e) => {
+                        stop = Some(Stop::Offline(OfflineError::Input(e)));
+                        return Err(std::io::Error::other("stopped"));
+                    }
+                },
+                (None, None) => unreachable!("one source for pass 2"),
             };
-            if let Err(e) = rec.update(t, &u, &y) {
+            let (t, from_spill) = match next? {
+                Some(x) => x,
+                None => break,
+            };
+            let done = if from_spill {
+                rec.update_at_state(t, &u, &y, &s_row)
+            } else {
+                rec.update(t, &u, &y)
+            };
+            if let Err(e) = done {
                 stop = Some(Stop::Offline(e));
                 return Err(std::io::Error::other("stopped"));
             }
