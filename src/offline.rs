@@ -16,8 +16,13 @@
 //!    regression).
 //!
 //! A separable regression `Y = ψ G(θ)` is solved for the over-parameterised `G` the same way,
-//! then `θ` from it as the runtime does; there is no Gauss–Newton refinement on `θ` itself
-//! (yet). A non-separable one is refused ([`OfflineError::NotSupported`]).
+//! then `θ` from it as the runtime does, then refined by [`gauss_newton`] on `θ` itself: the
+//! sum of squares over the whole log is `S(θ) = RSS(η̂) + (G(θ) − η̂)ᵀ A (G(θ) − η̂)` with
+//! `A = Σ ψᵀψ` (pass 1's normal equations), so every Gauss–Newton step is exact for the
+//! whole log without reading it again, and `cov(θ̂) = σ̂² (J_Gᵀ A J_G)⁻¹` with
+//! `J_G = ∂G/∂θ` and `σ̂² = S(θ̂)/(N − rank)`. [`GaussNewton::as_fit`] pushes it forward to
+//! `η = G(θ̂)` so that the [`Reconstructor`] gives `x̂(t)` and its bands from `θ̂`. A
+//! non-separable regression is refused ([`OfflineError::NotSupported`]).
 //!
 //! ```
 //! use gpebo::{design, Model, Options};
@@ -167,6 +172,8 @@ impl BatchConfig {
 pub struct Fit {
     /// The fit of `η = G(θ)`.
     pub fit: BatchFit,
+    /// The normal equations it solved (what [`gauss_newton`] refines `θ` on).
+    pub normal_equations: NormalEquations,
     /// Rows read.
     pub rows: u64,
     /// Rows inside the window (that entered the fit).
@@ -266,7 +273,12 @@ pub fn fit_spilling(
         }
     }
     let fit = ne.solve_with(&cfg.options)?;
-    Ok(Fit { fit, rows, used })
+    Ok(Fit {
+        fit,
+        normal_equations: ne,
+        rows,
+        used,
+    })
 }
 
 /// Pass 2: `x̂(t)` with `η` fixed at a fit's `η̂`, and its `±2σ` band, sample by sample
@@ -736,4 +748,324 @@ impl SpillReader {
         s.copy_from_slice(&self.rec[1 + nu + ny..]);
         Ok(Some(self.rec[0]))
     }
+}
+
+/// The outcome of [`gauss_newton`].
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct GaussNewton {
+    /// `θ̂` (length `n_z`; entries that `G` does not contain stay as they started).
+    pub theta: Vec<f64>,
+    /// The entries of `θ` that `G` contains (the unknowns of the refinement), increasing.
+    pub params: Vec<usize>,
+    /// The fit of the linearised problem at `θ̂`, in the coordinates of `params`: its
+    /// `cov` is `cov(θ̂)`, its `undetermined` the entries of `params` the log does not
+    /// determine, its `rss` is `S(θ̂)`.
+    pub fit: BatchFit,
+    /// `J_G = ∂G/∂θ` at `θ̂`, row-major `m × params.len()`.
+    pub jacobian: Vec<f64>,
+    /// `S(θ)` at the start (the over-parameterised `θ`).
+    pub rss_start: f64,
+    /// `S(θ̂)`.
+    pub rss: f64,
+    /// Steps taken.
+    pub iterations: usize,
+    /// Whether the last step was below the tolerance (otherwise the iteration stopped at
+    /// its cap, or where no step along the Gauss–Newton direction decreased `S`).
+    pub converged: bool,
+}
+
+/// `G(θ)` and `∂G/∂θ` of a design, numerically.
+struct GMap {
+    g: Vec<crate::expr::Expr>,
+    /// `∂G_m/∂θ_j` (total: through `z_j(0) = ξ_j(0) − θ_j` too), for `j` in `params`.
+    dg: Vec<Vec<crate::expr::Expr>>,
+    params: Vec<usize>,
+    values: Vec<f64>,
+    theta_syms: Vec<usize>,
+    initial: Vec<Option<usize>>,
+    xi0: Vec<f64>,
+}
+
+impl GMap {
+    fn new(d: &Design, xi0: &[f64]) -> Result<GMap, OfflineError> {
+        let reg = &d.regression;
+        let nz = reg.theta.len();
+        let syms = crate::observer::RuntimeSymbols::of(d);
+        let mut values = vec![f64::NAN; syms.table.len().max(reg.symbols.len())];
+        let pv = d.model.parameter_values();
+        for (sym, _) in &d.model.parameters {
+            values[sym.index()] = pv.get(sym.index()).copied().unwrap_or(f64::NAN);
+        }
+        for (sym, v) in reg.xi0.iter().zip(xi0) {
+            values[sym.index()] = *v;
+        }
+        let bad = |e: crate::expr::SymError| {
+            OfflineError::NotSupported(format!("Gauss–Newton: ∂G/∂θ: {e}"))
+        };
+        let mut params = Vec::new();
+        let mut dg = Vec::new();
+        for j in 0..nz {
+            let mut col = Vec::with_capacity(reg.g.len());
+            let mut any = false;
+            for g in &reg.g {
+                let mut e = g.diff(reg.theta[j]).map_err(bad)?;
+                if let Some(c) = reg.initial[j] {
+                    let dc = g.diff(c).map_err(bad)?;
+                    e = e.sub(&dc);
+                }
+                any |= !e.is_zero();
+                col.push(e);
+            }
+            if any {
+                params.push(j);
+                dg.push(col);
+            }
+        }
+        Ok(GMap {
+            g: reg.g.clone(),
+            dg,
+            params,
+            values,
+            theta_syms: reg.theta.iter().map(|s| s.index()).collect(),
+            initial: reg.initial.iter().map(|c| c.map(|c| c.index())).collect(),
+            xi0: xi0.to_vec(),
+        })
+    }
+
+    fn load(&mut self, theta: &[f64]) {
+        for (j, &sym) in self.theta_syms.iter().enumerate() {
+            self.values[sym] = theta[j];
+            if let Some(c) = self.initial[j] {
+                self.values[c] = self.xi0[j] - theta[j];
+            }
+        }
+    }
+
+    fn g(&mut self, theta: &[f64], out: &mut [f64]) {
+        self.load(theta);
+        for (o, e) in out.iter_mut().zip(&self.g) {
+            *o = e.eval(&self.values);
+        }
+    }
+
+    /// Row-major `m × params.len()`.
+    fn jacobian(&mut self, theta: &[f64], out: &mut [f64]) {
+        self.load(theta);
+        let q = self.params.len();
+        for (k, col) in self.dg.iter().enumerate() {
+            for (mi, e) in col.iter().enumerate() {
+                out[mi * q + k] = e.eval(&self.values);
+            }
+        }
+    }
+}
+
+/// Gauss–Newton on `θ` itself for a separable regression `Y = ψ G(θ)`, from `theta0` (the
+/// over-parameterised fit's `θ`, as the runtime maps `η̂`), on the sums of pass 1 (see the
+/// module documentation): no further pass over the log. Each step solves the linearised
+/// problem with the same solver as the fit (equilibration, excited subspace, the threshold of
+/// `cfg.options`) and is halved until `S` does not increase.
+///
+/// # Errors
+///
+/// [`OfflineError::NotSupported`] for a design whose regression is not separable or whose
+/// `G` cannot be differentiated; [`OfflineError::Batch`] if a linearised problem cannot be
+/// solved.
+pub fn gauss_newton(
+    d: &Design,
+    xi0: &[f64],
+    cfg: &BatchConfig,
+    f: &Fit,
+    theta0: &[f64],
+) -> Result<GaussNewton, OfflineError> {
+    if d.regression.kind != Kind::Separable {
+        return Err(OfflineError::NotSupported(
+            "Gauss–Newton refines θ of a separable regression only".into(),
+        ));
+    }
+    let ne = &f.normal_equations;
+    let m = ne.dim();
+    let mut a = vec![0.0; m * m];
+    ne.information(&mut a);
+    let eta_ls = &f.fit.eta;
+    let rss_min = f.fit.rss;
+    let mut map = GMap::new(d, xi0)?;
+    let q = map.params.len();
+    if q == 0 {
+        return Err(OfflineError::NotSupported(
+            "Gauss–Newton: G does not depend on θ".into(),
+        ));
+    }
+    let (mut g, mut r, mut ar) = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
+    let mut jac = vec![0.0; m * q];
+    // S(θ) = RSS(η̂) + (G − η̂)ᵀ A (G − η̂): no cancellation of large sums.
+    let s_of = |map: &mut GMap, th: &[f64], g: &mut [f64]| -> f64 {
+        map.g(th, g);
+        let mut acc = 0.0;
+        for i in 0..m {
+            let di = g[i] - eta_ls[i];
+            let mut row = 0.0;
+            for k in 0..m {
+                row += a[i * m + k] * (g[k] - eta_ls[k]);
+            }
+            acc += di * row;
+        }
+        rss_min + acc.max(0.0)
+    };
+    let mut theta = theta0.to_vec();
+    let rss_start = s_of(&mut map, &theta, &mut g);
+    let mut s = rss_start;
+    let (mut iterations, mut converged) = (0, false);
+    let mut trial = theta.clone();
+    // The linearised problem at θ: A' = JᵀAJ, b' = Jᵀ A (η̂ − G) (= Jᵀ(b − A G)).
+    let linearised = |map: &mut GMap,
+                      th: &[f64],
+                      s: f64,
+                      g: &mut [f64],
+                      r: &mut [f64],
+                      ar: &mut [f64],
+                      jac: &mut [f64]|
+     -> Result<BatchFit, OfflineError> {
+        map.g(th, g);
+        map.jacobian(th, jac);
+        for i in 0..m {
+            r[i] = eta_ls[i] - g[i];
+        }
+        for i in 0..m {
+            ar[i] = (0..m).map(|k| a[i * m + k] * r[k]).sum();
+        }
+        let mut aq = vec![0.0; q * q];
+        let mut bq = vec![0.0; q];
+        let mut aj = vec![0.0; m * q];
+        for i in 0..m {
+            for l in 0..q {
+                aj[i * q + l] = (0..m).map(|k| a[i * m + k] * jac[k * q + l]).sum();
+            }
+        }
+        for k in 0..q {
+            for l in 0..q {
+                aq[k * q + l] = (0..m).map(|i| jac[i * q + k] * aj[i * q + l]).sum();
+            }
+            bq[k] = (0..m).map(|i| jac[i * q + k] * ar[i]).sum();
+        }
+        let lin =
+            NormalEquations::from_sums(&aq, &bq, s, ne.equations(), ne.samples(), ne.weight_sum());
+        Ok(lin.solve_with(&cfg.options)?)
+    };
+    for _ in 0..50 {
+        let step = linearised(&mut map, &theta, s, &mut g, &mut r, &mut ar, &mut jac)?;
+        let mut h = 1.0;
+        let mut accepted = false;
+        for _ in 0..30 {
+            for (k, &j) in map.params.iter().enumerate() {
+                trial[j] = theta[j] + h * step.eta[k];
+            }
+            let st = s_of(&mut map, &trial, &mut g);
+            if st <= s {
+                accepted = true;
+                s = st;
+                break;
+            }
+            h *= 0.5;
+        }
+        if !accepted {
+            // No decrease along the direction: θ is at the minimum to rounding.
+            converged = true;
+            break;
+        }
+        iterations += 1;
+        let small = map.params.iter().enumerate().all(|(k, &j)| {
+            (h * step.eta[k]).abs() <= 1e-12 * theta[j].abs().max(trial[j].abs()).max(1e-300)
+                || h * step.eta[k] == 0.0
+        });
+        theta.copy_from_slice(&trial);
+        if small {
+            converged = true;
+            break;
+        }
+    }
+    let mut fit = linearised(&mut map, &theta, s, &mut g, &mut r, &mut ar, &mut jac)?;
+    // The linearised problem's own RSS at its step is S minus a rounding-level decrease:
+    // report S(θ̂) itself.
+    fit.rss = s;
+    Ok(GaussNewton {
+        theta,
+        params: map.params.clone(),
+        fit,
+        jacobian: jac,
+        rss_start,
+        rss: s,
+        iterations,
+        converged,
+    })
+}
+
+impl GaussNewton {
+    /// The refined `θ̂` as a fit of `η`: `η = G(θ̂)`, `cov(η) = J_G cov(θ̂) J_Gᵀ`, and the
+    /// entries of `η` that depend on an undetermined entry of `θ` as undetermined; the rest
+    /// (residual, condition, unexcited directions of `η`) from the over-parameterised fit
+    /// `ls`. A [`Reconstructor`] built from it delivers this `θ̂` (the runtime's map from
+    /// `η` inverts `G` on its image) and bands from `cov(θ̂)`.
+    pub fn as_fit(&self, d: &Design, xi0: &[f64], ls: &BatchFit) -> BatchFit {
+        let m = ls.eta.len();
+        let q = self.params.len();
+        let mut out = ls.clone();
+        if let Ok(mut map) = GMap::new(d, xi0) {
+            map.g(&self.theta, &mut out.eta);
+        }
+        let j = &self.jacobian;
+        let und_theta: Vec<bool> = (0..q).map(|k| self.fit.undetermined.contains(&k)).collect();
+        out.undetermined = (0..m)
+            .filter(|&i| (0..q).any(|k| und_theta[k] && j[i * q + k] != 0.0))
+            .collect();
+        out.cov = self.fit.cov.as_ref().map(|c| {
+            let mut cov = vec![0.0; m * m];
+            for i in 0..m {
+                for l in 0..m {
+                    let mut acc = 0.0;
+                    for k in 0..q {
+                        for r in 0..q {
+                            acc += j[i * q + k] * c[k * q + r] * j[l * q + r];
+                        }
+                    }
+                    cov[i * m + l] = acc;
+                }
+            }
+            cov
+        });
+        out.half_width = out.cov.as_ref().map(|c| {
+            (0..m)
+                .map(|i| {
+                    if out.undetermined.contains(&i) {
+                        f64::INFINITY
+                    } else {
+                        2.0 * c[i * m + i].max(0.0).sqrt()
+                    }
+                })
+                .collect()
+        });
+        out.sigma2 = self.fit.sigma2;
+        out.dof = self.fit.dof;
+        out.rss = self.rss;
+        out
+    }
+}
+
+/// `θ̂` from a fixed `η`, as the runtime maps it (the θ entries of `G`, the initial values,
+/// the entries recovered from products; 0 for entries the regression does not estimate).
+///
+/// # Errors
+///
+/// [`OfflineError::Observer`] for a bad `ξ(0)` or an `η` of the wrong length.
+pub fn theta_of_eta(d: &Design, xi0: &[f64], eta: &[f64]) -> Result<Vec<f64>, OfflineError> {
+    let mut g = Gpebo::new(d, &EstimatorConfig::Fixed(eta.to_vec()), xi0)?;
+    let mut s = vec![0.0; g.state_dim()];
+    g.init(&mut s);
+    let (u, y) = (
+        vec![0.0; d.model.inputs.len()],
+        vec![0.0; d.model.outputs.len()],
+    );
+    g.estimate_at_eta(0.0, &u, &y, &s, eta);
+    Ok(g.theta_hat().to_vec())
 }

@@ -525,3 +525,164 @@ fn the_hold_s_error_shrinks_at_its_order() {
         }
     }
 }
+
+/// The maglev scenario (separable regression) with `[simulation]` and `[noise]` replaced.
+fn maglev_noisy(t_end: f64, sample: f64, noise: f64, seed: u64) -> Scenario {
+    let src = std::fs::read_to_string("scenarios/maglev.toml").unwrap();
+    let mut out = String::new();
+    for line in src.lines() {
+        let l = line.trim_start();
+        if l.starts_with("t_end =") {
+            out.push_str(&format!("t_end = {t_end:e}\n"));
+        } else if l.starts_with("sample =") {
+            out.push_str(&format!("sample = {sample:e}\n"));
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str(&format!("\n[noise]\nseed = {seed}\ny = {noise:e}\n"));
+    let file = ScenarioFile::parse(
+        "maglev_noisy.toml",
+        std::sync::Arc::new(out),
+        Some(Path::new("scenarios")),
+    )
+    .unwrap();
+    Scenario::resolve(file).unwrap()
+}
+
+/// One noisy log of a separable design through the batch fit: `(θ from the over-parameterised
+/// least squares, the Gauss–Newton result, the θ̂ and 2σ per entry the Reconstructor delivers
+/// from the refined fit)`.
+fn ls_and_gauss_newton(
+    sc: &Scenario,
+    hold: gpebo::observer::Hold,
+) -> (Vec<f64>, gpebo::offline::GaussNewton, Vec<f64>, Vec<f64>) {
+    use gpebo::offline::{fit, gauss_newton, theta_of_eta, BatchConfig, Reconstructor};
+    use gpebo::offline::{SampleSource, Samples};
+    let d = &sc.design;
+    let cols = gpebo::Columns::of(d);
+    let mut rec = gpebo::simulation::Recorder::default();
+    let (_, r) = gpebo::simulation::run(sc, &mut [&mut rec]);
+    r.unwrap();
+    let t = rec.column(0);
+    let nu = d.model.inputs.len();
+    let mut u = Vec::new();
+    for k in 0..t.len() {
+        for j in 0..nu {
+            u.push(rec.data[k * rec.width + cols.u(j)]);
+        }
+    }
+    let y = rec.column(cols.y(0));
+    let cfg = BatchConfig::default().online(gpebo::OnlineConfig::default().hold(hold));
+    let f = fit(d, &sc.xi0, &cfg, &mut Samples::new(&t, &u, &y)).unwrap();
+    let th_ls = theta_of_eta(d, &sc.xi0, &f.fit.eta).unwrap();
+    let gn = gauss_newton(d, &sc.xi0, &cfg, &f, &th_ls).unwrap();
+    assert!(gn.rss <= gn.rss_start * (1.0 + 1e-12), "{gn:?}");
+    // The Reconstructor built from the refined fit delivers the refined θ̂ and cov(θ̂).
+    let rf = gn.as_fit(d, &sc.xi0, &f.fit);
+    let mut recon = Reconstructor::new(d, &sc.xi0, &cfg, &rf).unwrap();
+    let mut src = Samples::new(&t, &u, &y);
+    let (mut uk, mut yk) = (vec![0.0; nu], vec![0.0]);
+    let t0 = src.next_sample(&mut uk, &mut yk).unwrap().unwrap();
+    recon.update(t0, &uk, &yk).unwrap();
+    let (_, half) = recon.theta_covariance().unwrap();
+    (th_ls, gn, recon.theta_hat().to_vec(), half)
+}
+
+/// Gauss–Newton on θ for a separable regression whose noise stays in the residual (`y` enters
+/// neither `W` nor `L`, so `ξ`, `Φ` are exact and the samples' residuals independent): over
+/// 50 seeds its θ̂ is closer to the truth than the over-parameterised least squares' θ (as
+/// the runtime maps it), the Reconstructor delivers it with the band of `cov(θ̂)` from the
+/// Gauss–Newton Jacobian, and that ±2σ band covers the truth in a plausible fraction of runs.
+#[test]
+fn gauss_newton_on_a_separable_log_is_closer_and_its_band_is_honest() {
+    use gpebo::observer::Hold;
+    // y = x1 + x1²: G = (z1(0), z2(0), z1(0)², z2(0)², z1(0) z2(0)), θ through initial values.
+    let model = gpebo::Model::from_toml_str(
+        r#"
+        name = "oscillator, measured through a quadratic sensor"
+        states = ["x1", "x2"]
+        outputs = ["y"]
+        [dynamics]
+        x1 = "x2"
+        x2 = "-4*x1"
+        [output]
+        y = "x1 + x1^2"
+        "#,
+        "osc.toml",
+    )
+    .unwrap();
+    let d = gpebo::design(&model, &gpebo::Options::default()).unwrap();
+    assert_eq!(d.regression.kind, gpebo::regression::Kind::Separable);
+    let (mut inside, mut total) = (0, 0);
+    let (mut err_ls, mut err_gn) = (0.0f64, 0.0f64);
+    let seeds = 50;
+    for seed in 0..seeds {
+        let sc = Scenario::builder(d.clone())
+            .x0(&[0.8, 0.5])
+            .xi0(&[0.0, 0.0])
+            .t_end(5.0)
+            .sample(1e-2)
+            .noise("y", 2e-2)
+            .seed(seed)
+            .build()
+            .unwrap();
+        let (th_ls, gn, delivered, half) = ls_and_gauss_newton(&sc, Hold::Linear);
+        assert!(gn.converged, "seed {seed}: {gn:?}");
+        assert_eq!(gn.params, vec![0, 1]);
+        for (k, &j) in gn.params.iter().enumerate() {
+            let th = sc.theta[j];
+            assert!(
+                (delivered[j] - gn.theta[j]).abs() <= 1e-9 * th.abs(),
+                "seed {seed}: θ{} delivered {} vs Gauss–Newton {}",
+                j + 1,
+                delivered[j],
+                gn.theta[j]
+            );
+            let h = 2.0 * gn.fit.cov.as_ref().unwrap()[k * gn.params.len() + k].sqrt();
+            assert!((half[j] - h).abs() <= 1e-6 * h, "{} vs {h}", half[j]);
+            err_ls += (th_ls[j] - th).powi(2);
+            err_gn += (gn.theta[j] - th).powi(2);
+            total += 1;
+            if (gn.theta[j] - th).abs() <= h {
+                inside += 1;
+            }
+        }
+    }
+    let frac = inside as f64 / total as f64;
+    let (rms_ls, rms_gn) = (
+        (err_ls / total as f64).sqrt(),
+        (err_gn / total as f64).sqrt(),
+    );
+    eprintln!(
+        "Gauss–Newton over {seeds} seeds: rms error of θ̂ {rms_gn:.3e} (over-parameterised {rms_ls:.3e}); ±2σ coverage {inside}/{total} = {frac:.3}"
+    );
+    assert!(rms_gn <= rms_ls, "{rms_gn} > {rms_ls}");
+    assert!((0.85..=1.0).contains(&frac), "{inside}/{total}");
+}
+
+/// The maglev regression (separable) from noisy logs: Gauss–Newton's θ̂ is closer to the truth
+/// than the over-parameterised θ. (Its band is not honest here, nor the least squares': `y`
+/// enters `L` and `W`, so the noise is integrated into `ξ` and the regressor; the band covers
+/// the residual's noise only. Measured: coverage 7 % over 50 seeds.)
+#[test]
+fn gauss_newton_on_noisy_maglev_logs_is_closer() {
+    use gpebo::observer::Hold;
+    let (mut err_ls, mut err_gn, mut n) = (0.0f64, 0.0f64, 0);
+    for seed in 0..10 {
+        let sc = maglev_noisy(0.5, 1e-4, 1e-2, seed);
+        let (th_ls, gn, delivered, _) = ls_and_gauss_newton(&sc, Hold::Linear);
+        assert_eq!(gn.params, vec![0, 1, 2, 3]);
+        for &j in &gn.params {
+            let th = sc.theta[j];
+            assert!((delivered[j] - gn.theta[j]).abs() <= 1e-9 * th.abs());
+            err_ls += ((th_ls[j] - th) / th).powi(2);
+            err_gn += ((gn.theta[j] - th) / th).powi(2);
+            n += 1;
+        }
+    }
+    let (rms_ls, rms_gn) = ((err_ls / n as f64).sqrt(), (err_gn / n as f64).sqrt());
+    eprintln!("maglev, 10 noisy logs: relative rms error of θ̂ {rms_gn:.3e} (Gauss–Newton), {rms_ls:.3e} (over-parameterised)");
+    assert!(rms_gn <= rms_ls, "{rms_gn} > {rms_ls}");
+}

@@ -348,6 +348,56 @@ impl NormalEquations {
         Ok(())
     }
 
+    /// Normal equations from their sums: `A = Σ w ψᵀψ` (row-major `m × m`, only the upper
+    /// triangle is read), `b = Σ w ψᵀY`, `c = Σ w YᵀY`, over `equations` scalar equations
+    /// in `samples` samples of total weight `weight_sum`. For a problem derived from another
+    /// one's sums (the linearised problem of a Gauss–Newton step on `η = G(θ)`: `A' = JᵀAJ`,
+    /// `b' = Jᵀ(b − A G)`, `c' = S(θ)`), so that [`NormalEquations::solve`] gives its step,
+    /// covariance, rank and unexcited directions.
+    ///
+    /// # Panics
+    ///
+    /// If `a` is not `m × m` for `m = b.len()`.
+    pub fn from_sums(
+        a: &[f64],
+        b: &[f64],
+        c: f64,
+        equations: u64,
+        samples: u64,
+        weight_sum: f64,
+    ) -> NormalEquations {
+        let m = b.len();
+        assert_eq!(a.len(), m * m, "NormalEquations::from_sums: a is not m × m");
+        let mut ne = NormalEquations::new(m);
+        for i in 0..m {
+            for j in i..m {
+                ne.a[packed_index(m, i, j)] = a[i * m + j];
+            }
+        }
+        ne.b.copy_from_slice(b);
+        ne.c = c;
+        ne.w_sum = weight_sum;
+        ne.equations = equations;
+        ne.samples = samples;
+        ne.calls = samples;
+        ne
+    }
+
+    /// `b = Σ w ψᵀY` (length `m`).
+    pub fn rhs(&self) -> Vec<f64> {
+        self.b.iter().zip(&self.b_c).map(|(s, c)| s + c).collect()
+    }
+
+    /// Samples added so far (with a positive weight).
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// `Σ w` over the equations.
+    pub fn weight_sum(&self) -> f64 {
+        self.w_sum
+    }
+
     /// The information matrix `Σ w ψᵀψ`, row-major `m × m`, into `out`.
     ///
     /// # Panics

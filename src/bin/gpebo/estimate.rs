@@ -456,7 +456,30 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         return usage("--window: no sample of the log lies inside it".into());
     }
     let ls = reader.summary();
-    let mut rec = match Reconstructor::new(d, &p.xi0, &cfg, &f.fit) {
+    // A separable regression: θ from the over-parameterised G, then Gauss–Newton on θ itself
+    // (on pass 1's sums, no further pass); x̂ and the bands then come from its θ̂, cov(θ̂).
+    let mut gn = None;
+    let mut theta_ls = None;
+    if d.regression.kind == gpebo::regression::Kind::Separable {
+        let th0 = match offline::theta_of_eta(d, &p.xi0, &f.fit.eta) {
+            Ok(t) => t,
+            Err(e) => return stop_code(out, Stop::Offline(e)),
+        };
+        match offline::gauss_newton(d, &p.xi0, &cfg, &f, &th0) {
+            Ok(g) => gn = Some(g),
+            Err(e) => {
+                if !out.quiet {
+                    say!("note: Gauss–Newton on θ not done ({e}); θ from the least-squares G(θ)");
+                }
+            }
+        }
+        theta_ls = Some(th0);
+    }
+    let rec_fit = match &gn {
+        Some(g) => g.as_fit(d, &p.xi0, &f.fit),
+        None => f.fit.clone(),
+    };
+    let mut rec = match Reconstructor::new(d, &p.xi0, &cfg, &rec_fit) {
         Ok(r) => r,
         Err(e) => return stop_code(out, Stop::Offline(e)),
     };
@@ -537,7 +560,7 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         Err(e) => return write_error(&OutputError::File(e)),
     };
     let fit = &f.fit;
-    let statements = offline::undetermined_statements(d, fit, &rec.undetermined_dependence());
+    let statements = offline::undetermined_statements(d, &rec_fit, &rec.undetermined_dependence());
     let theta_cov = rec.theta_covariance();
     let reg = &d.regression;
     let m = &d.model;
@@ -574,7 +597,25 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         "model": m.name,
         "model_file": m.path,
         "regression": reg.kind.as_str(),
-        "gauss_newton": "not done: θ comes from the least-squares G(θ) as the runtime maps it",
+        "gauss_newton": match (&gn, &theta_ls) {
+            (Some(g), Some(t0)) => json!({
+                "done": true,
+                "iterations": g.iterations,
+                "converged": g.converged,
+                "rss_start": g.rss_start,
+                "rss": g.rss,
+                "theta_least_squares": t0,
+                "parameters": g.params.iter().map(|j| format!("theta{}", j + 1)).collect::<Vec<_>>(),
+            }),
+            _ => json!({
+                "done": false,
+                "why": if d.regression.kind == gpebo::regression::Kind::Separable {
+                    "the refinement failed: θ comes from the least-squares G(θ) as the runtime maps it"
+                } else {
+                    "a linear regression: the least-squares θ is already the minimiser"
+                },
+            }),
+        },
         "xi0": p.xi0,
         "window": p.window.map(|(a, b)| vec![a, b]),
         "log": log_json(&reader, &ls, a, &p),
