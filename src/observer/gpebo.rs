@@ -797,8 +797,15 @@ impl StateObserver for Gpebo {
 
     /// `ξ̇`, `Φ̇` and the estimator's flow read `ξ`, `Φ`, `y`, `u` and the estimator's own
     /// state, never `x̂` or `θ̂`: loading the point is enough (the reconstruction is skipped).
+    /// Except with an angle delivered through `atan2`: its unwrapping remembers the last
+    /// value of every evaluation, so skipping the stages' would pick other branches than the
+    /// closed loop's observer (which evaluates the estimates at every stage).
     fn prepare(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
-        self.load(t, u, y, s);
+        if self.routes.iter().any(|r| r.period.is_some()) {
+            self.estimate(t, u, y, s);
+        } else {
+            self.load(t, u, y, s);
+        }
     }
 
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
