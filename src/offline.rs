@@ -6,14 +6,18 @@
 //!    measured signals only, not on any estimate) and every sample inside the window adds
 //!    `Y = ψ η` to the [`NormalEquations`] (weight 1 per sample); the solve gives `η̂` (the
 //!    estimate of `G(θ)`), its covariance and the unexcited directions. Memory: `O(m²)`.
-//! 2. [`Reconstructor`] (pass 2, over the log again): the same GPEBO with `η` fixed at `η̂`
+//! 2. [`Reconstructor`] (pass 2, over the log again, or over the [`Spill`] that
+//!    [`fit_spilling`] wrote in pass 1, which spares parsing and integrating the log a second
+//!    time): the same GPEBO with `η` fixed at `η̂`
 //!    gives `x̂(t)` from the first sample, by the one reconstruction code the online observer
 //!    runs (`θ̂` from `η̂` as the runtime does: the θ entries of `G`, initial values, the
 //!    entries recovered from products), and the `±2σ` band of each state: `x̂` is a function
 //!    of `η`, so `σ²_x̂i = a_iᵀ cov(η̂) a_i` with `a_i = ∂x̂_i/∂η` by forward differences
 //!    through [`Gpebo::estimate_at_eta`] (`m + 1` evaluations of the reconstruction per
 //!    sample; exact up to rounding where `x̂_i` is affine in `η`, the theta route of a linear
-//!    regression).
+//!    regression). Where every state takes the theta route
+//!    ([`Gpebo::x_hat_affine_in_theta`]), only the first sample does that; after it
+//!    `a_i = −Φ_i ∂θ̂/∂η` by the chain rule (`∂θ̂/∂η` is constant).
 //!
 //! A separable regression `Y = ψ G(θ)` is solved for the over-parameterised `G` the same way,
 //! then `θ` from it as the runtime does, then refined by [`gauss_newton`] on `θ` itself: the
