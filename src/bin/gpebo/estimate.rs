@@ -651,6 +651,16 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         gpebo::escape::num(fit.residual_rms),
         gpebo::escape::num(fit.condition)
     ));
+    if let Some(g) = &gn {
+        lines.push(format!(
+            "  θ refined by Gauss–Newton on θ itself ({} step{}{}): sum of squares {} → {}",
+            g.iterations,
+            if g.iterations == 1 { "" } else { "s" },
+            if g.converged { "" } else { ", not converged" },
+            gpebo::escape::num(g.rss_start),
+            gpebo::escape::num(g.rss)
+        ));
+    }
     for (j, th) in theta_hat.iter().enumerate() {
         let hw = theta_cov.as_ref().map_or(f64::NAN, |(_, h)| h[j]);
         let band = if hw.is_finite() {
