@@ -129,6 +129,7 @@ fn estimate(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("estimate");
     g.sample_size(10);
+    g.measurement_time(std::time::Duration::from_secs(10));
     g.bench_function("online_ls_drem", |b| b.iter(|| online(&d, &sc, &csv)));
     g.bench_function("batch", |b| b.iter(|| batch(&d, &sc, &csv)));
     g.finish();
