@@ -686,3 +686,123 @@ fn gauss_newton_on_noisy_maglev_logs_is_closer() {
     eprintln!("maglev, 10 noisy logs: relative rms error of θ̂ {rms_gn:.3e} (Gauss–Newton), {rms_ls:.3e} (over-parameterised)");
     assert!(rms_gn <= rms_ls, "{rms_gn} > {rms_ls}");
 }
+
+/// Pass 2 from the spill (the GPEBO state written in pass 1) gives exactly what pass 2 over
+/// the log again gives: the same x̂ and bands, bit for bit, for a theta-route design (the
+/// chain-rule bands) and for the pendulum (an angle through atan2: forward differences).
+#[test]
+fn the_spill_reconstructs_bit_for_bit_as_a_second_pass() {
+    use gpebo::offline::{fit, fit_spilling, BatchConfig, Reconstructor, Spill, SPILL_LIMIT};
+    use gpebo::offline::{SampleSource, Samples};
+    for path in [
+        "scenarios/levine_marino.toml",
+        "scenarios/pendulum_velocity.toml",
+    ] {
+        let mut sc = Scenario::resolve(ScenarioFile::read(Path::new(path)).unwrap()).unwrap();
+        sc.t_end = 2.0;
+        sc.sample = 1e-2;
+        let d = sc.design.clone();
+        let cols = gpebo::Columns::of(&d);
+        let mut rec = gpebo::simulation::Recorder::default();
+        gpebo::simulation::run(&sc, &mut [&mut rec]).1.unwrap();
+        let (nu, ny) = (d.model.inputs.len(), d.model.outputs.len());
+        let t = rec.column(0);
+        let (mut u, mut y) = (Vec::new(), Vec::new());
+        for row in rec.data.chunks(rec.width) {
+            u.extend((0..nu).map(|j| row[cols.u(j)]));
+            y.extend((0..ny).map(|j| row[cols.y(j)]));
+        }
+        let cfg = BatchConfig::default();
+        let plain = fit(&d, &sc.xi0, &cfg, &mut Samples::new(&t, &u, &y)).unwrap();
+        let mut spill = Spill::for_design(&d, &sc.xi0, SPILL_LIMIT).unwrap();
+        let f = fit_spilling(
+            &d,
+            &sc.xi0,
+            &cfg,
+            &mut Samples::new(&t, &u, &y),
+            Some(&mut spill),
+        )
+        .unwrap();
+        assert_eq!(f.fit.eta, plain.fit.eta);
+        assert_eq!(spill.rows(), t.len() as u64);
+        let mut again = Reconstructor::new(&d, &sc.xi0, &cfg, &f.fit).unwrap();
+        let mut from_spill = Reconstructor::new(&d, &sc.xi0, &cfg, &f.fit).unwrap();
+        let mut src = Samples::new(&t, &u, &y);
+        let mut sp = spill.into_reader().unwrap();
+        let (mut u1, mut y1, mut u2, mut y2) =
+            (vec![0.0; nu], vec![0.0; ny], vec![0.0; nu], vec![0.0; ny]);
+        let mut s = vec![0.0; from_spill.state_len()];
+        let mut n = 0;
+        while let Some(t1) = src.next_sample(&mut u1, &mut y1).unwrap() {
+            let t2 = sp.next_row(&mut u2, &mut y2, &mut s).unwrap().unwrap();
+            assert_eq!((t1, &u1, &y1), (t2, &u2, &y2));
+            again.update(t1, &u1, &y1).unwrap();
+            from_spill.update_at_state(t2, &u2, &y2, &s).unwrap();
+            for (a, b) in again.x_hat().iter().zip(from_spill.x_hat()) {
+                assert!(
+                    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                    "{path} t={t1}: {a} vs {b}"
+                );
+            }
+            for (a, b) in again.half_width().iter().zip(from_spill.half_width()) {
+                assert!(
+                    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                    "{path} t={t1}: band {a} vs {b}"
+                );
+            }
+            n += 1;
+        }
+        assert!(sp.next_row(&mut u2, &mut y2, &mut s).unwrap().is_none());
+        assert_eq!(n, t.len());
+    }
+}
+
+/// `gpebo estimate --batch` of a separable design (maglev) refines θ by Gauss–Newton and says
+/// so in the summary and on the terminal.
+#[test]
+fn batch_of_a_separable_log_runs_gauss_newton() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = scenario_copy(dir.path(), "maglev", 1e-5, 1e-4);
+    let sc = resolve(&sc_path);
+    let log = simulate_log(dir.path(), &sc_path);
+    let out = dir.path().join("est");
+    let o = estimate(&[
+        "models/maglev.toml",
+        "--data",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--batch",
+        "--interp",
+        "linear",
+        "--no-plots",
+        "--xi0",
+        &xi0_arg(&sc),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("θ refined by Gauss–Newton on θ itself"),
+        "{text}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let gn = &v["gauss_newton"];
+    assert_eq!(gn["done"], true, "{gn}");
+    assert_eq!(gn["converged"], true, "{gn}");
+    assert!(gn["rss"].as_f64().unwrap() <= gn["rss_start"].as_f64().unwrap());
+    for (j, th) in sc.theta.iter().enumerate() {
+        let got = v["theta"][j]["value"].as_f64().unwrap();
+        // At a 0.1 ms sample the linear hold's error is ~2e-3 of θ (docs/performance.md).
+        assert!(
+            (got - th).abs() < 1e-2 * th.abs(),
+            "theta{}: {got} vs {th}",
+            j + 1
+        );
+    }
+}
