@@ -310,6 +310,10 @@ pub struct Reconstructor {
     affine: bool,
     /// `∂x̂/∂θ̂` at the last sample (`n × n_z`), for the affine case.
     sx: Vec<f64>,
+    /// Whether `sx` is that of the last sample (not at the first, done by differences).
+    sx_current: bool,
+    /// `cov(θ̂)` (`n_z × n_z`), for the affine case, once known.
+    cov_theta: Option<Vec<f64>>,
 }
 
 impl Reconstructor {
@@ -351,6 +355,8 @@ impl Reconstructor {
             dep: vec![false; n * m],
             affine,
             sx: vec![0.0; n * nz],
+            sx_current: false,
+            cov_theta: None,
             obs,
         })
     }
@@ -413,6 +419,7 @@ impl Reconstructor {
         if !first && self.affine {
             // x̂ = ξ − Φ θ̂(η): ∂x̂/∂η = (∂x̂/∂θ̂) J, J = ∂θ̂/∂η (constant: θ̂ depends on η̂ only).
             g.x_hat_theta_sensitivity(&mut self.sx);
+            self.sx_current = true;
             let j = self.theta_jac.as_deref().unwrap_or_default();
             for i in 0..n {
                 let sx = &self.sx[i * nz..(i + 1) * nz];
@@ -461,8 +468,13 @@ impl Reconstructor {
     }
 
     /// The half-widths from the sensitivities `a` at the last sample.
+    /// In the affine case `σ²_x̂i = sx_i cov(θ̂) sx_iᵀ` (`n_z²` instead of `m²` operations;
+    /// the same number up to rounding, `cov(θ̂) = J cov(η̂) Jᵀ`).
     fn bands(&mut self) {
-        let (n, m) = (self.n, self.m);
+        let (n, m, nz) = (self.n, self.m, self.nz);
+        if self.affine && self.cov_theta.is_none() {
+            self.cov_theta = self.theta_covariance().map(|(c, _)| c);
+        }
         for i in 0..n {
             let a = &self.a[i * m..(i + 1) * m];
             let blind = (0..m).any(|k| {
@@ -471,9 +483,12 @@ impl Reconstructor {
             self.half[i] = if blind {
                 f64::INFINITY
             } else {
-                match &self.cov {
-                    Some(c) => 2.0 * quad(a, c, m).max(0.0).sqrt(),
-                    None => f64::NAN,
+                match (&self.cov_theta, &self.cov) {
+                    (Some(c), _) if self.affine && self.sx_current => {
+                        2.0 * quad(&self.sx[i * nz..(i + 1) * nz], c, nz).max(0.0).sqrt()
+                    }
+                    (_, Some(c)) => 2.0 * quad(a, c, m).max(0.0).sqrt(),
+                    _ => f64::NAN,
                 }
             };
         }
