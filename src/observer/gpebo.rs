@@ -207,6 +207,8 @@ pub struct Gpebo {
     /// W's non-zero entries, L, Y, ψ.
     tape: Tape,
     tape_out: Vec<f64>,
+    /// W's non-zero entries and L only, when the estimator has no state (see `build`).
+    flow_tape: Option<Tape>,
     scratch: Vec<f64>,
     values: Vec<f64>,
     phi_now: Vec<f64>,
@@ -465,6 +467,10 @@ impl Gpebo {
             })
             .collect();
         let tape = Tape::compile(&exprs, nsym, &consts);
+        // An estimator without a state (a fixed η: the batch fit's passes) does not read Y, ψ
+        // in the flow: W and L alone, a third of the work for maglev.
+        let flow_tape = (estimator.state_dim() == 0)
+            .then(|| Tape::compile(&exprs[..w_entries.len() + nz], nsym, &consts));
         let x_hat_of = |e: &Expr| with_estimates(d, syms, e);
         let mut routes = Vec::new();
         let mut periods = vec![None; n];
@@ -501,6 +507,7 @@ impl Gpebo {
         let recovery_tape = Tape::compile(&rec_exprs, nsym, &consts);
         let scratch_len = [&tape, &recovery_tape]
             .into_iter()
+            .chain(flow_tape.as_ref())
             .chain(routes.iter().filter_map(|r| r.tape.as_ref()))
             .map(|t| t.scratch_len())
             .max()
@@ -535,6 +542,7 @@ impl Gpebo {
             w_entries,
             w_rows,
             tape_out: vec![0.0; tape.n_outputs()],
+            flow_tape,
             tape,
             scratch: vec![0.0; scratch_len],
             values,
@@ -813,10 +821,19 @@ impl StateObserver for Gpebo {
         for (j, &sym) in self.u_syms.iter().enumerate() {
             self.values[sym] = u[j];
         }
-        self.tape
-            .eval(&self.values, &mut self.scratch, &mut self.tape_out);
         let nz = self.nz;
         let nw = self.w_entries.len();
+        match &self.flow_tape {
+            // Y, ψ in tape_out stay as they were: a stateless estimator ignores them.
+            Some(ft) => ft.eval(
+                &self.values,
+                &mut self.scratch,
+                &mut self.tape_out[..nw + nz],
+            ),
+            None => self
+                .tape
+                .eval(&self.values, &mut self.scratch, &mut self.tape_out),
+        }
         let out = &self.tape_out;
         // ξ̇ = W ξ + L
         ds[..nz].copy_from_slice(&out[nw..nw + nz]);
