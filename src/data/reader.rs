@@ -565,6 +565,42 @@ impl<R: Read> LogReader<R> {
             return Ok(false);
         }
         let width = self.roles.len();
+        // The common case in one scan: every field well formed, as many as the header's,
+        // every needed cell a finite number. Anything else falls through to the two scans
+        // below, which find the first problem in the order a person reads it.
+        {
+            let mut pos = Some(0);
+            let mut j = 0;
+            let mut t_span = 0..0;
+            let mut ok = true;
+            while let Some(p) = pos {
+                if j == width {
+                    ok = false;
+                    break;
+                }
+                let Ok(f) = field(self.text.as_bytes(), p, self.delim) else {
+                    ok = false;
+                    break;
+                };
+                let role = self.roles[j];
+                if role != Role::Ignored {
+                    let Ok(v) = self.cell(&f, j) else {
+                        ok = false;
+                        break;
+                    };
+                    self.store(j, v);
+                    if role == Role::Time {
+                        t_span = f.span.clone();
+                    }
+                }
+                pos = f.next;
+                j += 1;
+            }
+            if ok && j == width {
+                self.step(t_span)?;
+                return Ok(true);
+            }
+        }
         // First the shape of the row (quotes and the number of fields), then its cells: a
         // row cut by another delimiter is a wrong number of fields, not a bad number.
         let mut pos = Some(0);
