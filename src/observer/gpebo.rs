@@ -223,6 +223,8 @@ pub struct Gpebo {
     /// W's non-zero entries, L, Y, ψ.
     tape: Tape,
     tape_out: Vec<f64>,
+    /// W's non-zero entries and L only, when the estimator has no state (see `build`).
+    flow_tape: Option<Tape>,
     scratch: Vec<f64>,
     values: Vec<f64>,
     phi_now: Vec<f64>,
@@ -481,6 +483,10 @@ impl Gpebo {
             })
             .collect();
         let tape = Tape::compile(&exprs, nsym, &consts);
+        // An estimator without a state (a fixed η: the batch fit's passes) does not read Y, ψ
+        // in the flow: W and L alone, a third of the work for maglev.
+        let flow_tape = (estimator.state_dim() == 0)
+            .then(|| Tape::compile(&exprs[..w_entries.len() + nz], nsym, &consts));
         let x_hat_of = |e: &Expr| with_estimates(d, syms, e);
         let mut routes = Vec::new();
         let mut periods = vec![None; n];
@@ -517,6 +523,7 @@ impl Gpebo {
         let recovery_tape = Tape::compile(&rec_exprs, nsym, &consts);
         let scratch_len = [&tape, &recovery_tape]
             .into_iter()
+            .chain(flow_tape.as_ref())
             .chain(routes.iter().filter_map(|r| r.tape.as_ref()))
             .map(|t| t.scratch_len())
             .max()
@@ -551,6 +558,7 @@ impl Gpebo {
             w_entries,
             w_rows,
             tape_out: vec![0.0; tape.n_outputs()],
+            flow_tape,
             tape,
             scratch: vec![0.0; scratch_len],
             values,
@@ -717,6 +725,44 @@ impl Gpebo {
         self.reconstruct(s);
     }
 
+    /// Whether every estimate is `x̂_i = ẑ_i = ξ_i − Φ_i θ̂` (the theta route for every state,
+    /// no reconstruction map, no angle): `x̂` is then affine in `θ̂`, with the coefficients
+    /// of [`Gpebo::x_hat_theta_sensitivity`].
+    pub fn x_hat_affine_in_theta(&self) -> bool {
+        self.routes
+            .iter()
+            .all(|r| r.tape.is_none() && r.period.is_none())
+    }
+
+    /// `∂x̂_i/∂θ̂_j = −Φ_ij` at the last point, row-major `n × n_z` into `out` (the rows of
+    /// states the observer does not estimate are NaN). Meaningful when
+    /// [`Gpebo::x_hat_affine_in_theta`].
+    ///
+    /// # Panics
+    ///
+    /// If `out` does not have `n · n_z` entries.
+    pub fn x_hat_theta_sensitivity(&self, out: &mut [f64]) {
+        let nz = self.nz;
+        assert_eq!(
+            out.len(),
+            self.n * nz,
+            "x_hat_theta_sensitivity: n·n_z entries"
+        );
+        out.fill(f64::NAN);
+        for r in &self.routes {
+            if r.state >= self.n {
+                continue;
+            }
+            let row = &mut out[r.state * nz..(r.state + 1) * nz];
+            row.fill(0.0);
+            if let Some((_, cols)) = self.z_hat_rows.iter().find(|(k, _)| *k == r.state) {
+                for &j in cols {
+                    row[j] = -self.phi_now[r.state * nz + j];
+                }
+            }
+        }
+    }
+
     /// The current `η̂` (the estimate of `G(θ)`, length `m`).
     pub fn eta(&self) -> &[f64] {
         &self.eta
@@ -773,15 +819,37 @@ impl StateObserver for Gpebo {
         self.reconstruct(s);
     }
 
+    /// `ξ̇`, `Φ̇` and the estimator's flow read `ξ`, `Φ`, `y`, `u` and the estimator's own
+    /// state, never `x̂` or `θ̂`: loading the point is enough (the reconstruction is skipped).
+    /// Except with an angle delivered through `atan2`: its unwrapping remembers the last
+    /// value of every evaluation, so skipping the stages' would pick other branches than the
+    /// closed loop's observer (which evaluates the estimates at every stage).
+    fn prepare(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
+        if self.routes.iter().any(|r| r.period.is_some()) {
+            self.estimate(t, u, y, s);
+        } else {
+            self.load(t, u, y, s);
+        }
+    }
+
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
         // W, L depend on u: the value of this call (a controller may have just changed it).
         for (j, &sym) in self.u_syms.iter().enumerate() {
             self.values[sym] = u[j];
         }
-        self.tape
-            .eval(&self.values, &mut self.scratch, &mut self.tape_out);
         let nz = self.nz;
         let nw = self.w_entries.len();
+        match &self.flow_tape {
+            // Y, ψ in tape_out stay as they were: a stateless estimator ignores them.
+            Some(ft) => ft.eval(
+                &self.values,
+                &mut self.scratch,
+                &mut self.tape_out[..nw + nz],
+            ),
+            None => self
+                .tape
+                .eval(&self.values, &mut self.scratch, &mut self.tape_out),
+        }
         let out = &self.tape_out;
         // ξ̇ = W ξ + L
         ds[..nz].copy_from_slice(&out[nw..nw + nz]);

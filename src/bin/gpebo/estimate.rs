@@ -7,7 +7,7 @@ use gpebo::design::Design;
 use gpebo::estimation::EstimatorConfig;
 use gpebo::files::SetKind;
 use gpebo::observer::{Hold, Observer, OnlineConfig, Via};
-use gpebo::offline::{self, BatchConfig, OfflineError, Reconstructor};
+use gpebo::offline::{self, BatchConfig, OfflineError, Reconstructor, Spill};
 use gpebo::report::Format;
 use gpebo::simulation::output::OutputError;
 use serde_json::{json, Value};
@@ -444,7 +444,11 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
     let cfg = BatchConfig::default()
         .online(p.online.clone())
         .window(p.window);
-    let f = match offline::fit(d, &p.xi0, &cfg, &mut reader) {
+    // Pass 1 keeps each sample and the GPEBO's state after it in a temporary file, so that
+    // pass 2 neither parses nor integrates the log again (if the file cannot be made or grows
+    // past its limit, pass 2 reads the log again).
+    let mut spill = Spill::for_design(d, &p.xi0, offline::SPILL_LIMIT).ok();
+    let f = match offline::fit_spilling(d, &p.xi0, &cfg, &mut reader, spill.as_mut()) {
         Ok(f) => f,
         Err(e) => return stop_code(out, Stop::Offline(e)),
     };
@@ -452,14 +456,42 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         return usage("--window: no sample of the log lies inside it".into());
     }
     let ls = reader.summary();
-    let mut rec = match Reconstructor::new(d, &p.xi0, &cfg, &f.fit) {
+    // A separable regression: θ from the over-parameterised G, then Gauss–Newton on θ itself
+    // (on pass 1's sums, no further pass); x̂ and the bands then come from its θ̂, cov(θ̂).
+    let mut gn = None;
+    let mut theta_ls = None;
+    if d.regression.kind == gpebo::regression::Kind::Separable {
+        let th0 = match offline::theta_of_eta(d, &p.xi0, &f.fit.eta) {
+            Ok(t) => t,
+            Err(e) => return stop_code(out, Stop::Offline(e)),
+        };
+        match offline::gauss_newton(d, &p.xi0, &cfg, &f, &th0) {
+            Ok(g) => gn = Some(g),
+            Err(e) => {
+                if !out.quiet {
+                    say!("note: Gauss–Newton on θ not done ({e}); θ from the least-squares G(θ)");
+                }
+            }
+        }
+        theta_ls = Some(th0);
+    }
+    let rec_fit = match &gn {
+        Some(g) => g.as_fit(d, &p.xi0, &f.fit),
+        None => f.fit.clone(),
+    };
+    let mut rec = match Reconstructor::new(d, &p.xi0, &cfg, &rec_fit) {
         Ok(r) => r,
         Err(e) => return stop_code(out, Stop::Offline(e)),
     };
-    let mut reader = match open(out, d, &a.data, &p.spec) {
-        Ok(r) => r,
-        Err(c) => return c,
-    };
+    let mut spilled = spill.and_then(Spill::into_reader);
+    let mut again = None;
+    if spilled.is_none() {
+        again = match open(out, d, &a.data, &p.spec) {
+            Ok(r) => Some(r),
+            Err(c) => return c,
+        };
+    }
+    let mut s_row = vec![0.0; rec.state_len()];
     let mut cols = Vec::new();
     for &i in &delivered {
         cols.push(format!("{}_hat", states[i]));
@@ -476,15 +508,29 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         let refs: Vec<&str> = cols.iter().map(String::as_str).collect();
         let mut lw = LogWriter::new(w, &LogHeader::new(&[], &[]).with_extra(&refs))?;
         loop {
-            let t = match reader.next_into(&mut u, &mut y) {
-                Ok(Some(t)) => t,
-                Ok(None) => break,
-                Err(e) => {
-                    stop = Some(Stop::Offline(OfflineError::Input(e)));
-                    return Err(std::io::Error::other("stopped"));
-                }
+            let next = match (&mut spilled, &mut again) {
+                (Some(sp), _) => sp
+                    .next_row(&mut u, &mut y, &mut s_row)
+                    .map(|t| t.map(|t| (t, true))),
+                (None, Some(r)) => match r.next_into(&mut u, &mut y) {
+                    Ok(t) => Ok(t.map(|t| (t, false))),
+                    Err(e) => {
+                        stop = Some(Stop::Offline(OfflineError::Input(e)));
+                        return Err(std::io::Error::other("stopped"));
+                    }
+                },
+                (None, None) => unreachable!("one source for pass 2"),
             };
-            if let Err(e) = rec.update(t, &u, &y) {
+            let (t, from_spill) = match next? {
+                Some(x) => x,
+                None => break,
+            };
+            let done = if from_spill {
+                rec.update_at_state(t, &u, &y, &s_row)
+            } else {
+                rec.update(t, &u, &y)
+            };
+            if let Err(e) = done {
                 stop = Some(Stop::Offline(e));
                 return Err(std::io::Error::other("stopped"));
             }
@@ -514,7 +560,7 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         Err(e) => return write_error(&OutputError::File(e)),
     };
     let fit = &f.fit;
-    let statements = offline::undetermined_statements(d, fit, &rec.undetermined_dependence());
+    let statements = offline::undetermined_statements(d, &rec_fit, &rec.undetermined_dependence());
     let theta_cov = rec.theta_covariance();
     let reg = &d.regression;
     let m = &d.model;
@@ -551,7 +597,25 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         "model": m.name,
         "model_file": m.path,
         "regression": reg.kind.as_str(),
-        "gauss_newton": "not done: θ comes from the least-squares G(θ) as the runtime maps it",
+        "gauss_newton": match (&gn, &theta_ls) {
+            (Some(g), Some(t0)) => json!({
+                "done": true,
+                "iterations": g.iterations,
+                "converged": g.converged,
+                "rss_start": g.rss_start,
+                "rss": g.rss,
+                "theta_least_squares": t0,
+                "parameters": g.params.iter().map(|j| format!("theta{}", j + 1)).collect::<Vec<_>>(),
+            }),
+            _ => json!({
+                "done": false,
+                "why": if d.regression.kind == gpebo::regression::Kind::Separable {
+                    "the refinement failed: θ comes from the least-squares G(θ) as the runtime maps it"
+                } else {
+                    "a linear regression: the least-squares θ is already the minimiser"
+                },
+            }),
+        },
         "xi0": p.xi0,
         "window": p.window.map(|(a, b)| vec![a, b]),
         "log": log_json(&reader, &ls, a, &p),
@@ -587,6 +651,16 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         gpebo::escape::num(fit.residual_rms),
         gpebo::escape::num(fit.condition)
     ));
+    if let Some(g) = &gn {
+        lines.push(format!(
+            "  θ refined by Gauss–Newton on θ itself ({} step{}{}): sum of squares {} → {}",
+            g.iterations,
+            if g.iterations == 1 { "" } else { "s" },
+            if g.converged { "" } else { ", not converged" },
+            gpebo::escape::num(g.rss_start),
+            gpebo::escape::num(g.rss)
+        ));
+    }
     for (j, th) in theta_hat.iter().enumerate() {
         let hw = theta_cov.as_ref().map_or(f64::NAN, |(_, h)| h[j]);
         let band = if hw.is_finite() {
