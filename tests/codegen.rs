@@ -382,8 +382,8 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         checked.push(c.name);
     }
     assert!(failures.is_empty(), "{failures:#?}");
-    // All 13 bundled scenarios (10 LS(+DREM), 3 finite-time) and 2 Kreisselmeier variants.
-    assert!(checked.len() >= 15, "only {checked:?}");
+    // All 15 bundled scenarios (11 LS(+DREM), 4 finite-time) and 2 Kreisselmeier variants.
+    assert!(checked.len() >= 17, "only {checked:?}");
 }
 
 /// The tolerance of a case: 1e-12, except where parameters at run time round products of
@@ -392,7 +392,8 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
 fn tolerance(c: &Case, fold: bool) -> f64 {
     match (fold, c.name.as_str()) {
         (true, _) => TOL,
-        (false, "maglev") => 1e-9,
+        // maglev_compare is the same model and loop with noise on the current: 3.6e-10.
+        (false, "maglev" | "maglev_compare") => 1e-9,
         (false, "smib_flux_decay") => 1e-5,
         _ => TOL,
     }

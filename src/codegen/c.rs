@@ -196,8 +196,14 @@ pub(crate) fn files(plan: &Plan) -> Result<Vec<GeneratedFile>, CodegenError> {
     em.close();
     em.open("");
     em.line(format!("{ty} k1[{up}_DIM];"));
+    // As the runtime's `StateObserver::prepare`: the estimates are computed at the inner
+    // stages only when an unwrapped angle must follow every evaluation; otherwise the
+    // derivative needs none of them (and a warm-started solver is advanced at samples only).
+    let stage_estimates = plan.n_angles > 0;
     let stage = |em: &mut Em, t: &str, s: &str, k: &str| {
-        em.line(format!("{p}_estimate(st, {t}, st->u, st->y, {s});"));
+        if stage_estimates {
+            em.line(format!("{p}_estimate(st, {t}, st->u, st->y, {s});"));
+        }
         em.line(format!("{p}_derivative(st, {t}, st->u, st->y, {s}, {k});"));
     };
     match plan.opts.method {

@@ -184,8 +184,12 @@ fn lib(plan: &Plan) -> Result<String, CodegenError> {
     let two = em.lit(2.0);
     let zero = em.lit(0.0);
     em.line(format!("let mut k1 = [{zero}; DIM];"));
+    // As the runtime's `StateObserver::prepare` (see the C emitter).
+    let stage_estimates = plan.n_angles > 0;
     let stage = |em: &mut Em, t: &str, s: &str, k: &str| {
-        em.line(format!("estimate(st, {t}, &u0, &y0, &{s});"));
+        if stage_estimates {
+            em.line(format!("estimate(st, {t}, &u0, &y0, &{s});"));
+        }
         em.line(format!("derivative(st, {t}, &u0, &y0, &{s}, &mut {k});"));
     };
     match plan.opts.method {
