@@ -574,7 +574,10 @@ fn compare(path: &str, horizon: Option<f64>) -> Deviation {
 /// The deviation over the run, and at its last sample (each relative to the run's peak).
 fn compare_with_last(path: &str, horizon: Option<f64>) -> (Deviation, Deviation) {
     let file = ScenarioFile::read(Path::new(path)).unwrap();
-    let sc = Scenario::resolve(file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut sc = Scenario::resolve(file).unwrap_or_else(|e| panic!("{path}: {e}"));
+    // The reference checks the arithmetic of the loop: the comparison scenarios' measurement
+    // noise is left out of both.
+    sc.noise.0.fill(0.0);
     compare_scenario(path, sc, horizon)
 }
 
@@ -694,7 +697,24 @@ fn every_bundled_scenario_matches_the_reference() {
     assert!(paths.len() >= 10);
     for p in paths {
         let path = p.to_str().unwrap();
-        let horizon = path.ends_with("/maglev.toml").then_some(MAGLEV_AGREEMENT);
+        if path.ends_with("/prismatic_robot_compare.toml") {
+            // The finite-time estimator switches a direction in when its eigenvalue passes
+            // δ = 1e-10 of the largest: the estimate there is exact to about ε/δ = 2e-6 of
+            // its size, so two correct implementations part by up to that at the switch and
+            // agree again as data accumulate (measured: θ̂ 1.7e-8 at most, 1.7e-12 at the end;
+            // x̂ 1e-12 throughout).
+            let (whole, last) = compare_with_last(path, None);
+            eprintln!("{path}: {whole:?}, at the end {last:?}");
+            assert!(
+                whole.x <= 1e-9 && whole.theta <= 2e-6 && whole.xhat <= 1e-9,
+                "{whole:?}"
+            );
+            assert!(last.theta <= 1e-9 && last.xhat <= 1e-9, "{last:?}");
+            continue;
+        }
+        // maglev_compare is the same loop from another estimate (and without its noise here).
+        let horizon = (path.ends_with("/maglev.toml") || path.ends_with("/maglev_compare.toml"))
+            .then_some(MAGLEV_AGREEMENT);
         assert_matches(path, horizon);
     }
 }

@@ -77,6 +77,13 @@ fn every_bundled_scenario_runs() {
             assert!(!s.success);
             continue;
         }
+        if name == "maglev_compare" {
+            // The comparison where the GPEBO loses (docs/comparison.md): it reaches the end
+            // with x̃ at 5 % of its initial value and θ̂ not converged within 2 s.
+            assert!(s.success, "{name}: {:?}", s.failure);
+            assert!(s.state_error.last < 0.1 * s.state_error.initial);
+            continue;
+        }
         assert!(s.success, "{name}: {:?}", s.failure);
         assert!(
             s.theta_error.as_ref().unwrap().last < 1e-3 * s.theta_error.as_ref().unwrap().initial,
