@@ -486,3 +486,173 @@ fn a_map_reading_a_later_state_is_evaluated_after_it() {
     assert_eq!(text(1), "atan2(z4, z5)");
     assert_eq!(r.order, [2, 1, 0]);
 }
+
+/// A measurement that reads another state comes after the states from θ: `y1 = x1 + 1/x2`
+/// gives `x1 := y1 − 1/x2` (the negative power keeps `x2` out of the lead), which can be
+/// evaluated only once `x2 := y2` is, so it is taken in the last pass, after `x3 = ẑ3`
+/// (pass 0 sweeps once: measurements of measured signals alone). In simulation `x̂1` and `x̂2`
+/// are the true states at every sample, `x̂3` converges.
+#[test]
+fn a_measurement_reading_another_state_comes_after_theta() {
+    let text = "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y1','y2']\n\
+                [dynamics]\nx1='-x1 + u'\nx2='-x2 + x3'\nx3='-2*x3 + u'\n\
+                [output]\ny1='x1 + 1/x2'\ny2='x2'\n";
+    let d = design(&model(text), &Options::default()).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    let got: Vec<(Via, String)> = r
+        .states
+        .iter()
+        .map(|s| {
+            (
+                s.via,
+                s.expr.as_ref().unwrap().to_text(&d.regression.symbols),
+            )
+        })
+        .collect();
+    assert_eq!(
+        got,
+        [
+            (Via::Measured, "-1/x2 + y1".to_string()),
+            (Via::Measured, "y2".to_string()),
+            (Via::Theta, "z3".to_string()),
+        ]
+    );
+    assert_eq!(r.order, [1, 2, 0]);
+    let (s, rec, cols) = simulate(
+        text,
+        "[plant]\nx0 = [0.5, 1.0, 2.0]\n[observer]\nxi0 = [0.0, 0.0, 0.0]\n[estimator]\nkind = 'finite-time'\n\
+         [controller]\nu = '3 + sin(t) + cos(2.7*t)'\n[simulation]\nt_end = 5.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    for name in ["x1", "x2"] {
+        let (x, xh) = (
+            column(&rec, &cols, name),
+            column(&rec, &cols, &format!("{name}_hat")),
+        );
+        let worst = x
+            .iter()
+            .zip(&xh)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-12, "{name}: {worst}");
+    }
+    let e = s.states[2].error.as_ref().unwrap();
+    assert!(e.initial > 0.1 && e.last < 1e-8, "{e:?}");
+}
+
+/// A state seen through `exp` and `cos` but not `sin` is the logarithm of the exponential:
+/// no angle route may take `cos(x1)` or `exp(x1)` for a sine. `x̂1 = ln(y1)` is the true
+/// state at every sample.
+#[test]
+fn exp_and_cos_without_sin_give_the_logarithm() {
+    let text = "name='p'\nstates=['x1','x2']\ninputs=['u']\noutputs=['y1','y2','y3']\n\
+                [dynamics]\nx1='u'\nx2='-x2 + u'\n\
+                [output]\ny1='exp(x1)'\ny2='cos(x1)'\ny3='x2'\n";
+    let d = design(&model(text), &Options::default()).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    assert_eq!(r.states[0].via, Via::Coordinate);
+    assert_eq!(
+        r.states[0]
+            .expr
+            .as_ref()
+            .unwrap()
+            .to_text(&d.regression.symbols),
+        "ln(y1)"
+    );
+    assert!(r.states[0].angle_factor.is_none());
+    assert_eq!(r.states[1].via, Via::Measured);
+    let (s, rec, cols) = simulate(
+        text,
+        "[plant]\nx0 = [0.3, 1.0]\n[observer]\nxi0 = [0.0, 0.0]\n[estimator]\nkind = 'finite-time'\n\
+         [controller]\nu = '2*cos(1.5*t)'\n[simulation]\nt_end = 5.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    let (x, xh) = (column(&rec, &cols, "x1"), column(&rec, &cols, "x1_hat"));
+    // x1 sweeps over more than a radian, both signs.
+    let (lo, hi) = x
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
+    assert!(lo < -0.5 && hi > 1.0, "{lo} {hi}");
+    let worst = x
+        .iter()
+        .zip(&xh)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-12, "{worst}");
+}
+
+/// `ẋ3 = −x3 + x1 + x1·x2` with `ẋ1 = u·x1`, `ẋ2 = −0.2·x2` (no implied relations):
+/// the coordinate `x1·x2` is estimated (its row is closed), `x2`'s own row needs `θ2`, which
+/// no equation has, so `x2 = ẑ4 / x̂1`, after `x1 = ẑ1`. In simulation both converge to the
+/// true states.
+#[test]
+fn a_state_known_only_in_a_product_is_the_quotient_by_a_reconstructed_state() {
+    let text = "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n\
+                [dynamics]\nx1='u*x1'\nx2='-0.2*x2'\nx3='-x3 + x1 + x1*x2'\n[output]\ny='x3'\n";
+    let off = Options {
+        implied_relations: false,
+        ..Options::default()
+    };
+    let d = design(&model(text), &off).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    let got: Vec<(Via, String)> = r
+        .states
+        .iter()
+        .map(|s| {
+            (
+                s.via,
+                s.expr.as_ref().unwrap().to_text(&d.regression.symbols),
+            )
+        })
+        .collect();
+    assert_eq!(
+        got,
+        [
+            (Via::Theta, "z1".to_string()),
+            (Via::Coordinate, "z4/x1".to_string()),
+            (Via::Measured, "y".to_string()),
+        ]
+    );
+    assert_eq!(r.order, [2, 0, 1]);
+    assert!(d.regression.theta_in_g[1].is_none());
+    let (s, _, _) = simulate(
+        text,
+        "[design]\nauto_relations = false\n[plant]\nx0 = [1.0, 0.7, 0.2]\n[observer]\nxi0 = [0.5, 0.0, 0.0, 0.5]\n\
+         [estimator]\nkind = 'finite-time'\n[controller]\nu = 'sin(t) + 0.5*cos(2.3*t)'\n\
+         [simulation]\nt_end = 5.0\nmethod = 'rk4'\ndt = 1e-3\nsample = 1e-2\n",
+    );
+    assert!(s.success, "{:?}", s.failure);
+    assert_eq!(s.reconstructed_names, ["x1", "x2", "x3"]);
+    for i in 0..2 {
+        let e = s.states[i].error.as_ref().unwrap();
+        assert!(e.initial > 0.1 && e.last < 1e-10, "x{}: {e:?}", i + 1);
+    }
+}
+
+/// Only the product `x1·x2` is estimated (`ẋ3 = −x3 + x1·x2`): neither factor is known, so
+/// neither is delivered: a quotient by a state that is not reconstructed is no route.
+#[test]
+fn a_product_of_two_unknown_states_delivers_neither() {
+    let text = "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n\
+                [dynamics]\nx1='u*x1'\nx2='-0.2*x2'\nx3='-x3 + x1*x2'\n[output]\ny='x3'\n";
+    let off = Options {
+        implied_relations: false,
+        ..Options::default()
+    };
+    let d = design(&model(text), &off).unwrap();
+    assert!(d.verified());
+    let r = &d.reconstruction;
+    assert_eq!(r.estimated_coordinates, [2, 3]);
+    let via: Vec<Via> = r.states.iter().map(|s| s.via).collect();
+    assert_eq!(via, [Via::None, Via::None, Via::Measured]);
+    assert_eq!(r.delivered(), [2]);
+    assert_eq!(r.coordinates_read, Vec::<usize>::new());
+    assert!(
+        r.states[0].note.contains("needs theta1 for x1"),
+        "{}",
+        r.states[0].note
+    );
+}
