@@ -336,3 +336,24 @@ fn the_monitor_reads_the_closed_loop_regression() {
     );
     assert!(r.unexcited.is_empty());
 }
+
+/// An entry whose regressor column is identically zero is the unexcited direction `e_k`, and
+/// the report names that entry alone: the components below 1e-3 of each direction are left
+/// out, the others kept with their value.
+#[test]
+fn an_entry_never_excited_is_named_alone() {
+    let r = analyse(
+        &["theta1", "theta2", "theta3"],
+        |t| vec![0.0, t.sin(), t.cos()],
+        1e-3,
+        4.0 * PI,
+        1e-3,
+    );
+    assert_eq!((r.rank, r.final_rank), (2, 2));
+    assert_eq!(r.unexcited.len(), 1);
+    let d = &r.unexcited[0];
+    assert_eq!(d.eigenvalue, 0.0);
+    assert_eq!(d.components.len(), 1, "{:?}", d.components);
+    assert_eq!(d.components[0].0, "theta1");
+    assert_eq!(d.components[0].1.abs(), 1.0);
+}
