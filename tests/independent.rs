@@ -221,22 +221,66 @@ fn a_wrong_structure_of_phi_is_rejected() {
     assert!(caught >= 5, "only {caught} structure mutations exercised");
 }
 
+const OSCILLATOR_SQUARED: &str = r#"
+name = "harmonic oscillator, squared position"
+states = ["x1", "x2"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = '-x1'
+[output]
+y = 'x1^2'
+"#;
+
+/// Every bundled model, and the oscillator measured as `x1²` (a rotation block of `Φ` whose
+/// `Φ_aa² + Φ_ab² = 1` its regression uses).
+fn models_for_phi() -> Vec<(String, Model)> {
+    let mut out: Vec<(String, Model)> = gpebo::model::bundled::MODELS
+        .iter()
+        .map(|(name, _)| (name.to_string(), model(name)))
+        .collect();
+    out.push((
+        "oscillator_squared".into(),
+        parse_model("osc.toml", Arc::new(OSCILLATOR_SQUARED.to_string())).unwrap(),
+    ));
+    out
+}
+
+/// Checks `Φ` against the rotation blocks of `st`: `Φ_bb = Φ_aa`, `Φ_ba = −Φ_ab` and
+/// `Φ_aa² + Φ_ab² = 1` to `tol`; the number of blocks checked.
+fn check_rotations(name: &str, st: &Structure, phi: &dyn Fn(usize, usize) -> f64, tol: f64) {
+    for &(a, b) in &st.rotations {
+        let (c, s) = (phi(a, a), phi(a, b));
+        let errs = [phi(b, b) - c, phi(b, a) + s, c * c + s * s - 1.0];
+        assert!(
+            errs.iter().all(|e| e.abs() <= tol),
+            "{name}: rotation block ({}, {}) of Phi: {errs:?}",
+            a + 1,
+            b + 1
+        );
+    }
+}
+
 /// The structure of Φ against Φ integrated densely (all n_z² entries) over random
-/// `W(y(t), u(t))`: every entry declared 0 stays exactly 0, every diagonal entry declared 1
-/// stays exactly 1, and every entry declared varying does vary (the structure is exact, not
-/// merely safe).
+/// `W(y(t), u(t))`, held over each step and stepped exactly (`exp(hW)` summed to rounding):
+/// every entry declared 0 stays exactly 0, every diagonal entry declared 1 stays exactly 1,
+/// every entry declared varying does vary (the structure is exact, not merely safe), and every
+/// rotation block keeps `Φ_bb = Φ_aa`, `Φ_ba = −Φ_ab`, `Φ_aa² + Φ_ab² = 1` to rounding. RK4
+/// steps instead lose the last identity by far more than rounding (the oscillator: 4e-4).
 #[test]
 fn structure_of_phi_matches_an_integrated_dense_phi() {
     use gpebo::immersion::verify::Sampler;
     use nalgebra::DMatrix;
-    for (name, _) in gpebo::model::bundled::MODELS {
-        let m = model(name);
+    let mut rotations = 0;
+    for (name, m) in models_for_phi() {
+        let name = name.as_str();
         let im = immerse(&m, &Options::default()).unwrap();
         let st = Structure::from_w(im.n, &im.w);
         let nz = im.nz();
         let mut sampler = Sampler::new(&m, 42);
         let mut values = Vec::new();
         let mut phi = DMatrix::<f64>::identity(nz, nz);
+        let mut phi_rk4 = DMatrix::<f64>::identity(nz, nz);
         for _ in 0..40 {
             sampler.draw(&mut values);
             let w = DMatrix::from_fn(nz, nz, |i, j| {
@@ -247,12 +291,23 @@ fn structure_of_phi_matches_an_integrated_dense_phi() {
                 }
             });
             let h = 0.3 / w.abs().row_sum().max().max(1.0);
+            // exp(hW) Φ by its series, to rounding (‖hW‖∞ ≤ 0.3).
+            let mut term = phi.clone();
+            let mut next = phi.clone();
+            for k in 1..60 {
+                term = &w * &term * (h / f64::from(k));
+                next += &term;
+                if term.amax() <= 1e-3 * f64::EPSILON * next.amax() {
+                    break;
+                }
+            }
+            phi = next;
             // One RK4 step of the linear system Φ' = WΦ.
-            let k1 = &w * &phi;
-            let k2 = &w * (&phi + &k1 * (h / 2.0));
-            let k3 = &w * (&phi + &k2 * (h / 2.0));
-            let k4 = &w * (&phi + &k3 * h);
-            phi += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            let k1 = &w * &phi_rk4;
+            let k2 = &w * (&phi_rk4 + &k1 * (h / 2.0));
+            let k3 = &w * (&phi_rk4 + &k2 * (h / 2.0));
+            let k4 = &w * (&phi_rk4 + &k3 * h);
+            phi_rk4 += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         }
         for i in 0..nz {
             for j in 0..nz {
@@ -281,7 +336,53 @@ fn structure_of_phi_matches_an_integrated_dense_phi() {
                 i + 1
             );
         }
+        check_rotations(name, &st, &|i, j| phi[(i, j)], 1e-13);
+        rotations += st.rotations.len();
+        // The oscillator's W = [[0, 1], [−1, 0]] turns by h = 0.3 per step: RK4's 40 steps
+        // shrink it by 40 h⁶/72 = 4e-4 (where W_ab is a small random y, far less).
+        if name == "oscillator_squared" {
+            let (c, s) = (phi_rk4[(0, 0)], phi_rk4[(0, 1)]);
+            assert!((c * c + s * s - 1.0).abs() > 1e-4, "RK4 keeps the rotation");
+        }
     }
+    assert!(rotations >= 2, "only {rotations} rotation blocks checked");
+}
+
+/// The Φ the independent verifier integrates (`verify::identity::integrate_phi`) has every
+/// property that the structure declares, rotations included: a regression that uses one of
+/// them is judged on its own error, not the integrator's. With the RK4 step it used to take,
+/// the oscillator measured as `x1²` failed here (`Φ11² + Φ12² = 0.9987`) and its design
+/// failed with the verdicts disagreeing.
+#[test]
+fn the_verifiers_phi_keeps_every_declared_property_of_phi() {
+    use gpebo::immersion::verify::Sampler;
+    use gpebo::verify::identity::integrate_phi;
+    let mut rotations = 0;
+    for (name, m) in models_for_phi() {
+        let name = name.as_str();
+        let im = immerse(&m, &Options::default()).unwrap();
+        let st = Structure::from_w(im.n, &im.w);
+        let mut sampler = Sampler::new(&m, 5);
+        let mut values = Vec::new();
+        let mut checked = 0;
+        for _ in 0..8 {
+            let Some(phi) = integrate_phi(&im.w, &mut sampler, &mut values) else {
+                continue;
+            };
+            checked += 1;
+            for (i, row) in phi.iter().enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    if let Some(c) = st.phi_constant(i, j) {
+                        assert_eq!(v, c, "{name}: Phi{}_{}", i + 1, j + 1);
+                    }
+                }
+            }
+            check_rotations(name, &st, &|i, j| phi[i][j], 1e-13);
+        }
+        assert!(checked > 0, "{name}: no finite Phi");
+        rotations += st.rotations.len();
+    }
+    assert!(rotations >= 2, "only {rotations} rotation blocks checked");
 }
 
 const PENDULUM_PROPOSED: &str = r#"

@@ -286,3 +286,54 @@ fn same_equation_is_a_constant_multiple() {
     assert!(!same_equation(&e("x1^2 + 2*x2"), &e("x1^2 + 2*x2 + 1")));
     assert!(!same_equation(&e("x1^2 + 2*x2"), &e("x2 + 2*x1^2")));
 }
+
+const OSCILLATOR_SQUARED: &str = r#"
+name = "harmonic oscillator, squared position"
+states = ["x1", "x2"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = '-x1'
+[output]
+y = 'x1^2'
+"#;
+
+/// The harmonic oscillator measured as `x1²`: `W = [[0, 1], [−1, 0]]` makes `Φ` a rotation,
+/// and `y = (Φ11 z1_0 + Φ12 z2_0)²` is written with `Φ12² = 1 − Φ11²`. The design used to
+/// fail ("the two verifications of the regression disagree"): the independent verifier
+/// integrated `Φ` by RK4, whose step shrinks a rotation (`Φ11² + Φ12² = 0.9987`), and
+/// rejected the regression for its own truncation error. Both verdicts now say yes, and the
+/// GPEBO driven by samples of `y` estimates `G = (x1(0)², x2(0)², x1(0) x2(0))` to 1e-4.
+#[test]
+fn squared_position_of_an_oscillator_designs_and_its_observer_converges() {
+    use gpebo::observer::Hold;
+    use gpebo::{EstimatorConfig, Observer, OnlineConfig};
+    let d = design(&inline(OSCILLATOR_SQUARED), &Options::default()).unwrap();
+    assert_eq!(d.structure.rotations, vec![(0, 1)]);
+    assert!(d.regression.verification.verified);
+    assert!(d.independent.verified, "{}", d.independent.summary());
+    assert!(d.verified());
+    assert_eq!(d.regression.kind, Kind::Separable);
+    let psi: Vec<String> = d.regression.equations[0]
+        .psi
+        .iter()
+        .map(|e| e.to_text(&d.regression.symbols))
+        .collect();
+    assert!(psi.contains(&"Phi1_1^2 - 1".to_string()), "{psi:?}");
+    assert_eq!(g_texts(&d), ["z1_0^2", "z2_0^2", "z1_0*z2_0"]);
+    // x(t) = rotation of x(0) = (a, b); y = x1² sampled every 0.01 s for 10 s.
+    let (a, b) = (1.0, 0.5);
+    // y interpolated linearly between samples (a zero-order hold biases η̂ by O(dt)).
+    let mut obs = Observer::new(&d, &EstimatorConfig::finite_time(d.regression.g.len()))
+        .unwrap()
+        .with_config(OnlineConfig::default().hold(Hold::Linear));
+    for k in 0..=1000 {
+        let t = f64::from(k) * 0.01;
+        let x1 = a * t.cos() + b * t.sin();
+        obs.update(t, &[], &[x1 * x1]).unwrap();
+    }
+    let eta = obs.inner().as_gpebo().unwrap().eta().to_vec();
+    for (e, truth) in eta.iter().zip([a * a, b * b, a * b]) {
+        assert!((e - truth).abs() < 1e-4, "eta = {eta:?}");
+    }
+}

@@ -10,8 +10,12 @@
 //! A pair of rows `a, b` of `W` that only couple with each other through a skew-symmetric
 //! block `[[0, c], [−c, 0]]` (the derivative of a `sin`/`cos` pair along a measured rate) makes
 //! that block of `Φ` a rotation: `Φ_bb = Φ_aa`, `Φ_ba = −Φ_ab`, `Φ_aa² + Φ_ab² = 1` for all
-//! time. The regression uses these identities, so that columns of `ψ` that are equal along
-//! every trajectory are merged instead of leaving directions that no signal can excite.
+//! time. Only rows `a, b` need to be closed (rows `a, b` of `Φ̇ = WΦ` then read only rows
+//! `a, b` of `Φ`); other rows may read columns `a, b`. The identities are those of the exact
+//! flow: a numerical integration keeps them only to its own error (RK4 shrinks a rotation by
+//! `O(h⁶)` per step), which is why the independent verifier steps `Φ` exactly. The regression
+//! uses these identities, so that columns of `ψ` that are equal along every trajectory are
+//! merged instead of leaving directions that no signal can excite.
 
 //!
 //! At run time the GPEBO is a [`Gpebo`]: a [`StateObserver`], the interface every observer of

@@ -7,8 +7,9 @@
 //! `Y − ψ G(θ) = c · E(D(ξ − Φθ), y, u)` for one constant `c ≠ 0` per equation.
 //!
 //! This module checks that identity with `Φ` obtained by integrating `Φ̇ = W Φ`, `Φ(0) = I`
-//! numerically over random `W(y,u)` (dense, all `n_z²` entries: it does not use the structure
-//! the regression took its zeros and ones from), `y` drawn both on `y = h(x,u)` and off it,
+//! over random `W(y,u)` held over each step and stepped exactly ([`integrate_phi`]; dense, all
+//! `n_z²` entries: it does not use the structure the regression took its zeros, ones and
+//! rotations from), `y` drawn both on `y = h(x,u)` and off it,
 //! `E` evaluated from the model's own output maps and relations at the numerically formed
 //! `D(ξ − Φθ)`, and `Y`, `ψ`, `G` evaluated from their printed form. No expansion, no
 //! substitution, no derivative: only [`Expr::eval`].
@@ -126,8 +127,16 @@ fn direct_equation<'a>(model: &'a Model, source: &str) -> Option<Direct<'a>> {
     None
 }
 
-/// `Φ(T)` of `Φ̇ = W(y(t), u(t)) Φ`, `Φ(0) = I`, by RK4 with `W` drawn afresh at each step.
-fn integrate_phi(
+/// `Φ(T)` of `Φ̇ = W(y(t), u(t)) Φ`, `Φ(0) = I`, with `W` drawn afresh for each of six steps
+/// and held over it: the exact flow of that piecewise-constant `W`, `Φ ← exp(hW) Φ`, the
+/// series summed until its terms fall below rounding (`‖hW‖∞ ≤ 1/2`).
+///
+/// Exact, not merely accurate: every algebraic identity that the flow of `W` keeps (a
+/// rotation block's `Φ_aa² + Φ_ab² = 1`) holds to rounding. A truncated step does not keep
+/// it (RK4, the Taylor polynomial of degree 4, shrinks a rotation: `Φ_aa² + Φ_ab² = 0.99874`
+/// after six steps of `h = 0.5`), and a regression that uses the identity would be rejected
+/// for the integrator's error rather than its own.
+pub fn integrate_phi(
     w: &[Vec<Expr>],
     sampler: &mut Sampler,
     values: &mut Vec<f64>,
@@ -171,20 +180,29 @@ fn integrate_phi(
             return None;
         }
         let h = 0.5 / norm.max(1.0);
-        // Φ ← (I + hA + (hA)²/2 + (hA)³/6 + (hA)⁴/24) Φ: one RK4 step of the linear system.
-        let ha: Vec<Vec<f64>> = a
-            .iter()
-            .map(|r| r.iter().map(|x| h * x).collect())
-            .collect();
+        // Φ ← Σ_k (hA)^k/k! Φ: the term k is (hA/k)·(term k−1), at most 2^−k k!^−1 of ‖Φ‖∞;
+        // summed until it no longer changes the sum (k ≤ 24 at ‖hA‖∞ = 1/2).
         let mut term = phi.clone();
         let mut next = phi.clone();
-        for k in 1..=4 {
+        for k in 1..=40 {
+            let hk = h / k as f64;
+            let ha: Vec<Vec<f64>> = a
+                .iter()
+                .map(|r| r.iter().map(|x| hk * x).collect())
+                .collect();
             term = mul(&ha, &term);
-            let inv = 1.0 / (1..=k).product::<usize>() as f64;
+            let size = |m: &[Vec<f64>]| {
+                m.iter()
+                    .flat_map(|r| r.iter())
+                    .fold(0.0f64, |s, x| s.max(x.abs()))
+            };
             for i in 0..nz {
                 for j in 0..nz {
-                    next[i][j] += inv * term[i][j];
+                    next[i][j] += term[i][j];
                 }
+            }
+            if size(&term) <= 1e-3 * f64::EPSILON * size(&next) {
+                break;
             }
         }
         phi = next;

@@ -3,7 +3,7 @@
 //!
 //! - [`flow`]: `ż = W z + L` by finite differences of `z` along the model's flow;
 //! - [`identity`]: the regression identity by evaluating the model's own output maps and
-//!   relations at `D(ξ − Φθ)`, with `Φ` integrated numerically;
+//!   relations at `D(ξ − Φθ)`, with `Φ` the exact flow of a random piecewise-constant `W`;
 //! - [`printed`]: both read the result back from its printed text.
 //!
 //! The symbolic verification ([`crate::immersion::verify`]) uses the same derivative code
