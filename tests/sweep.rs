@@ -489,3 +489,33 @@ fn kept_trajectories_are_the_runs_themselves() {
     let plain = sweep::run_one(&sc, &SweepConfig::new(3), 0);
     assert!(plain.trajectory.is_none());
 }
+
+#[test]
+fn the_tracker_times_the_last_entry_below_each_threshold() {
+    use gpebo::simulation::Monitor;
+    let sc = robot_compare("0.3");
+    let cols = sc.columns();
+    // Error of x3 only (state index 2) against an initial error of 2: above 1 % (0.02) until
+    // t = 0.3, below it from t = 0.4 with a bounce above at t = 0.6, below 0.1 % from t = 0.9.
+    let errors = [
+        (0.0, 2.0),
+        (0.3, 0.05),
+        (0.4, 0.01),
+        (0.5, 0.01),
+        (0.6, 0.03),
+        (0.7, 0.01),
+        (0.9, 0.001),
+        (1.0, 0.0005),
+    ];
+    let mut tr = sweep::ErrorTracker::new(&cols, &[2], 2, 2.0);
+    let mut row = vec![0.0; cols.len()];
+    for (t, e) in errors {
+        row[cols.x_err(2)] = e;
+        row[cols.u(1)] = -7.0 * t;
+        tr.sample(t, &row);
+    }
+    assert_eq!(tr.t_1pct(), Some(0.7));
+    assert_eq!(tr.t_01pct(), Some(0.9));
+    assert_eq!(tr.last(), 0.0005);
+    assert_eq!(tr.max_abs_u(), 7.0);
+}

@@ -429,19 +429,8 @@ impl Scenario {
         {
             return Err(InputError::file(&source, "an output map depends on an input: the simulator does not solve the algebraic loop y = h(x, u(y))").into());
         }
-        // θ = ξ(0) − z(0), z(0) = col(x(0), φ(x(0))) with the model's parameters.
         let model_values_base = model.parameter_values();
-        let mut vals = model_values_base.clone();
-        for (s, v) in model.states.iter().zip(&x0) {
-            vals[s.index()] = *v;
-        }
-        let theta: Vec<f64> = design
-            .immersion
-            .z
-            .iter()
-            .zip(&xi0)
-            .map(|(z, xi)| xi - z.eval(&vals))
-            .collect();
+        let theta = true_theta(&design, &x0, &xi0);
         let RuntimeSymbols {
             table: symbols,
             t: t_sym,
@@ -545,18 +534,8 @@ impl Scenario {
             });
         }
         let mut sc = self.clone();
-        let mut vals = sc.design.model.parameter_values();
-        for (s, v) in sc.design.model.states.iter().zip(&sc.x0) {
-            vals[s.index()] = *v;
-        }
-        sc.theta = sc
-            .design
-            .immersion
-            .z
-            .iter()
-            .zip(&xi0)
-            .map(|(z, xi)| xi - z.eval(&vals))
-            .collect();
+        sc.theta = true_theta(&sc.design, &sc.x0, &xi0);
+        // ξ(0) is a constant of the run, as in `assemble`.
         for (s, v) in sc.design.regression.xi0.iter().zip(&xi0) {
             sc.model_values[s.index()] = *v;
             sc.plant_values[s.index()] = *v;
@@ -577,10 +556,8 @@ impl Scenario {
     /// a model without Jacobians (EKF); a GPEBO without a regression to estimate from.
     pub fn observer_of(&self, kind: ObserverKind) -> Result<Box<dyn StateObserver>, ObserverError> {
         let model = &self.design.model;
-        let mut values = self.model_values.clone();
-        values.truncate(model.symbols.len());
+        let syms = RuntimeSymbols::of(&self.design);
         if kind != ObserverKind::Gpebo {
-            let syms = RuntimeSymbols::of(&self.design);
             if let Some(name) = reads_extra(&self.controller, &syms) {
                 return Err(ObserverError::ReadsExtra {
                     observer: kind.display(),
@@ -596,7 +573,6 @@ impl Scenario {
         };
         Ok(match kind {
             ObserverKind::Gpebo => {
-                let syms = RuntimeSymbols::of(&self.design);
                 let mut values = self.model_values.clone();
                 values.truncate(syms.table.len());
                 let estimator = self
@@ -611,10 +587,20 @@ impl Scenario {
                     values,
                 ))
             }
-            ObserverKind::Ekf => Box::new(Ekf::new(model, &values, kalman()?.config.clone())?),
+            // The filters read the model's parameters (by symbol, the model's own symbols).
+            ObserverKind::Ekf => Box::new(Ekf::new(
+                model,
+                &self.model_values[..model.symbols.len()],
+                kalman()?.config.clone(),
+            )?),
             ObserverKind::Ukf => {
                 let k = kalman()?;
-                Box::new(Ukf::new(model, &values, k.config.clone(), k.sigma_points)?)
+                Box::new(Ukf::new(
+                    model,
+                    &self.model_values[..model.symbols.len()],
+                    k.config.clone(),
+                    k.sigma_points,
+                )?)
             }
         })
     }
@@ -930,6 +916,14 @@ fn estimator_spec(
     spec.build(reg.equations.len())
         .map_err(|err| file.at(span.clone(), format!("estimator: {err}")))?;
     Ok(spec)
+}
+
+/// The true `θ = ξ(0) − z(x(0))`, `z` with the model's parameters.
+fn true_theta(design: &Design, x0: &[f64], xi0: &[f64]) -> Vec<f64> {
+    xi0.iter()
+        .zip(xi0_from_estimate(design, x0))
+        .map(|(xi, z)| xi - z)
+        .collect()
 }
 
 /// `ξ(0) = z(x̂(0)) = col(x̂(0), φ(x̂(0)))` with the model's parameters: the GPEBO starts with

@@ -213,6 +213,28 @@ impl ErrorTracker {
     }
 }
 
+impl ErrorTracker {
+    /// The first time after which the error stayed below 1 % of the reference (so far).
+    pub fn t_1pct(&self) -> Option<f64> {
+        self.below_1
+    }
+
+    /// The same for 0.1 %.
+    pub fn t_01pct(&self) -> Option<f64> {
+        self.below_01
+    }
+
+    /// The error at the last sample.
+    pub fn last(&self) -> f64 {
+        self.last
+    }
+
+    /// The largest `|u_j|` so far.
+    pub fn max_abs_u(&self) -> f64 {
+        self.max_u
+    }
+}
+
 impl Monitor for ErrorTracker {
     fn sample(&mut self, t: f64, row: &[f64]) {
         let e = self
