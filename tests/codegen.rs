@@ -347,13 +347,13 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
             let exe = compile_c(&dir, &c.name);
             let out = run_program(&mut Command::new(exe), &input);
             let (dev, at) = deviation(&c, &out);
-            // Folded, the generated arithmetic is the runtime's (which folds the parameters):
-            // equal to rounding. With the parameters at run time, products of parameters
-            // are rounded in another order; over the 262 144 steps of maglev at 1e-5 s that
-            // grows to ~1e-10, and the finite-time estimator of smib_flux_decay, which
-            // switches a direction in when its eigenvalue passes 1e-10 of the largest,
-            // amplifies it to ~6e-6 at that moment; elsewhere it stays below 1e-12.
-            let tol = tolerance(&c, fold);
+            // Folded or not, the generated arithmetic is the runtime's: with parameters at
+            // run time, `init` computes each tape's parameter terms by the tape's own
+            // prologue, so the step rounds as the runtime does. (Before, products of
+            // parameters were rounded in another order: maglev deviated by 1.3e-10 after
+            // 262 144 steps, and smib_flux_decay's finite-time estimator amplified it to
+            // 5.7e-6 where it switches a direction in.)
+            let tol = TOL;
             let ctrl = if c.controls.is_some() {
                 let (d, at) = control_deviation(&c, &out);
                 if d > tol {
@@ -384,19 +384,6 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
     assert!(failures.is_empty(), "{failures:#?}");
     // All 15 bundled scenarios (11 LS(+DREM), 4 finite-time) and 2 Kreisselmeier variants.
     assert!(checked.len() >= 17, "only {checked:?}");
-}
-
-/// The tolerance of a case: 1e-12, except where parameters at run time round products of
-/// parameters in another order than the runtime's folding and the run amplifies that (see
-/// the C test).
-fn tolerance(c: &Case, fold: bool) -> f64 {
-    match (fold, c.name.as_str()) {
-        (true, _) => TOL,
-        // maglev_compare is the same model and loop with noise on the current: 3.6e-10.
-        (false, "maglev" | "maglev_compare") => 1e-9,
-        (false, "smib_flux_decay") => 1e-5,
-        _ => TOL,
-    }
 }
 
 #[test]
@@ -438,7 +425,7 @@ fn generated_rust_equals_the_runtime() {
         let exe = target.join("release/examples/main");
         let out = run_program(&mut Command::new(exe), &input_text(&c));
         let (dev, at) = deviation(&c, &out);
-        let tol = tolerance(&c, false);
+        let tol = TOL;
         if dev > tol {
             failures.push(format!(
                 "{name}: generated Rust deviates by {dev:.3e} ({at})"
@@ -611,6 +598,90 @@ fn gains_at_run_time_serve_other_gains() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn parameters_at_run_time_serve_another_plant() {
+    // Code generated for the model's parameter values, run with others set before `init`,
+    // equals the runtime's observer designed for those others (and driven by that plant),
+    // bit for bit: `init` recomputes every parameter term by the runtime's own instructions.
+    let tmp = tempfile::tempdir().unwrap();
+    let variants: [(&str, &[(&str, f64)]); 3] = [
+        ("maglev.toml", &[("R", 2.3), ("k", 7.1e-3), ("m", 0.09)]),
+        (
+            "smib_flux_decay.toml",
+            &[("D", 1.4), ("M", 0.12), ("Td", 4.0)],
+        ),
+        ("prismatic_robot.toml", &[("a", 1.3), ("b", 2.5)]),
+    ];
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    for (k, (base, values)) in variants.into_iter().enumerate() {
+        let gen = Scenario::resolve(ScenarioFile::read(&dir.join(base)).unwrap()).unwrap();
+        let mut other = Scenario::resolve(ScenarioFile::read(&dir.join(base)).unwrap()).unwrap();
+        let mut set = String::new();
+        for (name, v) in values {
+            let model = &mut other.design.model;
+            let sym = model
+                .parameters
+                .iter()
+                .position(|(s, _)| model.name_of(*s) == *name)
+                .unwrap_or_else(|| panic!("{base}: no parameter {name}"));
+            model.parameters[sym].1 = *v;
+            set.push_str(&format!("params.{name} = {v:?}; "));
+        }
+        let c = case_of(other, format!("{base} other parameters")).unwrap();
+        let files = codegen::generate(
+            &gen.design,
+            &gen.estimator,
+            &gen.xi0,
+            &options(&c, Lang::C, Float::F64, false),
+        )
+        .unwrap();
+        let out_dir = tmp.path().join(format!("p{k}"));
+        std::fs::create_dir_all(&out_dir).unwrap();
+        for f in files {
+            let text = if f.name == "example_main.c" {
+                assert!(f.text.contains("obs_default_params(&params);"));
+                f.text.replace(
+                    "obs_default_params(&params);",
+                    &format!("obs_default_params(&params);\n    {set}"),
+                )
+            } else {
+                f.text
+            };
+            std::fs::write(out_dir.join(&f.name), text).unwrap();
+        }
+        let exe = compile_c(&out_dir, &c.name);
+        let out = run_program(&mut Command::new(&exe), &input_text(&c));
+        let (dev, at) = deviation(&c, &out);
+        eprintln!(
+            "{}: C f64, parameters set at run time, deviation {dev:.2e}",
+            c.name
+        );
+        assert!(dev <= TOL, "{}: deviates by {dev:.3e} ({at})", c.name);
+        // And the defaults would not do: the other plant is really another plant.
+        let (dev_default, _) = {
+            let gen_dir = tmp.path().join(format!("q{k}"));
+            std::fs::create_dir_all(&gen_dir).unwrap();
+            for f in codegen::generate(
+                &gen.design,
+                &gen.estimator,
+                &gen.xi0,
+                &options(&c, Lang::C, Float::F64, false),
+            )
+            .unwrap()
+            {
+                std::fs::write(gen_dir.join(&f.name), f.text).unwrap();
+            }
+            let exe = compile_c(&gen_dir, &c.name);
+            deviation(&c, &run_program(&mut Command::new(&exe), &input_text(&c)))
+        };
+        assert!(
+            dev_default > 1e-6,
+            "{}: the default parameters give the same estimates ({dev_default:.2e})",
+            c.name
+        );
+    }
 }
 
 /// A clang to compile with: `$GPEBO_CLANG` (a command line), `clang`, or the clang that the
@@ -816,5 +887,74 @@ fn cli_controller_gains_and_estimators() {
     assert!(
         lib.contains("pub delta: f64,") && lib.contains("delta: 1e-8,"),
         "{lib}"
+    );
+}
+
+/// Issue 12 §4's bad requests through the command line: exit 2, a message that says what is
+/// wrong, and nothing written (or, for an existing set, nothing changed).
+#[test]
+fn cli_refuses_bad_requests_and_keeps_existing_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let robot = root.join("scenarios/prismatic_robot.toml");
+    let robot = robot.to_str().unwrap();
+    let gpebo = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gpebo"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let grow = tmp.path().join("grow.toml");
+    std::fs::write(
+        &grow,
+        "name='grow'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='x2^2'\n[output]\ny='x1'\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let o = out.to_str().unwrap();
+    let cases: [(Vec<&str>, &str); 2] = [
+        (
+            vec!["codegen", grow.to_str().unwrap(), "--dt", "1e-3"],
+            "no immersion, so no observer to generate",
+        ),
+        (
+            vec!["codegen", robot, "--dt", "0.1"],
+            "--dt 0.1 is larger than the scenario's sample time 0.01",
+        ),
+    ];
+    for (args, msg) in cases {
+        let mut a = args.clone();
+        a.extend(["--lang", "c", "--out", o]);
+        let r = gpebo(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains(msg), "{a:?}: {err}");
+        assert!(!out.exists(), "{a:?} wrote {}", out.display());
+    }
+    // An existing set is not overwritten without --force, and a user's file beside it is kept.
+    let ok = gpebo(&["codegen", robot, "--lang", "c", "--out", o]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    std::fs::write(out.join("gpebo_obs.c"), "/* edited by hand */\n").unwrap();
+    std::fs::write(out.join("main.c"), "int main(void) { return 0; }\n").unwrap();
+    let r = gpebo(&["codegen", robot, "--lang", "c", "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("exists") && err.contains("--force"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("gpebo_obs.c")).unwrap(),
+        "/* edited by hand */\n"
+    );
+    let r = gpebo(&["codegen", robot, "--lang", "c", "--out", o, "--force"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(std::fs::read_to_string(out.join("gpebo_obs.c"))
+        .unwrap()
+        .contains("gpebo_obs_step"));
+    assert!(
+        out.join("main.c").exists(),
+        "--force removed the user's main.c"
     );
 }

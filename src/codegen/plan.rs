@@ -114,16 +114,15 @@ impl<'a> Plan<'a> {
         let model = &design.model;
         let syms = RuntimeSymbols::of(design);
         let nsym = syms.table.len();
-        let consts: Vec<(SymId, f64)> = if opts.fold_parameters {
-            model
-                .parameters
-                .iter()
-                .filter(|(_, v)| v.is_finite())
-                .copied()
-                .collect()
-        } else {
-            Vec::new()
-        };
+        // The runtime's constants in both modes: with parameters given at run time, what
+        // the tapes compute from them is their prologues, run by `init` (Tape::compile keeps
+        // the instructions independent of the values, so the step rounds as the runtime).
+        let consts: Vec<(SymId, f64)> = model
+            .parameters
+            .iter()
+            .filter(|(_, v)| v.is_finite())
+            .copied()
+            .collect();
         let params: Vec<(String, usize, f64)> = if opts.fold_parameters {
             Vec::new()
         } else {
@@ -308,7 +307,82 @@ impl<'a> Plan<'a> {
     fn emit_tape(&self, em: &mut Em, t: &Tape, prefix: &str) -> Result<Vec<V>, CodegenError> {
         // The loads are resolved against a snapshot of the emitter's language.
         let probe = Em::new(em.lang, em.float);
-        tape::emit(em, t, prefix, &mut |k| self.load(&probe, k))
+        let base = self.coef_base(t);
+        tape::emit(em, t, prefix, &mut |k| self.load(&probe, k), &mut |i| {
+            base.map(|b| V::n(probe.st(&format!("coef[{}]", b + i))))
+        })
+    }
+
+    /// Every tape, in the order of their prologues' outputs in the state's `coef`.
+    fn tapes(&self) -> Vec<&Tape> {
+        let mut v = vec![&self.tape, &self.recovery_tape];
+        for r in &self.routes {
+            v.extend(r.tape.as_ref());
+            v.extend(r.factor.as_ref());
+        }
+        v.extend(self.controller.as_ref());
+        v
+    }
+
+    /// With parameters given at run time: where `t`'s prologue outputs start in `coef`.
+    fn coef_base(&self, t: &Tape) -> Option<usize> {
+        if self.opts.fold_parameters {
+            return None;
+        }
+        let mut base = 0;
+        for u in self.tapes() {
+            if std::ptr::eq(u, t) {
+                return Some(base);
+            }
+            base += u.prologue().map_or(0, |p| p.fills.len());
+        }
+        None
+    }
+
+    /// Number of entries of `coef`: the parameters' contributions, computed by `init`.
+    pub(crate) fn n_coefs(&self) -> usize {
+        if self.opts.fold_parameters {
+            return 0;
+        }
+        self.tapes()
+            .iter()
+            .map(|t| t.prologue().map_or(0, |p| p.fills.len()))
+            .sum()
+    }
+
+    /// `init`'s part that computes `coef` from the parameters (in `st.p`), each tape's
+    /// prologue as the runtime's compiler wrote it.
+    fn coef_body(&self, em: &mut Em) -> Result<(), CodegenError> {
+        let probe = Em::new(em.lang, em.float);
+        let mut base = 0;
+        for (ti, t) in self.tapes().into_iter().enumerate() {
+            let Some(pro) = t.prologue().filter(|_| !self.opts.fold_parameters) else {
+                continue;
+            };
+            em.open("");
+            let mut load = |k: usize| -> Result<V, CodegenError> {
+                match self.src.get(k) {
+                    Some(Src::Param(i)) => Ok(V::n(probe.st(&format!("p.{}", self.params[*i].0)))),
+                    // Other constants (a controller's) are folded.
+                    _ => pro
+                        .values
+                        .iter()
+                        .find(|(s, _)| *s == k)
+                        .map(|&(_, v)| V::Lit(v))
+                        .ok_or_else(|| {
+                            CodegenError::Unsupported(format!("a parameter #{k} has no value"))
+                        }),
+                }
+            };
+            let out = tape::emit(em, &pro.tape, &format!("k{ti}_"), &mut load, &mut |_| None)?;
+            for (i, v) in out.iter().enumerate() {
+                let v = em.v(v);
+                em.set(&em.st(&format!("coef[{}]", base + i)), &v);
+            }
+            em.close();
+            base += pro.fills.len();
+        }
+        Ok(())
     }
 
     /// The body of `estimate(st, t, u, y, s)`: `η̂`, `θ̂`, `ẑ` and `x̂` at the stage state `s`.
@@ -509,6 +583,9 @@ impl<'a> Plan<'a> {
         if !self.params.is_empty() {
             f.push(("p", FieldKind::Params, 0));
         }
+        if self.n_coefs() > 0 {
+            f.push(("coef", FieldKind::Float, self.n_coefs()));
+        }
         if !self.opts.fold_gains {
             f.push(("g", FieldKind::Gains, 0));
         }
@@ -528,6 +605,7 @@ impl<'a> Plan<'a> {
         if !self.opts.fold_gains {
             em.set(&em.st("g"), "*g");
         }
+        self.coef_body(em)?;
         for i in 0..lay.nz {
             em.set(&em.st(&format!("xi0[{i}]")), &format!("xi0[{i}]"));
             em.set(&em.st(&format!("s[{i}]")), &format!("xi0[{i}]"));

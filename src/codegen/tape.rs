@@ -28,9 +28,11 @@ fn c_name(f: Func) -> &'static str {
 
 /// Whether a tape calls a function that needs the math library beyond `sqrt`/`fabs`.
 pub(crate) fn calls(tape: &Tape) -> Vec<Func> {
+    let prologue = tape.prologue().map(|p| p.tape.ops()).unwrap_or(&[]);
     let mut out: Vec<Func> = tape
         .ops()
         .iter()
+        .chain(prologue)
         .filter_map(|op| match op {
             Op::Call1(f, _) | Op::Call2(f, ..) | Op::Call3(f, ..) => Some(*f),
             _ => None,
@@ -41,8 +43,9 @@ pub(crate) fn calls(tape: &Tape) -> Vec<Func> {
     out
 }
 
-/// Writes `tape` with registers named `{prefix}{i}`; `load(k)` is where input `k` lives.
-/// Returns the outputs.
+/// Writes `tape` with registers named `{prefix}{i}`; `load(k)` is where input `k` lives;
+/// `fill(i)` is where output `i` of the tape's prologue (a function of the parameters)
+/// lives, `None` to write the value compiled in. Returns the outputs.
 ///
 /// # Errors
 ///
@@ -52,7 +55,18 @@ pub(crate) fn emit(
     tape: &Tape,
     prefix: &str,
     load: &mut dyn FnMut(usize) -> Result<V, CodegenError>,
+    fill: &mut dyn FnMut(usize) -> Option<V>,
 ) -> Result<Vec<V>, CodegenError> {
+    let mut filled = std::collections::HashMap::new();
+    for (i, &r) in tape
+        .prologue()
+        .map(|p| &p.fills[..])
+        .unwrap_or(&[])
+        .iter()
+        .enumerate()
+    {
+        filled.insert(r as usize, i);
+    }
     let mut regs: Vec<V> = Vec::with_capacity(tape.len());
     for (i, op) in tape.ops().iter().enumerate() {
         let value = {
@@ -60,7 +74,10 @@ pub(crate) fn emit(
             let text = |em: &Em, k: u32| em.atom(&regs[k as usize]);
             let expr = match *op {
                 Op::Load(k) => Err(load(k as usize)?),
-                Op::Const(bits) => Err(V::Lit(f64::from_bits(bits))),
+                Op::Const(bits) => Err(filled
+                    .get(&i)
+                    .and_then(|&k| fill(k))
+                    .unwrap_or(V::Lit(f64::from_bits(bits)))),
                 Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) => {
                     match (r(a), r(b)) {
                         (V::Lit(x), V::Lit(y)) => Err(V::Lit(match *op {

@@ -5,7 +5,8 @@ use super::op::Op;
 use crate::expr::Func;
 use std::collections::{BTreeMap, HashMap};
 
-/// A value during compilation: known now, or computed at run time in a register.
+/// A value during compilation: known now, computed from the constants (parameters), or
+/// computed at run time in a register.
 ///
 /// Keeping compile-time constants out of the graph until an instruction needs one as an
 /// operand means folded sub-expressions leave no dead instructions behind.
@@ -13,8 +14,44 @@ use std::collections::{BTreeMap, HashMap};
 pub(crate) enum Val {
     /// Known at compile time.
     Const(f64),
+    /// A function of the constants only: the register of a node of the *prologue* (a
+    /// second builder). No decision that shapes the graph looks at its value, so the same
+    /// instructions serve any values of the constants; where an instruction needs it as an
+    /// operand it becomes a placeholder constant, filled in by [`super::Tape::compile`].
+    Def(u32),
     /// The register of a node.
     Reg(u32),
+}
+
+/// The prologue's view of a value with no run-time part.
+fn lift(v: Val) -> Val {
+    match v {
+        Val::Def(r) => Val::Reg(r),
+        c => c,
+    }
+}
+
+/// The main graph's view of a prologue value.
+fn unlift(v: Val) -> Val {
+    match v {
+        Val::Reg(r) => Val::Def(r),
+        c => c,
+    }
+}
+
+/// True when an operation on these operands belongs to the prologue: no run-time part,
+/// at least one function of the constants.
+fn deferred(args: &[Val]) -> bool {
+    args.iter().all(|a| !matches!(a, Val::Reg(_))) && args.iter().any(|a| matches!(a, Val::Def(_)))
+}
+
+/// What [`Builder::finish`] returns: instructions, output registers, and the prologue.
+pub(crate) struct Finished {
+    pub ops: Vec<Op>,
+    pub outputs: Vec<u32>,
+    /// The prologue's instructions (its loads read constants by symbol index) and outputs,
+    /// and the main register each output fills (a placeholder `Op::Const`).
+    pub prologue: Option<(Vec<Op>, Vec<u32>, Vec<u32>)>,
 }
 
 impl From<f64> for Val {
@@ -32,6 +69,10 @@ pub(crate) struct Builder {
     /// Base register → exponent → register of that power, so that later powers of the same
     /// base are built from the ones already computed.
     powers: HashMap<u32, BTreeMap<u32, u32>>,
+    /// The builder of the functions of the constants ([`Val::Def`]), created on first use.
+    prologue: Option<Box<Builder>>,
+    /// Prologue register → the main placeholder register that holds its value.
+    placeholders: HashMap<u32, u32>,
 }
 
 impl Builder {
@@ -46,6 +87,20 @@ impl Builder {
         r
     }
 
+    fn prologue(&mut self) -> &mut Builder {
+        self.prologue.get_or_insert_with(Default::default)
+    }
+
+    /// Reads constant `k` (by symbol index) into the prologue.
+    pub(crate) fn constant(&mut self, k: usize) -> Val {
+        unlift(self.prologue().load(k))
+    }
+
+    /// `c^k` (`k ≥ 1`) of a function of the constants, by the prologue's multiplication chain.
+    pub(crate) fn def_pow(&mut self, c: u32, k: u32) -> Val {
+        unlift(Val::Reg(self.prologue().pow(c, k)))
+    }
+
     /// Reads input `k`.
     pub(crate) fn load(&mut self, k: usize) -> Val {
         let k = u32::try_from(k).expect("input index exceeds 2^32");
@@ -57,6 +112,17 @@ impl Builder {
         match v {
             Val::Reg(r) => r,
             Val::Const(c) => self.node(Op::Const(c.to_bits())),
+            Val::Def(p) => {
+                if let Some(&r) = self.placeholders.get(&p) {
+                    return r;
+                }
+                // Not hash-consed: two functions of the constants are distinct registers
+                // even when their values happen to be equal.
+                let r = u32::try_from(self.ops.len()).expect("tape exceeds 2^32 instructions");
+                self.ops.push(Op::Const(0));
+                self.placeholders.insert(p, r);
+                r
+            }
         }
     }
 
@@ -65,6 +131,7 @@ impl Builder {
         match (a, b) {
             (Val::Const(x), Val::Const(y)) => Val::Const(x + y),
             (Val::Const(z), v) | (v, Val::Const(z)) if z == 0.0 => v,
+            _ if deferred(&[a, b]) => unlift(self.prologue().add(lift(a), lift(b))),
             _ => {
                 let (x, y) = (self.reg(a), self.reg(b));
                 Val::Reg(self.node(Op::Add(x.min(y), x.max(y))))
@@ -77,6 +144,7 @@ impl Builder {
         match (a, b) {
             (Val::Const(x), Val::Const(y)) => Val::Const(x - y),
             (v, Val::Const(0.0)) => v,
+            _ if deferred(&[a, b]) => unlift(self.prologue().sub(lift(a), lift(b))),
             _ => {
                 let (x, y) = (self.reg(a), self.reg(b));
                 Val::Reg(self.node(Op::Sub(x, y)))
@@ -91,6 +159,7 @@ impl Builder {
             (Val::Const(x), Val::Const(y)) => Val::Const(x * y),
             (Val::Const(z), v) | (v, Val::Const(z)) if z == 1.0 => v,
             (Val::Const(z), v) | (v, Val::Const(z)) if z == -1.0 => self.neg(v),
+            _ if deferred(&[a, b]) => unlift(self.prologue().mul(lift(a), lift(b))),
             _ => {
                 let (x, y) = (self.reg(a), self.reg(b));
                 Val::Reg(self.node(Op::Mul(x.min(y), x.max(y))))
@@ -108,6 +177,7 @@ impl Builder {
         match (a, b) {
             (Val::Const(x), Val::Const(y)) => Val::Const(x / y),
             (v, Val::Const(1.0)) => v,
+            _ if deferred(&[a, b]) => unlift(self.prologue().div(lift(a), lift(b))),
             _ => {
                 let (x, y) = (self.reg(a), self.reg(b));
                 Val::Reg(self.node(Op::Div(x, y)))
@@ -119,6 +189,7 @@ impl Builder {
     pub(crate) fn neg(&mut self, a: Val) -> Val {
         match a {
             Val::Const(x) => Val::Const(-x),
+            Val::Def(p) => unlift(self.prologue().neg(Val::Reg(p))),
             Val::Reg(r) => match self.ops[r as usize] {
                 Op::Neg(inner) => Val::Reg(inner),
                 _ => Val::Reg(self.node(Op::Neg(r))),
@@ -137,6 +208,13 @@ impl Builder {
                 }
             }
             return Val::Const(f.apply(&v[..args.len()]));
+        }
+        if deferred(args) {
+            let mut lifted = [Val::Const(0.0); 3];
+            for (slot, a) in lifted.iter_mut().zip(args) {
+                *slot = lift(*a);
+            }
+            return unlift(self.prologue().call(f, &lifted[..args.len()]));
         }
         let op = match *args {
             [a] => Op::Call1(f, self.reg(a)),
@@ -191,7 +269,7 @@ impl Builder {
     /// The final instruction list and output registers: nodes no output depends on are
     /// dropped (a node can become dead when, e.g., two terms cancel after parameters are
     /// folded) and the survivors renumbered, keeping their topological order.
-    pub(crate) fn finish(mut self, outputs: &[Val]) -> (Vec<Op>, Vec<u32>) {
+    pub(crate) fn finish(mut self, outputs: &[Val]) -> Finished {
         let outs: Vec<u32> = outputs.iter().map(|&v| self.reg(v)).collect();
         let mut live = vec![false; self.ops.len()];
         for &o in &outs {
@@ -211,7 +289,27 @@ impl Builder {
                 ops.push(op.rename(|a| renumber[a as usize]));
             }
         }
-        let outs = outs.iter().map(|&o| renumber[o as usize]).collect();
-        (ops, outs)
+        let outputs = outs.iter().map(|&o| renumber[o as usize]).collect();
+        let mut used: Vec<(u32, u32)> = self
+            .placeholders
+            .iter()
+            .filter(|(_, &r)| live[r as usize])
+            .map(|(&p, &r)| (renumber[r as usize], p))
+            .collect();
+        used.sort_unstable();
+        let prologue = match self.prologue {
+            Some(pro) if !used.is_empty() => {
+                let vals: Vec<Val> = used.iter().map(|&(_, p)| Val::Reg(p)).collect();
+                let f = pro.finish(&vals);
+                debug_assert!(f.prologue.is_none(), "a prologue has no prologue");
+                Some((f.ops, f.outputs, used.iter().map(|&(r, _)| r).collect()))
+            }
+            _ => None,
+        };
+        Finished {
+            ops,
+            outputs,
+            prologue,
+        }
     }
 }

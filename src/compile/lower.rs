@@ -31,81 +31,103 @@ impl Lowerer {
     pub(crate) fn expr(&mut self, e: &Expr) -> Val {
         // -0.0 is the neutral element of `f64` addition (and what `Expr::eval` sums from), so
         // an empty sum is -0.0 there too; it matters only as `1/0 = ±∞`, but then it matters.
-        let mut constant = -0.0;
-        let mut groups: Vec<(Key, f64)> = Vec::new();
+        let mut constant = Val::Const(-0.0);
+        let mut groups: Vec<(Key, Val)> = Vec::new();
         let mut group_of: HashMap<Key, usize> = HashMap::new();
         for t in e.terms() {
             let (c, key) = self.term(t);
             if key == (None, None) {
-                constant += c;
+                constant = self.builder.add(constant, c);
             } else if let Some(&g) = group_of.get(&key) {
-                groups[g].1 += c;
+                groups[g].1 = self.builder.add(groups[g].1, c);
             } else {
                 group_of.insert(key, groups.len());
                 groups.push((key, c));
             }
         }
-        // A zero coefficient (a parameter that is 0, or terms that cancel once parameters
-        // are known) drops the term: its run-time part would only be multiplied by 0.
-        groups.retain(|g| g.1 != 0.0);
+        // A zero coefficient (terms that cancel) drops the term: its run-time part would
+        // only be multiplied by 0. A coefficient computed from parameters is never dropped,
+        // whatever its value: the instructions must not depend on the parameters' values.
+        groups.retain(|g| g.1 != Val::Const(0.0));
         self.sum(groups, constant)
     }
 
     /// `Σ c·key + constant`, with signs folded into additions and subtractions so that a
-    /// coefficient of ±1 costs no instruction at all.
-    fn sum(&mut self, mut groups: Vec<(Key, f64)>, mut constant: f64) -> Val {
+    /// coefficient of ±1 costs no instruction at all. Only known coefficients are looked
+    /// at: one computed from parameters keeps its place and its sign (`acc + c·key`).
+    fn sum(&mut self, mut groups: Vec<(Key, Val)>, mut constant: Val) -> Val {
         if groups.is_empty() {
-            return Val::Const(constant);
+            return constant;
         }
-        let start = if let Some(i) = groups.iter().position(|g| g.1 > 0.0) {
+        let positive = |c: &Val| matches!(c, Val::Const(x) if *x > 0.0);
+        let start = if let Some(i) = groups.iter().position(|g| positive(&g.1)) {
             let (key, c) = groups.remove(i);
             self.scaled(key, c)
-        } else if constant > 0.0 {
+        } else if positive(&constant) {
             // `k - a - b`: start from the constant instead of negating a term.
-            std::mem::take(&mut constant).into()
+            std::mem::replace(&mut constant, Val::Const(0.0))
         } else if let Some(i) = groups.iter().position(|&(key, c)| absorbs_sign(key, c)) {
             // A term that needs a multiplication (or is `c / den`) can take the sign for free.
             let (key, c) = groups.remove(i);
             self.scaled(key, c)
         } else {
             let (key, c) = groups.remove(0);
-            let v = self.scaled(key, -c);
+            let minus_c = self.builder.neg(c);
+            let v = self.scaled(key, minus_c);
             self.builder.neg(v)
         };
         let mut acc = start;
         for (key, c) in groups {
-            let v = self.scaled(key, c.abs());
-            acc = if c > 0.0 {
-                self.builder.add(acc, v)
-            } else {
-                self.builder.sub(acc, v)
+            acc = match c {
+                Val::Const(c) => {
+                    let v = self.scaled(key, Val::Const(c.abs()));
+                    if c > 0.0 {
+                        self.builder.add(acc, v)
+                    } else {
+                        self.builder.sub(acc, v)
+                    }
+                }
+                c => {
+                    let v = self.scaled(key, c);
+                    self.builder.add(acc, v)
+                }
             };
         }
-        self.builder.add(acc, Val::Const(constant))
+        self.builder.add(acc, constant)
     }
 
     /// `c · num / den`. With no numerator the coefficient becomes the dividend, so `c/den`
     /// is one division rather than a division and a multiplication.
-    fn scaled(&mut self, (num, den): Key, c: f64) -> Val {
+    fn scaled(&mut self, (num, den): Key, c: Val) -> Val {
         match (num, den) {
-            (Some(n), None) => self.builder.mul(Val::Reg(n), c.into()),
+            (Some(n), None) => self.builder.mul(Val::Reg(n), c),
             (Some(n), Some(d)) => {
                 let q = self.builder.div(Val::Reg(n), Val::Reg(d));
-                self.builder.mul(q, c.into())
+                self.builder.mul(q, c)
             }
-            (None, Some(d)) => self.builder.div(c.into(), Val::Reg(d)),
-            (None, None) => c.into(),
+            (None, Some(d)) => self.builder.div(c, Val::Reg(d)),
+            (None, None) => c,
         }
     }
 
-    /// A term as its folded coefficient and its run-time part.
-    fn term(&mut self, t: &Term) -> (f64, Key) {
-        let mut c = t.coeff.to_f64().unwrap_or(f64::NAN);
+    /// A term as its coefficient (known, or computed from parameters) and its run-time part.
+    fn term(&mut self, t: &Term) -> (Val, Key) {
+        let mut c = Val::Const(t.coeff.to_f64().unwrap_or(f64::NAN));
         let (mut num, mut den) = (None, None);
         for (atom, e) in t.mono.factors() {
             match self.atom(atom) {
-                // Constant atoms (parameters, functions of parameters) join the coefficient.
-                Val::Const(v) => c *= v.powi(*e),
+                // Known atoms join the coefficient.
+                Val::Const(v) => c = self.builder.mul(c, Val::Const(v.powi(*e))),
+                // Functions of parameters too, by instructions of the prologue: the power
+                // by its multiplication chain, a negative power as a division.
+                Val::Def(p) => {
+                    let power = self.builder.def_pow(p, e.unsigned_abs());
+                    c = if *e > 0 {
+                        self.builder.mul(c, power)
+                    } else {
+                        self.builder.div(c, power)
+                    };
+                }
                 Val::Reg(r) => {
                     let p = self.builder.pow(r, e.unsigned_abs());
                     let slot = if *e > 0 { &mut num } else { &mut den };
@@ -123,8 +145,8 @@ impl Lowerer {
     fn atom(&mut self, a: &Atom) -> Val {
         match a {
             Atom::Sym(s) => {
-                if let Some(&v) = self.constants.get(s) {
-                    return Val::Const(v);
+                if self.constants.contains_key(s) {
+                    return self.builder.constant(s.index());
                 }
                 assert!(
                     s.index() < self.n_inputs,
@@ -147,6 +169,9 @@ impl Lowerer {
 }
 
 /// True when the term's instruction takes a signed coefficient at no extra cost.
-fn absorbs_sign((num, den): Key, c: f64) -> bool {
-    num.is_none() && den.is_some() || c.abs() != 1.0
+fn absorbs_sign((num, den): Key, c: Val) -> bool {
+    match c {
+        Val::Const(c) => num.is_none() && den.is_some() || c.abs() != 1.0,
+        _ => true,
+    }
 }

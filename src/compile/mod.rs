@@ -48,6 +48,25 @@ pub struct Tape {
     /// Register holding each output.
     outputs: Vec<u32>,
     n_inputs: usize,
+    /// How the constants' contributions were computed, when there are any.
+    prologue: Option<Box<Prologue>>,
+}
+
+/// The functions of the constants a [`Tape`] uses, as a tape of their own.
+///
+/// Compilation computes every coefficient that involves a constant with these
+/// instructions (not with ad hoc folding), and no decision that shapes the main tape looks
+/// at a constant's value; so generated code can run the prologue once for other values of
+/// the constants (parameters given at run time) and then the main instructions, and round
+/// exactly as the runtime does for the values compiled in.
+#[derive(Clone, Debug)]
+pub(crate) struct Prologue {
+    /// Its loads read constants by symbol index.
+    pub(crate) tape: Tape,
+    /// The main register (an `Op::Const`) each output of `tape` fills.
+    pub(crate) fills: Vec<u32>,
+    /// The constants' values compiled in, by symbol index.
+    pub(crate) values: Vec<(usize, f64)>,
 }
 
 /// Number of instructions of each kind in a [`Tape`].
@@ -103,21 +122,52 @@ impl Tape {
     /// are folded in, together with every sub-expression that depends only on them, and
     /// their slots of the input slice are never read.
     ///
-    /// A term whose coefficient folds to exactly 0 is dropped, as it would be if the
-    /// constants were substituted symbolically; so where the rest of such a term is not
-    /// finite (`0·ln(y)` at `y < 0`) the tape gives a number where [`Expr::eval`] of the
-    /// unsubstituted expression gives NaN. Elsewhere the two agree up to rounding.
+    /// Every coefficient that involves a constant is computed once, here, by instructions
+    /// that do not depend on the constants' values (a coefficient equal to 0 or 1 still
+    /// multiplies), so the arithmetic is the same whatever the values: code generation
+    /// relies on it to take parameters at run time and still round as the runtime does.
+    /// The tape and [`Expr::eval`] agree up to rounding.
     ///
     /// # Panics
     /// If an expression mentions a symbol that is neither constant nor `< n_inputs`.
     pub fn compile(outputs: &[Expr], n_inputs: usize, constants: &[(SymId, f64)]) -> Tape {
         let mut lower = lower::Lowerer::new(n_inputs, constants);
         let vals: Vec<_> = outputs.iter().map(|e| lower.expr(e)).collect();
-        let (ops, outputs) = lower.builder.finish(&vals);
+        let f = lower.builder.finish(&vals);
+        let (mut ops, outputs) = (f.ops, f.outputs);
+        let prologue = f.prologue.map(|(pro_ops, pro_outputs, fills)| {
+            let width = constants
+                .iter()
+                .map(|(s, _)| s.index() + 1)
+                .max()
+                .unwrap_or(0);
+            let mut values = vec![f64::NAN; width];
+            for &(s, v) in constants {
+                values[s.index()] = v;
+            }
+            let tape = Tape {
+                ops: pro_ops,
+                outputs: pro_outputs,
+                n_inputs: width,
+                prologue: None,
+            };
+            let mut scratch = vec![0.0; tape.scratch_len()];
+            let mut out = vec![0.0; tape.n_outputs()];
+            tape.eval(&values, &mut scratch, &mut out);
+            for (&r, v) in fills.iter().zip(&out) {
+                ops[r as usize] = Op::Const(v.to_bits());
+            }
+            Box::new(Prologue {
+                tape,
+                fills,
+                values: constants.iter().map(|&(s, v)| (s.index(), v)).collect(),
+            })
+        });
         Tape {
             ops,
             outputs,
             n_inputs,
+            prologue,
         }
     }
 
@@ -218,5 +268,33 @@ impl Tape {
     /// The register of each output.
     pub(crate) fn output_regs(&self) -> &[u32] {
         &self.outputs
+    }
+
+    /// The functions of the constants, when the tape uses any.
+    pub(crate) fn prologue(&self) -> Option<&Prologue> {
+        self.prologue.as_deref()
+    }
+
+    /// The same instructions with the constants' contributions recomputed for other values
+    /// (by symbol index; constants not named keep theirs): what generated code with
+    /// run-time parameters computes.
+    #[cfg(test)]
+    pub(crate) fn with_constants(&self, values: &[(usize, f64)]) -> Tape {
+        let mut t = self.clone();
+        if let Some(pro) = &self.prologue {
+            let mut inputs = vec![f64::NAN; pro.tape.n_inputs];
+            for &(s, v) in pro.values.iter().chain(values) {
+                if s < inputs.len() {
+                    inputs[s] = v;
+                }
+            }
+            let mut scratch = vec![0.0; pro.tape.scratch_len()];
+            let mut out = vec![0.0; pro.tape.n_outputs()];
+            pro.tape.eval(&inputs, &mut scratch, &mut out);
+            for (&r, v) in pro.fills.iter().zip(&out) {
+                t.ops[r as usize] = Op::Const(v.to_bits());
+            }
+        }
+        t
     }
 }

@@ -134,13 +134,61 @@ fn parameters_fold_into_coefficients() {
 
 #[test]
 fn terms_that_differ_only_in_parameters_merge() {
-    // (k - 3) x + y with k = 3: the x-term vanishes and its load is pruned.
+    // (k - 3) x + y: one x-term whose coefficient the prologue computes from k. With k = 3
+    // it is 0, and it still multiplies: the instructions do not depend on k's value.
     let e = mul(&k(), &x())
         .sub(&x().scale(&crate::expr::rat(3)))
         .add(&y());
-    let t = tape(&[e]);
-    assert_eq!(t.op_counts().loads, 1);
-    assert_eq!(t.len(), 1);
+    let t = tape(std::slice::from_ref(&e));
+    let c = t.op_counts();
+    assert_eq!((c.loads, c.muls, c.adds + c.subs), (2, 1, 1));
+    assert_eq!(run(&t, &[2.0, 5.0, 0.0]), [5.0]);
+    let t5 = t.with_constants(&[(3, 5.0)]);
+    assert_eq!(run(&t5, &[2.0, 5.0, 0.0]), [9.0]);
+}
+
+/// Expressions whose coefficients involve `k` with every sign and power the lowering
+/// treats differently.
+fn parameter_cases() -> Vec<Expr> {
+    let r = |n: i64| crate::expr::rat(n);
+    let sin_k = Expr::func(Func::Sin, vec![k()]).unwrap();
+    vec![
+        mul(&k(), &x()).sub(&y()),
+        mul(&k(), &x()).neg().sub(&y()),
+        k().sub(&x()),
+        k().neg().sub(&x()).sub(&y()),
+        mul(&sin_k, &x()).add(&mul(&pow(&k(), -2), &y())),
+        mul(&k(), &x())
+            .sub(&x().scale(&r(3)))
+            .add(&mul(&pow(&k(), 3), &z())),
+        Expr::one().sub(&mul(&k(), &x())).add(&mul(&x(), &y())),
+        mul(&pow(&x(), -1), &k()).sub(&mul(&y(), &pow(&z(), -2))),
+        Expr::func(Func::Exp, vec![mul(&k(), &x())])
+            .unwrap()
+            .sub(&k()),
+    ]
+}
+
+#[test]
+fn recomputed_constants_round_as_a_fresh_compile() {
+    // What generated code with run-time parameters relies on: running the prologue for
+    // new values gives, bit for bit, the tape compiled with those values.
+    let inputs = [0.7, -1.3, 2.1];
+    for e in parameter_cases() {
+        let compiled = Tape::compile(std::slice::from_ref(&e), 3, &[(SymId(3), 1.0)]);
+        for kv in [1.0, -1.0, 0.0, 2.5, -0.37, 1e-3] {
+            let fresh = Tape::compile(std::slice::from_ref(&e), 3, &[(SymId(3), kv)]);
+            let moved = compiled.with_constants(&[(3, kv)]);
+            assert_eq!(fresh.ops(), moved.ops(), "{e:?} at k = {kv}");
+            let (a, b) = (run(&fresh, &inputs)[0], run(&moved, &inputs)[0]);
+            assert_eq!(a.to_bits(), b.to_bits(), "{e:?} at k = {kv}");
+            let mut with_k = inputs.to_vec();
+            with_k.push(kv);
+            let exact = e.eval(&with_k);
+            let close = a == exact || (a - exact).abs() <= 1e-12 * (1.0 + exact.abs());
+            assert!(close, "{e:?}: {a} vs {exact}");
+        }
+    }
 }
 
 #[test]
