@@ -233,6 +233,64 @@ fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
     assert!(worst < 1e-2, "{worst:e}");
 }
 
+/// With `[observer] measurements = "sampled"` the simulation's observer sees what a log of
+/// the run gives `gpebo estimate`: each sample held to the next. Integrated by RK4 at the
+/// sample period, the two compute the same thing, and must agree to 1e-9 (issue 10 §4).
+fn sampled_simulate_is_reproduced_online(name: &str, xs: usize) -> f64 {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = scenario_copy(dir.path(), name, 1e-3, 1e-3);
+    let text = std::fs::read_to_string(&sc_path)
+        .unwrap()
+        .replace("[observer]\n", "[observer]\nmeasurements = \"sampled\"\n");
+    std::fs::write(&sc_path, text).unwrap();
+    let sc = resolve(&sc_path);
+    assert_eq!(sc.measurements, gpebo::simulation::Measurements::Sampled);
+    let log = simulate_log(dir.path(), &sc_path);
+    let out = dir.path().join("online");
+    let o = estimate(&[
+        name,
+        "--data",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        sc_path.to_str().unwrap(),
+        "--xi0",
+        &xi0_arg(&sc),
+        "--quiet",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let (h, rows) = csv(&out.join("estimate.csv"));
+    let (sh, srows) = csv(&dir.path().join("sim/simulation.csv"));
+    assert_eq!(rows.len(), srows.len());
+    let mut worst = 0.0f64;
+    for i in 0..xs {
+        let name = format!("x{}_hat", i + 1);
+        let (c, sc_col) = (col(&h, &name), col(&sh, &name));
+        let scale = srows.iter().map(|r| r[sc_col].abs()).fold(0.0, f64::max);
+        for (a, b) in rows.iter().zip(&srows) {
+            assert_eq!(a[0], b[0]);
+            worst = worst.max((a[c] - b[sc_col]).abs() / scale);
+        }
+    }
+    eprintln!("{name}: online vs sampled simulate x_hat, max rel diff {worst:e}");
+    worst
+}
+
+#[test]
+fn online_reproduces_a_sampled_simulation() {
+    // Without inputs, and with a controller (the held u is the controller's at the sample).
+    for (name, xs) in [("levine_marino", 2), ("prismatic_robot", 4)] {
+        let worst = sampled_simulate_is_reproduced_online(name, xs);
+        assert!(worst < 1e-9, "{name}: {worst:e}");
+    }
+}
+
 #[test]
 fn simulate_log_has_measured_signals_and_true_states() {
     let dir = tempfile::tempdir().unwrap();

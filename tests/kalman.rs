@@ -492,6 +492,14 @@ fn bad_observer_settings_are_located_errors() {
         "prismatic_robot.toml",
         &[(
             "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "measurements = \"held\"\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
+        )],
+    ));
+    assert!(e.contains("unknown measurements `held`"), "{e}");
+    let e = fails(scenario(
+        "prismatic_robot.toml",
+        &[(
+            "xi0 = [1.0, 2.0, 3.0, 4.0, 5.0]",
             "kind = \"ekf\"\nxi0 = [1.0, 2.0, 3.0, 4.0, 5.0]\nP0 = 1\nQ = 0\nR = 1",
         )],
     ));

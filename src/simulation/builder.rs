@@ -19,7 +19,8 @@ use crate::observer::{KalmanConfig, RuntimeSymbols, SigmaPoints};
 /// ([`EstimatorConfig::finite_time`]), every input `0` (a law per input with
 /// [`controller`](Self::controller)), horizon 10 s, sample period 10 ms, Dormand–Prince with
 /// [`crate::integrators::DEFAULT_RTOL`] / [`crate::integrators::DEFAULT_ATOL`], blow-up at
-/// 1e12, no noise (seed 1), no limits, the model's parameter values in the plant.
+/// 1e12, no noise (seed 1), no limits, the model's parameter values in the plant,
+/// continuous measurements ([`measurements`](Self::measurements)).
 ///
 /// ```
 /// use gpebo::{design, Model, Options, Scenario};
@@ -43,6 +44,7 @@ pub struct ScenarioBuilder {
     x0_hat: Option<Vec<f64>>,
     estimator: Option<EstimatorConfig>,
     observer: super::ObserverKind,
+    measurements: super::Measurements,
     kalman: Option<KalmanConfig>,
     sigma_points: SigmaPoints,
     laws: Vec<(String, String)>,
@@ -68,6 +70,7 @@ impl ScenarioBuilder {
             x0_hat: None,
             estimator: None,
             observer: super::ObserverKind::Gpebo,
+            measurements: super::Measurements::Continuous,
             kalman: None,
             sigma_points: SigmaPoints::default(),
             laws: Vec::new(),
@@ -118,6 +121,13 @@ impl ScenarioBuilder {
     /// [`kalman`](Self::kalman).
     pub fn observer(mut self, kind: super::ObserverKind) -> Self {
         self.observer = kind;
+        self
+    }
+
+    /// What the observer is fed between samples (default: continuous `y(t)`, `u(t)`;
+    /// [`Measurements::Sampled`](super::Measurements::Sampled) holds each sample).
+    pub fn measurements(mut self, m: super::Measurements) -> Self {
+        self.measurements = m;
         self
     }
 
@@ -351,6 +361,7 @@ impl ScenarioBuilder {
             xi0,
             estimator,
             observer: self.observer,
+            measurements: self.measurements,
             kalman,
             sweep: Vec::new(),
             controller,

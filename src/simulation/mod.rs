@@ -16,7 +16,9 @@ pub use builder::ScenarioBuilder;
 pub use columns::Columns;
 pub use run::{run, run_with, Monitor, Recorder, RunError, RunStats};
 pub use scenario::ScenarioFile;
-pub use setup::{estimator_from_toml, KalmanSettings, ObserverKind, Scenario, SetupError};
+pub use setup::{
+    estimator_from_toml, KalmanSettings, Measurements, ObserverKind, Scenario, SetupError,
+};
 pub use summary::Summary;
 
 use crate::design::Design;

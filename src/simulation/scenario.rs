@@ -103,6 +103,8 @@ pub struct RawObserver {
     pub x0_hat: Option<Spanned<Vec<f64>>>,
     /// Which observer runs: `gpebo` (default), `ekf`, `ukf`.
     pub kind: Option<Spanned<String>>,
+    /// What the observer is fed between samples: `continuous` (default) or `sampled`.
+    pub measurements: Option<Spanned<String>>,
     /// The EKF's and UKF's `P(0)`: a number (every diagonal entry) or the diagonal.
     #[serde(rename = "P0")]
     pub p0: Option<SpannedValue>,

@@ -72,6 +72,41 @@ impl ObserverKind {
     }
 }
 
+/// What the observer is fed between samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Measurements {
+    /// `y(t)` and `u(t)` of the simulated plant at every evaluation (the default): an
+    /// observer running in continuous time beside the plant, as in the paper.
+    #[default]
+    Continuous,
+    /// The last sample's `y` and `u`, held until the next sample: what an observer on a
+    /// sampled rig sees, and what `gpebo estimate` and generated code compute from a log of
+    /// the run (zero-order hold). The plant and the controller stay continuous.
+    Sampled,
+}
+
+impl Measurements {
+    /// The scenario file's names.
+    pub const NAMES: [&'static str; 2] = ["continuous", "sampled"];
+
+    /// The scenario file's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Measurements::Continuous => "continuous",
+            Measurements::Sampled => "sampled",
+        }
+    }
+
+    /// Parses a scenario file's name.
+    pub fn parse(s: &str) -> Option<Measurements> {
+        match s {
+            "continuous" => Some(Measurements::Continuous),
+            "sampled" => Some(Measurements::Sampled),
+            _ => None,
+        }
+    }
+}
+
 /// The Kalman filters' settings of a scenario (`[observer]` `x0_hat`, `P0`, `Q`, `R`,
 /// `alpha`, `beta`, `kappa`).
 #[derive(Clone, Debug, PartialEq)]
@@ -114,6 +149,8 @@ pub struct Scenario {
     pub estimator: EstimatorConfig,
     /// The observer the closed loop runs.
     pub observer: ObserverKind,
+    /// What the observer is fed between samples (`[observer] measurements`).
+    pub measurements: Measurements,
     /// The EKF's and UKF's settings, when the scenario gives them.
     pub kalman: Option<KalmanSettings>,
     /// What a sweep of this scenario varies by default (`[sweep] vary`).
@@ -265,6 +302,7 @@ pub(crate) struct Parts {
     pub(crate) xi0: Vec<f64>,
     pub(crate) estimator: EstimatorConfig,
     pub(crate) observer: ObserverKind,
+    pub(crate) measurements: Measurements,
     pub(crate) kalman: Option<KalmanSettings>,
     pub(crate) sweep: Vec<crate::sweep::Vary>,
     pub(crate) controller: Controller,
@@ -344,6 +382,13 @@ impl Scenario {
             }
         };
         let (kind, kalman) = observer_spec(&file, &model)?;
+        let measurements = match &obs.measurements {
+            None => Measurements::default(),
+            Some(m) => Measurements::parse(m.get_ref()).ok_or_else(|| {
+                file.at(m.span(), format!("unknown measurements `{}`", m.get_ref()))
+                    .with_help(format!("one of: {}", Measurements::NAMES.join(", ")))
+            })?,
+        };
         let estimator = match &file.raw.estimator {
             Some(table) => estimator_spec(&file, table, &design, design.regression.g.len())?,
             None if kind == ObserverKind::Gpebo => {
@@ -382,6 +427,7 @@ impl Scenario {
             xi0,
             estimator,
             observer: kind,
+            measurements,
             kalman,
             sweep,
             controller,
@@ -411,6 +457,7 @@ impl Scenario {
             xi0,
             estimator,
             observer,
+            measurements,
             kalman,
             sweep,
             controller,
@@ -463,6 +510,7 @@ impl Scenario {
             theta,
             estimator,
             observer,
+            measurements,
             kalman,
             sweep,
             controller: controller.laws,

@@ -33,6 +33,9 @@ pub struct ClosedLoop {
     y_true: Vec<f64>,
     y: Vec<f64>,
     u: Vec<f64>,
+    /// With sampled measurements: the last sample's `y` and `u`, which the observer reads
+    /// until the next sample. `None`: the observer reads `y`, `u`.
+    held: Option<(Vec<f64>, Vec<f64>)>,
     t_sym: usize,
     x_syms: Vec<usize>,
     y_syms: Vec<usize>,
@@ -133,6 +136,8 @@ impl ClosedLoop {
             y_true: vec![0.0; m_.outputs.len()],
             y: vec![0.0; m_.outputs.len()],
             u: vec![0.0; m_.inputs.len()],
+            held: (sc.measurements == super::Measurements::Sampled)
+                .then(|| (vec![0.0; m_.outputs.len()], vec![0.0; m_.inputs.len()])),
             t_sym: sc.t_sym.index(),
             x_syms: idx(&m_.states),
             y_syms: idx(&m_.outputs),
@@ -167,6 +172,12 @@ impl ClosedLoop {
 
     /// Evaluates every signal at `(t, s)`: measured outputs, the observer's estimates, `u`.
     fn signals(&mut self, t: f64, s: &[f64]) {
+        self.measure(t, s);
+        self.estimate_and_control(t, s);
+    }
+
+    /// The measured outputs at `(t, s)` (noise included), into `y` and the output symbols.
+    fn measure(&mut self, t: f64, s: &[f64]) {
         let v = &mut self.values;
         v[self.t_sym] = t;
         for (k, &sym) in self.x_syms.iter().enumerate() {
@@ -189,11 +200,17 @@ impl ClosedLoop {
             self.y[j] = self.y_true[j] + e;
             v[sym] = self.y[j];
         }
+    }
+
+    /// The observer's estimates at `(t, s)` from what it is fed, then the controller's `u`.
+    fn estimate_and_control(&mut self, t: f64, s: &[f64]) {
         // The estimates read the input of the last evaluation (no map of the design depends
         // on u in a closed loop: an output map with u is refused).
-        let (x, obs) = s.split_at(self.n);
-        let _ = x;
-        self.observer.estimate(t, &self.u, &self.y, obs);
+        let obs = &s[self.n..];
+        match &self.held {
+            Some((y, u)) => self.observer.estimate(t, u, y, obs),
+            None => self.observer.estimate(t, &self.u, &self.y, obs),
+        }
         self.eval_controller();
     }
 
@@ -268,13 +285,30 @@ impl ClosedLoop {
     /// The observer's update at the measurement taken at `t` (a Kalman filter's
     /// correction): the outputs are measured at `(t, s)`, the controller's `u` computed from
     /// the estimates before the update. Nothing for an observer without one.
+    ///
+    /// With sampled measurements this is also where the observer takes in the sample: `y`
+    /// measured at `(t, s)` is held from here to the next sample, with the controller's `u`
+    /// at the estimates from it.
     pub fn at_sample(&mut self, t: f64, s: &mut [f64]) {
+        if self.held.is_some() {
+            self.measure(t, s);
+            if let Some((y, _)) = &mut self.held {
+                y.copy_from_slice(&self.y);
+            }
+            self.estimate_and_control(t, s);
+            if let Some((_, u)) = &mut self.held {
+                u.copy_from_slice(&self.u);
+            }
+        }
         if !self.observer.updates_at_samples() {
             return;
         }
         self.signals(t, s);
         let n = self.n;
-        self.observer.at_sample(t, &self.u, &self.y, &mut s[n..]);
+        match &self.held {
+            Some((y, u)) => self.observer.at_sample(t, u, y, &mut s[n..]),
+            None => self.observer.at_sample(t, &self.u, &self.y, &mut s[n..]),
+        }
     }
 
     /// Why the observer's state stopped being meaningful, if it did.
@@ -316,7 +350,10 @@ impl OdeSystem for ClosedLoop {
         let n = self.n;
         let (dx, dobs) = ds.split_at_mut(n);
         self.plant.f.eval(&self.values, &mut self.scratch, dx);
-        self.observer.derivative(t, &self.u, &self.y, &s[n..], dobs);
+        match &self.held {
+            Some((y, u)) => self.observer.derivative(t, u, y, &s[n..], dobs),
+            None => self.observer.derivative(t, &self.u, &self.y, &s[n..], dobs),
+        }
     }
 }
 
