@@ -171,11 +171,16 @@ pub fn write_atomic(
         _ => Path::new("."),
     };
     let err = |e| FileError::new(path, e);
-    let tmp = tempfile::Builder::new()
-        .prefix(".gpebo-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(err)?;
+    let mut b = tempfile::Builder::new();
+    b.prefix(".gpebo-").suffix(".tmp");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // What `File::create` gives (the umask applies to 0666), not tempfile's private 0600:
+        // results are meant to be read by others.
+        b.permissions(fs::Permissions::from_mode(0o666));
+    }
+    let tmp = b.tempfile_in(dir).map_err(err)?;
     {
         let mut w = BufWriter::with_capacity(1 << 16, tmp.as_file());
         fill(&mut w).map_err(err)?;

@@ -401,3 +401,30 @@ fn a_pipe_with_a_writer_is_read() {
     );
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
 }
+
+/// Results are written with the mode `File::create` gives (0666 less the umask), not the
+/// private 0600 of a temporary file: a colleague or a web server must be able to read them.
+#[cfg(unix)]
+#[test]
+fn results_are_as_readable_as_any_new_file() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let (a, _) = project(dir.path());
+    let out = dir.path().join("out");
+    assert!(simulate(&a, &out, &["--no-plots"])
+        .output()
+        .unwrap()
+        .status
+        .success());
+    let plain = dir.path().join("plain");
+    std::fs::File::create(&plain).unwrap();
+    let want = std::fs::metadata(&plain).unwrap().permissions().mode() & 0o777;
+    for name in ["simulation.csv", "summary.json"] {
+        let mode = std::fs::metadata(out.join(name))
+            .unwrap()
+            .permissions()
+            .mode()
+            & 0o777;
+        assert_eq!(mode, want, "{name}: {mode:o}, a new file gets {want:o}");
+    }
+}
