@@ -510,6 +510,30 @@ fn unsupported_estimators_and_bad_options_are_clear_errors() {
     assert!(matches!(e, codegen::CodegenError::NonSeparable), "{e}");
 }
 
+/// The C generated for `gen`'s design and estimator at `c`'s step (parameters and gains at
+/// run time), with `set` inserted into `example_main.c` after the line `after` (empty:
+/// nothing inserted), compiled in `dir`: the example program.
+fn patched_c(gen: &Scenario, c: &Case, after: &str, set: &str, dir: &Path) -> PathBuf {
+    let files = codegen::generate(
+        &gen.design,
+        &gen.estimator,
+        &gen.xi0,
+        &options(c, Lang::C, Float::F64, false),
+    )
+    .unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    for f in files {
+        let text = if f.name == "example_main.c" && !set.is_empty() {
+            assert!(f.text.contains(after), "example_main.c has no `{after}`");
+            f.text.replace(after, &format!("{after}\n    {set}"))
+        } else {
+            f.text
+        };
+        std::fs::write(dir.join(&f.name), text).unwrap();
+    }
+    compile_c(dir, &c.name)
+}
+
 /// One build, other gains: the code generated for a scenario's estimator, given other gains
 /// at run time (set in the example program after `default_gains`), equals the runtime
 /// observer built with those gains; a gain out of range is refused by `init`.
@@ -547,27 +571,7 @@ fn gains_at_run_time_serve_other_gains() {
         )
         .unwrap();
         let dir = tmp.path().join(format!("g{k}"));
-        let files = codegen::generate(
-            &gen.design,
-            &gen.estimator,
-            &gen.xi0,
-            &options(&c, Lang::C, Float::F64, false),
-        )
-        .unwrap();
-        std::fs::create_dir_all(&dir).unwrap();
-        for f in files {
-            let text = if f.name == "example_main.c" {
-                assert!(f.text.contains("obs_default_gains(&gains);"));
-                f.text.replace(
-                    "obs_default_gains(&gains);",
-                    &format!("obs_default_gains(&gains);\n    {set}"),
-                )
-            } else {
-                f.text
-            };
-            std::fs::write(dir.join(&f.name), text).unwrap();
-        }
-        let exe = compile_c(&dir, &c.name);
+        let exe = patched_c(&gen, &c, "obs_default_gains(&gains);", set, &dir);
         let out = run_program(&mut Command::new(&exe), &input_text(&c));
         let (dev, at) = deviation(&c, &out);
         eprintln!(
@@ -630,28 +634,8 @@ fn parameters_at_run_time_serve_another_plant() {
             set.push_str(&format!("params.{name} = {v:?}; "));
         }
         let c = case_of(other, format!("{base} other parameters")).unwrap();
-        let files = codegen::generate(
-            &gen.design,
-            &gen.estimator,
-            &gen.xi0,
-            &options(&c, Lang::C, Float::F64, false),
-        )
-        .unwrap();
-        let out_dir = tmp.path().join(format!("p{k}"));
-        std::fs::create_dir_all(&out_dir).unwrap();
-        for f in files {
-            let text = if f.name == "example_main.c" {
-                assert!(f.text.contains("obs_default_params(&params);"));
-                f.text.replace(
-                    "obs_default_params(&params);",
-                    &format!("obs_default_params(&params);\n    {set}"),
-                )
-            } else {
-                f.text
-            };
-            std::fs::write(out_dir.join(&f.name), text).unwrap();
-        }
-        let exe = compile_c(&out_dir, &c.name);
+        let after = "obs_default_params(&params);";
+        let exe = patched_c(&gen, &c, after, &set, &tmp.path().join(format!("p{k}")));
         let out = run_program(&mut Command::new(&exe), &input_text(&c));
         let (dev, at) = deviation(&c, &out);
         eprintln!(
@@ -660,22 +644,9 @@ fn parameters_at_run_time_serve_another_plant() {
         );
         assert!(dev <= TOL, "{}: deviates by {dev:.3e} ({at})", c.name);
         // And the defaults would not do: the other plant is really another plant.
-        let (dev_default, _) = {
-            let gen_dir = tmp.path().join(format!("q{k}"));
-            std::fs::create_dir_all(&gen_dir).unwrap();
-            for f in codegen::generate(
-                &gen.design,
-                &gen.estimator,
-                &gen.xi0,
-                &options(&c, Lang::C, Float::F64, false),
-            )
-            .unwrap()
-            {
-                std::fs::write(gen_dir.join(&f.name), f.text).unwrap();
-            }
-            let exe = compile_c(&gen_dir, &c.name);
-            deviation(&c, &run_program(&mut Command::new(&exe), &input_text(&c)))
-        };
+        let exe = patched_c(&gen, &c, after, "", &tmp.path().join(format!("q{k}")));
+        let (dev_default, _) =
+            deviation(&c, &run_program(&mut Command::new(&exe), &input_text(&c)));
         assert!(
             dev_default > 1e-6,
             "{}: the default parameters give the same estimates ({dev_default:.2e})",

@@ -168,16 +168,17 @@ fn batch_second_linear_scenario_recovers_theta_and_the_states() {
     batch_recovers_truth("pendulum_velocity", "pendulum_velocity", 1e-4, 1e-8, 1e-6);
 }
 
-#[test]
-fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
-    let dir = tempfile::tempdir().unwrap();
-    let sc_path = scenario_copy(dir.path(), "levine_marino", 1e-3, 1e-3);
-    let sc = resolve(&sc_path);
-    let log = simulate_log(dir.path(), &sc_path);
-    let out = dir.path().join("online");
-    // --config with the scenario itself: its [estimator] table, the simulation's estimator.
+/// `gpebo estimate` online on `log` with the scenario file's estimator and ξ(0), into
+/// `out`: the header and rows of `estimate.csv`.
+fn online(
+    name: &str,
+    sc_path: &Path,
+    sc: &Scenario,
+    log: &Path,
+    out: &Path,
+) -> (Vec<String>, Vec<Vec<f64>>) {
     let o = estimate(&[
-        "levine_marino",
+        name,
         "--data",
         log.to_str().unwrap(),
         "--out",
@@ -185,7 +186,7 @@ fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
         "--config",
         sc_path.to_str().unwrap(),
         "--xi0",
-        &xi0_arg(&sc),
+        &xi0_arg(sc),
         "--quiet",
     ]);
     assert_eq!(
@@ -194,7 +195,23 @@ fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let (h, rows) = csv(&out.join("estimate.csv"));
+    csv(&out.join("estimate.csv"))
+}
+
+#[test]
+fn online_is_the_library_observer_fed_the_same_rows_and_close_to_simulate() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = scenario_copy(dir.path(), "levine_marino", 1e-3, 1e-3);
+    let sc = resolve(&sc_path);
+    let log = simulate_log(dir.path(), &sc_path);
+    // --config with the scenario itself: its [estimator] table, the simulation's estimator.
+    let (h, rows) = online(
+        "levine_marino",
+        &sc_path,
+        &sc,
+        &log,
+        &dir.path().join("online"),
+    );
     assert!(
         h.starts_with(&[
             "t".into(),
@@ -246,26 +263,7 @@ fn sampled_simulate_is_reproduced_online(name: &str, xs: usize) -> f64 {
     let sc = resolve(&sc_path);
     assert_eq!(sc.measurements, gpebo::simulation::Measurements::Sampled);
     let log = simulate_log(dir.path(), &sc_path);
-    let out = dir.path().join("online");
-    let o = estimate(&[
-        name,
-        "--data",
-        log.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--config",
-        sc_path.to_str().unwrap(),
-        "--xi0",
-        &xi0_arg(&sc),
-        "--quiet",
-    ]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let (h, rows) = csv(&out.join("estimate.csv"));
+    let (h, rows) = online(name, &sc_path, &sc, &log, &dir.path().join("online"));
     let (sh, srows) = csv(&dir.path().join("sim/simulation.csv"));
     assert_eq!(rows.len(), srows.len());
     let mut worst = 0.0f64;

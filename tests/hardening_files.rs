@@ -5,6 +5,8 @@
 //! `GPEBO_BIN` runs these tests against another build (e.g. the previous release) to see
 //! them fail there.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -319,23 +321,10 @@ fn out_of_space_keeps_the_earlier_run() {
     let size: u64 = snapshot(&probe).values().map(|v| v.len() as u64).sum();
     // Room for one run and a half: the second run cannot fit beside the first.
     let mnt = dir.path().join("small");
-    std::fs::create_dir(&mnt).unwrap();
     let kib = size * 3 / 2 / 1024 + 16;
-    let m = Command::new("mount")
-        .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-        .arg(&mnt)
-        .output();
-    if !matches!(&m, Ok(o) if o.status.success()) {
-        eprintln!("skipped: cannot mount a tmpfs here ({m:?})");
+    let Some(_tmpfs) = common::small_tmpfs(&mnt, kib) else {
         return;
-    }
-    struct Unmount<'a>(&'a Path);
-    impl Drop for Unmount<'_> {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(self.0).status();
-        }
-    }
-    let _guard = Unmount(&mnt);
+    };
     let out = mnt.join("out");
     let o = simulate(&a, &out, &[]).output().unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));

@@ -2,6 +2,8 @@
 //! does for `simulate`: a child killed with SIGKILL while it runs and writes, two runs into
 //! one folder at once, and a full device (a small tmpfs; needs root, skipped elsewhere).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
@@ -276,24 +278,11 @@ fn merge_refuses_to_overwrite_and_a_full_device_keeps_the_earlier_sweep() {
         .map(|e| e.unwrap().metadata().unwrap().len())
         .sum();
     let mnt = dir.path().join("small");
-    std::fs::create_dir(&mnt).unwrap();
     // Room for the small sweep and a little: a sweep ten times its size does not fit.
     let kib = size * 3 / 2 / 1024 + 16;
-    let mounted = Command::new("mount")
-        .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
-        .arg(&mnt)
-        .output();
-    if !matches!(&mounted, Ok(o) if o.status.success()) {
-        eprintln!("skipped the full device: cannot mount a tmpfs here ({mounted:?})");
+    let Some(_tmpfs) = common::small_tmpfs(&mnt, kib) else {
         return;
-    }
-    struct Unmount<'a>(&'a Path);
-    impl Drop for Unmount<'_> {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(self.0).status();
-        }
-    }
-    let _guard = Unmount(&mnt);
+    };
     let out = mnt.join("out");
     let o = sweep(&sc, &out, 5, &["--shard", "0/2"]).output().unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));

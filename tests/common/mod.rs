@@ -105,3 +105,28 @@ pub fn compare_with_paper(m: &Model) -> Vec<Mismatch> {
     }
     out
 }
+
+/// A tmpfs of `kib` KiB mounted at `at` (a new empty folder), unmounted when the guard
+/// drops; `None` with a note where mounting is not allowed (not root), so that a
+/// full-device test is skipped rather than failed there.
+pub fn small_tmpfs(at: &std::path::Path, kib: u64) -> Option<Tmpfs> {
+    std::fs::create_dir_all(at).unwrap();
+    let m = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
+        .arg(at)
+        .output();
+    if !matches!(&m, Ok(o) if o.status.success()) {
+        eprintln!("skipped the full device: cannot mount a tmpfs here ({m:?})");
+        return None;
+    }
+    Some(Tmpfs(at.to_path_buf()))
+}
+
+/// A mounted tmpfs (see [`small_tmpfs`]).
+pub struct Tmpfs(std::path::PathBuf);
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
