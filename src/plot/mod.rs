@@ -1,4 +1,5 @@
-//! Paper-style time plots (states, parameter errors, estimation errors).
+//! Paper-style time plots (states, parameter errors, estimation errors), and log–log
+//! scatter plots ([`Scatter`], [`write_scatter`]: a sweep's final against initial errors).
 //!
 //! A [`Figure`] is a shared time axis with one or more vertically stacked
 //! [`Panel`]s; each panel holds one or more [`Series`] and gets its own
@@ -197,6 +198,21 @@ pub enum PlotError {
     Font {
         /// Output stem.
         path: PathBuf,
+    },
+    /// A value of a log axis is not finite and positive.
+    #[error(
+        "cannot plot {}: point {index} of `{series}` has {value}, which a log axis cannot show",
+        path.display()
+    )]
+    NotPositive {
+        /// Output stem.
+        path: PathBuf,
+        /// Label of the group (or reference line).
+        series: String,
+        /// Index of the point.
+        index: usize,
+        /// The offending value.
+        value: f64,
     },
     /// Plotters failed while drawing.
     #[error("cannot render {}: {message}", path.display())]
@@ -1092,6 +1108,10 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
         source: e.source,
     })
 }
+
+mod scatter;
+pub(crate) use scatter::log_tick as scatter_tick;
+pub use scatter::{write_scatter, Guide, Marker, PointGroup, Scatter};
 
 #[cfg(test)]
 mod tests;

@@ -25,6 +25,8 @@ macro_rules! with_figures {
                 $($file,)*
                 "convergence_ecdf.png",
                 "convergence_ecdf.svg",
+                "final_vs_initial.png",
+                "final_vs_initial.svg",
                 "success_rate.png",
                 "success_rate.svg",
                 "final_error.png",
