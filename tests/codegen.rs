@@ -58,24 +58,33 @@ fn with_estimator(base: &str, block: &str) -> Scenario {
     Scenario::resolve(file).unwrap()
 }
 
-/// The Kreisselmeier + DREM variants (no bundled scenario uses it): Bernard 7.1 (the
-/// reference loop's variant) and the prismatic robot.
-const KREISSELMEIER: [(&str, &str); 2] = [
+/// Estimators no bundled scenario uses, on a bundled scenario: Kreisselmeier + DREM on
+/// Bernard 7.1 (the reference loop's variant) and on the prismatic robot, and the finite-time
+/// estimator with normalised weighting on the noisy robot comparison. (scenario, estimator,
+/// the case's name suffix)
+const KREISSELMEIER: [(&str, &str, &str); 3] = [
     (
         "bernard_7_1.toml",
         "[estimator]\nkind = \"kreisselmeier+drem\"\na = 1.0\ngamma_i = 1e3\n",
+        "kreisselmeier",
     ),
     (
         "prismatic_robot.toml",
         "[estimator]\nkind = \"kreisselmeier+drem\"\na = 2.0\ngamma_i = 1e6\neta0 = 1.0\n",
+        "kreisselmeier",
+    ),
+    (
+        "prismatic_robot_compare.toml",
+        "[estimator]\nkind = \"finite-time\"\nweighting = \"normalized\"\n",
+        "normalized",
     ),
 ];
 
 fn kreisselmeier_case(k: usize) -> Case {
-    let (base, block) = KREISSELMEIER[k];
+    let (base, block, suffix) = KREISSELMEIER[k];
     let sc = with_estimator(base, block);
     let stem = base.trim_end_matches(".toml");
-    case_of(sc, format!("{stem}+kreisselmeier")).unwrap()
+    case_of(sc, format!("{stem}+{suffix}")).unwrap()
 }
 
 fn case(path: &Path) -> Option<Case> {
@@ -382,8 +391,9 @@ fn generated_c_equals_the_runtime_for_every_supported_scenario() {
         checked.push(c.name);
     }
     assert!(failures.is_empty(), "{failures:#?}");
-    // All 15 bundled scenarios (11 LS(+DREM), 4 finite-time) and 2 Kreisselmeier variants.
-    assert!(checked.len() >= 17, "only {checked:?}");
+    // All 15 bundled scenarios (11 LS(+DREM), 4 finite-time), 2 Kreisselmeier variants and
+    // the normalised finite-time one.
+    assert!(checked.len() >= 18, "only {checked:?}");
 }
 
 /// The tolerance of a case: 1e-12, except where parameters at run time round products of

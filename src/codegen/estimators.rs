@@ -11,7 +11,7 @@
 use super::emit::{Em, V};
 use super::CodegenError;
 use crate::estimation::jacobi::round_robin_pairs;
-use crate::estimation::{packed_index, packed_len, EstimatorConfig, Gain, MatrixNorm};
+use crate::estimation::{packed_index, packed_len, EstimatorConfig, Gain, MatrixNorm, Weighting};
 
 /// Sweeps at most (the runtime's `MAX_SWEEPS`).
 const MAX_SWEEPS: u32 = 60;
@@ -47,6 +47,8 @@ pub(crate) enum Est {
     FiniteTime {
         delta: f64,
         eta0: Vec<f64>,
+        /// Each sample weighted by `1/(1 + ‖ψ‖²)` (the runtime's `Weighting::Normalized`).
+        normalized: bool,
     },
     /// Kreisselmeier regressor extension + DREM (the runtime's `KreisselmeierDrem`).
     Kreisselmeier {
@@ -122,6 +124,7 @@ impl Est {
             EstimatorConfig::FiniteTime(c) => Ok(Est::FiniteTime {
                 delta: c.delta,
                 eta0: c.eta0.clone(),
+                normalized: c.weighting == Weighting::Normalized,
             }),
             EstimatorConfig::KreisselmeierDrem(c) => {
                 let m = c.eta0.len();
@@ -171,9 +174,14 @@ impl Est {
                 idx,
                 gammas
             ),
-            Est::FiniteTime { delta, eta0 } => {
-                format!("finite-time: delta = {delta}, eta0 = {eta0:?}")
-            }
+            Est::FiniteTime {
+                delta,
+                eta0,
+                normalized,
+            } => format!(
+                "finite-time: delta = {delta}, eta0 = {eta0:?}, weighting = {}",
+                if *normalized { "normalized" } else { "none" }
+            ),
             Est::Kreisselmeier {
                 a,
                 idx,
@@ -311,7 +319,7 @@ impl Est {
                 v.push(f("gamma_i", gammas.clone(), false, Check::Positive));
                 v
             }
-            Est::FiniteTime { delta, eta0 } => vec![
+            Est::FiniteTime { delta, eta0, .. } => vec![
                 f("delta", vec![*delta], true, Check::Positive),
                 f("eta0", eta0.clone(), false, Check::Finite),
             ],
@@ -352,7 +360,7 @@ impl Est {
                     }
                 }
             }
-            Est::FiniteTime { delta, eta0 } => finite_time_estimate(em, *delta, eta0, s, eta),
+            Est::FiniteTime { delta, eta0, .. } => finite_time_estimate(em, *delta, eta0, s, eta),
             Est::Kreisselmeier { idx, eta0, .. } => {
                 let m = eta0.len();
                 let n = packed_len(m) + m;
@@ -400,8 +408,10 @@ impl Est {
                 let eig = ls_core(em, ls, s, y, psi, ds, true).expect("DREM decomposes F");
                 drem(em, ls, idx, gammas, s, ds, &eig);
             }
-            Est::FiniteTime { eta0, .. } => {
-                gramian(em, eta0.len(), None, s, y, psi, ds);
+            Est::FiniteTime {
+                eta0, normalized, ..
+            } => {
+                gramian(em, eta0.len(), None, *normalized, s, y, psi, ds);
             }
             Est::Kreisselmeier {
                 a,
@@ -411,7 +421,7 @@ impl Est {
             } => {
                 let m = eta0.len();
                 let np = packed_len(m);
-                gramian(em, m, Some(*a), s, y, psi, ds);
+                gramian(em, m, Some(*a), false, s, y, psi, ds);
                 let eig = jacobi(em, m, &|i, j| V::n(s(packed_index(m, i, j))), true);
                 let lam: Vec<V> = eig.lambda.iter().map(|l| V::n(l.clone())).collect();
                 let q: Vec<V> = (0..m).map(|i| V::n(s(np + i))).collect();
@@ -934,11 +944,15 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) 
 
 /// The Gramian-type filters' derivatives: `Ω' = [−a Ω +] ψᵀψ` (packed upper triangle, at
 /// `s(0..)`) and `b' = [−a b +] ψᵀY` (at `s(np..)`), as the runtime's `FiniteTime` (no
-/// filter) and `KreisselmeierDrem` (filter pole `a`) write them.
+/// filter) and `KreisselmeierDrem` (filter pole `a`) write them; with `normalized` each
+/// accumulated product is multiplied by `w = 1/(1 + ‖ψ‖²)` (the finite-time estimator's
+/// `Weighting::Normalized`, no filter).
+#[allow(clippy::too_many_arguments)]
 fn gramian(
     em: &mut Em,
     m: usize,
     pole: Option<f64>,
+    normalized: bool,
     s: &dyn Fn(usize) -> String,
     y: &[V],
     psi: &[V],
@@ -946,8 +960,15 @@ fn gramian(
 ) {
     let p = y.len();
     let np = packed_len(m);
+    if normalized {
+        let squares: Vec<Option<V>> = psi.iter().map(|v| em.mul(v, v)).collect();
+        let norm2 = em.sum(&squares);
+        let one = em.lit(1.0);
+        em.decl("ft_w", &format!("{one} / ({one} + {})", em.atom(&norm2)));
+    }
     let filtered = |em: &Em, k: usize, acc: V| -> String {
         match pole {
+            None if normalized => format!("ft_w * {}", em.atom(&acc)),
             None => em.v(&acc),
             Some(a) => {
                 let decay = format!("{} * {}", em.atom(&em.neg_gain("a", a)), s(k));

@@ -444,34 +444,36 @@ impl NormalEquations {
         let b: Vec<f64> = self.b.iter().zip(&self.b_c).map(|(s, c)| s + c).collect();
         let yy = self.c + self.c_c;
 
-        // Equilibrate: unit diagonal (a zero column of ψ keeps scale 1 and a zero row).
-        let d: Vec<f64> = (0..m)
-            .map(|i| {
-                let aii = a[i * m + i];
-                if aii > 0.0 {
-                    1.0 / aii.sqrt()
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        let mut at = vec![0.0; m * m];
+        // η̂ from the solver the finite-time estimator uses too ([`ExcitedSolver`]); its
+        // eigendecomposition of D A D gives the pseudo-inverse and the unexcited directions.
+        let mut packed = vec![0.0; packed_len(m)];
         for i in 0..m {
-            for j in 0..m {
-                at[i * m + j] = d[i] * a[i * m + j] * d[j];
+            for j in i..m {
+                packed[packed_index(m, i, j)] = a[i * m + j];
             }
         }
-        let mut eig = JacobiEigen::new(m);
-        eig.set_warm_start(false);
-        eig.decompose(&at);
-        let lambda = eig.eigenvalues().to_vec();
-        let q = eig.eigenvectors().to_vec();
-        let lmax = lambda.iter().copied().fold(0.0, f64::max);
-        let tau = opts.threshold * lmax;
-        let excited: Vec<bool> = lambda.iter().map(|&l| lmax > 0.0 && l > tau).collect();
+        let mut solver = ExcitedSolver::new(m);
+        solver.eigen_mut().set_warm_start(false);
+        let mut eta = vec![0.0; m];
+        let lmax = solver
+            .solve(&packed, &b, &vec![0.0; m], opts.threshold, &mut eta)
+            .max(0.0);
+        // A zero column of ψ (scale 0 in the solver) keeps scale 1 here, so its direction
+        // is reported as the unit vector it is.
+        let d: Vec<f64> = solver
+            .scale()
+            .iter()
+            .map(|&s| if s > 0.0 { s } else { 1.0 })
+            .collect();
+        let lambda = solver.eigen().eigenvalues().to_vec();
+        let q = solver.eigen().eigenvectors().to_vec();
+        let excited: Vec<bool> = lambda
+            .iter()
+            .map(|&l| ExcitedSolver::excited(l, lmax, opts.threshold))
+            .collect();
         let rank = excited.iter().filter(|&&e| e).count();
 
-        // (ψᵀψ)⁺ = D Ã⁺ D over the excited eigenvectors, and η̂ = (ψᵀψ)⁺ b.
+        // (ψᵀψ)⁺ = D Ã⁺ D over the excited eigenvectors.
         let mut pinv = vec![0.0; m * m];
         for (jj, &l) in lambda.iter().enumerate() {
             if !excited[jj] {
@@ -484,9 +486,6 @@ impl NormalEquations {
                 }
             }
         }
-        let eta: Vec<f64> = (0..m)
-            .map(|i| (0..m).map(|k| pinv[i * m + k] * b[k]).sum())
-            .collect();
 
         // The unexcited directions, back in the coordinates of η.
         let mut unexcited = Vec::new();
@@ -557,6 +556,111 @@ impl NormalEquations {
         };
         fit.set_rss(rss, self.w_sum);
         Ok(fit)
+    }
+}
+
+/// The one solve of the normal equations `A η = b` (`A` symmetric positive semi-definite,
+/// packed upper triangle) that [`NormalEquations::solve_with`] (`estimate --batch`) and the
+/// finite-time estimator ([`super::FiniteTime`]) share:
+///
+/// ```text
+/// D = diag(A)^(-1/2) (0 for a zero diagonal),  D A D = Σ λ_j q_j q_jᵀ
+/// η̂ = η0 + D Σ_{λ_j > δ λmax, λ_j > 0} q_j (q_jᵀ D (b − A η0)) / λ_j
+/// ```
+///
+/// i.e. the least-squares solution in the excited directions of the equilibrated matrix and
+/// `η0` in the others (with full rank, `A⁻¹ b`). The eigendecomposition is the crate's
+/// [`JacobiEigen`], warm-started by default (the finite-time estimator solves a slowly
+/// changing `A` at every step); the batch fit turns the warm start off. Allocation-free after
+/// [`ExcitedSolver::new`]. The generated code of the finite-time estimator
+/// (`codegen::estimators`) unrolls exactly this arithmetic.
+#[derive(Debug, Clone)]
+pub(crate) struct ExcitedSolver {
+    eig: JacobiEigen,
+    resid: Vec<f64>,
+    scale: Vec<f64>,
+    scaled: Vec<f64>,
+}
+
+impl ExcitedSolver {
+    /// A solver for `m` unknowns.
+    pub(crate) fn new(m: usize) -> Self {
+        ExcitedSolver {
+            eig: JacobiEigen::new(m),
+            resid: vec![0.0; m],
+            scale: vec![0.0; m],
+            scaled: vec![0.0; packed_len(m)],
+        }
+    }
+
+    /// The eigendecomposition of the last solve's `D A D`.
+    pub(crate) fn eigen(&self) -> &JacobiEigen {
+        &self.eig
+    }
+
+    /// The same, to set it up (warm start) or save and restore its memory.
+    pub(crate) fn eigen_mut(&mut self) -> &mut JacobiEigen {
+        &mut self.eig
+    }
+
+    /// The last solve's `D` (its diagonal).
+    pub(crate) fn scale(&self) -> &[f64] {
+        &self.scale
+    }
+
+    /// Whether an eigenvalue `l` of `D A D` counts as excited for the threshold `delta`.
+    pub(crate) fn excited(l: f64, lmax: f64, delta: f64) -> bool {
+        lmax > 0.0 && l > delta * lmax && l > 0.0
+    }
+
+    /// Writes `η̂` (see the type) into `eta` and returns `λmax` of `D A D`; when it is NaN or
+    /// `≤ 0` (no data yet), `η̂ = η0`. `a` has `packed_len(m)` entries, `b`, `eta0`, `eta`
+    /// have `m`.
+    pub(crate) fn solve(
+        &mut self,
+        a: &[f64],
+        b: &[f64],
+        eta0: &[f64],
+        delta: f64,
+        eta: &mut [f64],
+    ) -> f64 {
+        let m = self.resid.len();
+        eta.copy_from_slice(eta0);
+        // Equilibrate, A' = D A D with D = diag(A)^(-1/2): the entries of η may have
+        // different units (θ, θ²), and the scaled matrix's small eigenvalues are the ones the
+        // data determine; the threshold then does not depend on the units, and the solve
+        // loses only the scaled condition number.
+        for i in 0..m {
+            let d = a[packed_index(m, i, i)];
+            self.scale[i] = if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 };
+        }
+        for i in 0..m {
+            let mut acc = b[i];
+            for j in 0..m {
+                acc -= a[packed_index(m, i.min(j), i.max(j))] * eta0[j];
+            }
+            // r' = D (b − A η0)
+            self.resid[i] = self.scale[i] * acc;
+            for j in i..m {
+                self.scaled[packed_index(m, i, j)] =
+                    self.scale[i] * a[packed_index(m, i, j)] * self.scale[j];
+            }
+        }
+        self.eig.decompose_packed(&self.scaled);
+        let lmax = self.eig.max_eigenvalue();
+        if lmax.is_nan() || lmax <= 0.0 {
+            return lmax;
+        }
+        let (lam, q) = (self.eig.eigenvalues(), self.eig.eigenvectors());
+        for (j, &l) in lam.iter().enumerate() {
+            if Self::excited(l, lmax, delta) {
+                let c: f64 = (0..m).map(|i| q[i * m + j] * self.resid[i]).sum::<f64>() / l;
+                for (i, e) in eta.iter_mut().enumerate() {
+                    *e += self.scale[i] * q[i * m + j] * c;
+                }
+            }
+        }
+        lmax
     }
 }
 

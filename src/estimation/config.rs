@@ -4,6 +4,7 @@
 use super::{
     Drem, DremConfig, Estimator, EstimatorConfigError, FiniteTime, FiniteTimeConfig, Fixed, Gain,
     Gradient, KreisselmeierDrem, KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig,
+    Weighting,
 };
 
 /// Default relative eigenvalue threshold of the finite-time estimator (the scenario key
@@ -60,7 +61,7 @@ impl EstimatorKind {
             }
             EstimatorKind::LsDrem => "LS + DREM: the LS keys and `gamma_i`",
             EstimatorKind::KreisselmeierDrem => "Kreisselmeier extension + DREM: `a`, `gamma_i`",
-            EstimatorKind::FiniteTime => "least squares over the growing window: optional `delta`",
+            EstimatorKind::FiniteTime => "least squares over the growing window: optional `delta`, `weighting` (\"none\" or \"normalized\")",
             EstimatorKind::Fixed => "a given estimate, held (after a batch fit)",
         }
     }
@@ -125,6 +126,7 @@ impl EstimatorConfig {
         EstimatorConfig::FiniteTime(FiniteTimeConfig {
             delta: FINITE_TIME_DELTA,
             eta0: vec![0.0; m],
+            weighting: Weighting::None,
         })
     }
 

@@ -2,7 +2,8 @@
 //! regressor is excited, so solve the normal equations of the whole window instead of
 //! following a gradient.
 
-use super::jacobi::{packed_index, packed_len, JacobiEigen};
+use super::batch::ExcitedSolver;
+use super::jacobi::{packed_index, packed_len};
 use super::{check_dim, check_finite_vec, check_positive, Estimator, EstimatorConfigError};
 
 /// Settings of [`FiniteTime`].
@@ -16,12 +17,63 @@ pub struct FiniteTimeConfig {
     pub delta: f64,
     /// The estimate in directions not yet excited (length m).
     pub eta0: Vec<f64>,
+    /// How each sample's equations are weighted in `Ω` and `b` (scenario key `weighting`,
+    /// default [`Weighting::None`]).
+    pub weighting: Weighting,
+}
+
+/// The weight of a sample's equations in the finite-time estimator's `Ω = ∫ w ψᵀψ`,
+/// `b = ∫ w ψᵀY` (scenario key `weighting`).
+///
+/// With noise-free data every positive weight gives the same, exact `η̂` (`Ω η = b` holds for
+/// any `w > 0`); the choice matters with noise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Weighting {
+    /// `w = 1` (`"none"`, the default): ordinary least squares over the window.
+    #[default]
+    None,
+    /// `w = 1 / (1 + ‖ψ‖²)`, `‖ψ‖` the Frobenius norm (`"normalized"`): normalised least
+    /// squares, the normalisation `m² = 1 + ψᵀψ` of Ioannou and Sun, *Robust Adaptive
+    /// Control* (1996), §4.3 and §8.5. In the GPEBO's regression `Y` and `ψ` are filtered
+    /// from the measured output, so measurement noise of variance `σ²` enters the equation
+    /// error `Y − ψη` through both, and its variance grows like `σ²(1 + c‖ψ‖²)`: the weight
+    /// is that variance's inverse up to the constant `σ²`, which cancels in the solve (the
+    /// weighted, Aitken least-squares choice for errors of that structure). It also bounds
+    /// each sample's contribution to `Ω` by 1, so a burst of a large regressor does not
+    /// swamp the window.
+    Normalized,
+}
+
+impl Weighting {
+    /// Every weighting, with its scenario name.
+    pub const ALL: [Weighting; 2] = [Weighting::None, Weighting::Normalized];
+
+    /// Its name in a scenario file (`"none"`, `"normalized"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Weighting::None => "none",
+            Weighting::Normalized => "normalized",
+        }
+    }
+
+    /// The weighting of a name.
+    pub fn parse(name: &str) -> Option<Weighting> {
+        Self::ALL.into_iter().find(|w| w.name() == name)
+    }
+
+    /// The weight of a sample with regressor `psi` (any shape; its Frobenius norm counts).
+    pub fn weight(self, psi: &[f64]) -> f64 {
+        match self {
+            Weighting::None => 1.0,
+            Weighting::Normalized => 1.0 / (1.0 + psi.iter().map(|v| v * v).sum::<f64>()),
+        }
+    }
 }
 
 /// Finite-convergence-time least squares ("finite-time").
 ///
 /// ```text
-/// Ω' = ψᵀψ,  b' = ψᵀY,  Ω(0) = 0, b(0) = 0        (so Ω η = b for all t)
+/// Ω' = w ψᵀψ,  b' = w ψᵀY,  Ω(0) = 0, b(0) = 0    (so Ω η = b for all t)
 /// D = diag(Ω)^(-1/2),  D Ω D = Σ λ_j q_j q_jᵀ
 /// η̂ = η0 + D Σ_{λ_j > δ λmax} q_j (q_jᵀ D (b − Ω η0)) / λ_j
 /// ```
@@ -33,7 +85,10 @@ pub struct FiniteTimeConfig {
 /// Sun, *Robust Adaptive Control*, ch. 4), restricted to the excited directions and keeping
 /// `η0` in the others, so it is defined before the regressor is interval exciting. With
 /// noise-free data the estimate is exact in a direction as soon as that direction is excited;
-/// there is no gain to tune, only the threshold.
+/// there is no gain to tune, only the threshold. The weight `w` of each sample is the
+/// [`Weighting`] (1 by default; `1/(1 + ‖ψ‖²)` for normalised least squares). The solve is
+/// the one [`NormalEquations::solve`](super::NormalEquations::solve) (`estimate --batch`)
+/// uses too, allocation-free and warm-started here.
 ///
 /// State layout: `[Ω packed upper triangle | b (m)]`.
 #[derive(Debug, Clone)]
@@ -42,10 +97,8 @@ pub struct FiniteTime {
     m: usize,
     delta: f64,
     eta0: Vec<f64>,
-    eig: JacobiEigen,
-    resid: Vec<f64>,
-    scale: Vec<f64>,
-    scaled: Vec<f64>,
+    weighting: Weighting,
+    solver: ExcitedSolver,
 }
 
 impl FiniteTime {
@@ -66,21 +119,19 @@ impl FiniteTime {
             m,
             delta: cfg.delta,
             eta0: cfg.eta0,
-            eig: JacobiEigen::new(m),
-            resid: vec![0.0; m],
-            scale: vec![0.0; m],
-            scaled: vec![0.0; packed_len(m)],
+            weighting: cfg.weighting,
+            solver: ExcitedSolver::new(m),
         })
     }
 }
 
 impl Estimator for FiniteTime {
     fn memory(&self, out: &mut Vec<f64>) {
-        self.eig.memory(out);
+        self.solver.eigen().memory(out);
     }
 
     fn set_memory(&mut self, m: &[f64]) {
-        self.eig.set_memory(m);
+        self.solver.eigen_mut().set_memory(m);
     }
 
     fn state_dim(&self) -> usize {
@@ -106,46 +157,15 @@ impl Estimator for FiniteTime {
                 }
             }
         }
+        if self.weighting != Weighting::None {
+            let w = self.weighting.weight(psi);
+            dom.iter_mut().chain(db.iter_mut()).for_each(|v| *v *= w);
+        }
     }
 
     fn estimate(&mut self, s: &[f64], eta: &mut [f64]) {
-        let m = self.m;
-        let (om, b) = s.split_at(packed_len(m));
-        eta.copy_from_slice(&self.eta0);
-        // Equilibrate, Ω' = D Ω D with D = diag(Ω)^(-1/2): the entries of G have different
-        // units (θ, θ²), and the scaled matrix's small eigenvalues are the ones the data
-        // determine; the threshold then does not depend on the units, and the solve loses
-        // only the scaled condition number.
-        for i in 0..m {
-            let d = om[packed_index(m, i, i)];
-            self.scale[i] = if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 };
-        }
-        for i in 0..m {
-            let mut acc = b[i];
-            for j in 0..m {
-                acc -= om[packed_index(m, i.min(j), i.max(j))] * self.eta0[j];
-            }
-            // r' = D (b − Ω η0)
-            self.resid[i] = self.scale[i] * acc;
-            for j in i..m {
-                self.scaled[packed_index(m, i, j)] =
-                    self.scale[i] * om[packed_index(m, i, j)] * self.scale[j];
-            }
-        }
-        self.eig.decompose_packed(&self.scaled);
-        let lmax = self.eig.max_eigenvalue();
-        if lmax.is_nan() || lmax <= 0.0 {
-            return;
-        }
-        let (lam, q) = (self.eig.eigenvalues(), self.eig.eigenvectors());
-        for (j, &l) in lam.iter().enumerate() {
-            if l > self.delta * lmax && l > 0.0 {
-                let c: f64 = (0..m).map(|i| q[i * m + j] * self.resid[i]).sum::<f64>() / l;
-                for (i, e) in eta.iter_mut().enumerate() {
-                    *e += self.scale[i] * q[i * m + j] * c;
-                }
-            }
-        }
+        let (om, b) = s.split_at(packed_len(self.m));
+        self.solver.solve(om, b, &self.eta0, self.delta, eta);
     }
 
     fn name(&self) -> &'static str {

@@ -43,7 +43,7 @@ pub use batch::{
 };
 pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};
-pub use finite_time::{FiniteTime, FiniteTimeConfig};
+pub use finite_time::{FiniteTime, FiniteTimeConfig, Weighting};
 pub use fixed::Fixed;
 pub use gradient::Gradient;
 pub use jacobi::{JacobiEigen, JacobiStats, JacobiThreshold};

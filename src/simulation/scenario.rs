@@ -144,6 +144,8 @@ pub struct RawEstimator {
     pub a: Option<Spanned<f64>>,
     /// finite-time: relative eigenvalue threshold of an excited direction.
     pub delta: Option<Spanned<f64>>,
+    /// finite-time: the weight of a sample, `none` (default) or `normalized`.
+    pub weighting: Option<Spanned<String>>,
 }
 
 /// `[simulation]`.

@@ -6,7 +6,7 @@ use crate::design::{design, Design};
 use crate::diagnostics::InputError;
 use crate::estimation::{
     DremConfig, EstimatorConfig, EstimatorKind, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
-    LeastSquaresConfig, MatrixNorm,
+    LeastSquaresConfig, MatrixNorm, Weighting,
 };
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
 
@@ -910,6 +910,15 @@ fn estimator_spec(
                 .transpose()?
                 .unwrap_or(FINITE_TIME_DELTA),
             eta0: eta0.clone(),
+            weighting: match &e.weighting {
+                None => Weighting::None,
+                Some(w) => Weighting::parse(w.get_ref()).ok_or_else(|| {
+                    file.at(w.span(), format!("unknown weighting `{}`", w.get_ref()))
+                        .with_help(
+                            "use \"none\" (ordinary least squares, default) or \"normalized\" (each sample weighted by 1/(1 + |psi|^2))",
+                        )
+                })?,
+            },
         }),
     };
     // Validated by the one constructor the run uses.

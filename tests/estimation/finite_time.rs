@@ -3,11 +3,19 @@
 //! eigenvalue exceeds `δ λ_max`, `η0` in the others.
 
 use super::common::{psi3, RegressionSim, ETA3};
-use gpebo::estimation::{packed_index, Estimator, FiniteTime, FiniteTimeConfig};
+use gpebo::estimation::{packed_index, Estimator, FiniteTime, FiniteTimeConfig, Weighting};
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 fn ft(p: usize, delta: f64, eta0: Vec<f64>) -> FiniteTime {
-    FiniteTime::try_new(p, FiniteTimeConfig { delta, eta0 }).unwrap()
+    FiniteTime::try_new(
+        p,
+        FiniteTimeConfig {
+            delta,
+            eta0,
+            weighting: Weighting::None,
+        },
+    )
+    .unwrap()
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -229,4 +237,175 @@ fn memory_is_the_eigen_basis_and_restores_bit_for_bit() {
         assert_eq!(ea, eb);
     }
     assert!(max_abs_diff(&ea, &ETA3) < 1e-9, "{ea:?}");
+}
+
+fn ft_weighted(p: usize, weighting: Weighting) -> FiniteTime {
+    FiniteTime::try_new(
+        p,
+        FiniteTimeConfig {
+            delta: 1e-10,
+            eta0: vec![0.0; 2],
+            weighting,
+        },
+    )
+    .unwrap()
+}
+
+/// Normalised weighting: the derivative is the unweighted one times `1/(1 + ‖ψ‖²)`
+/// (Frobenius norm over all equations), and with noise-free data the estimate is exact as
+/// without weighting (any positive weight keeps `Ω η = b`).
+#[test]
+fn normalized_weighting_scales_the_derivative_and_stays_exact_without_noise() {
+    let psi = [1.5, -0.25, 0.5, 2.0, -3.0, 0.75];
+    let y = [0.3, -1.1, 2.4];
+    let mut plain = ft_weighted(3, Weighting::None);
+    let mut norm = ft_weighted(3, Weighting::Normalized);
+    let s = vec![0.0; plain.state_dim()];
+    let (mut d0, mut d1) = (vec![0.0; 5], vec![0.0; 5]);
+    plain.derivative(&s, &y, &psi, &mut d0);
+    norm.derivative(&s, &y, &psi, &mut d1);
+    let w = 1.0 / (1.0 + psi.iter().map(|v| v * v).sum::<f64>());
+    assert_eq!(w, Weighting::Normalized.weight(&psi));
+    assert_eq!(Weighting::None.weight(&psi), 1.0);
+    for (a, b) in d0.iter().zip(&d1) {
+        assert!((a * w - b).abs() < 1e-15, "{d0:?} {d1:?}");
+    }
+    // η = (2, −1), ψ(t) = [10 sin t, 1]: exact once excited, with either weighting.
+    for weighting in Weighting::ALL {
+        let mut est = ft_weighted(1, weighting);
+        let mut s = vec![0.0; est.state_dim()];
+        let mut ds = vec![0.0; est.state_dim()];
+        for k in 0..2000 {
+            let t = 1e-2 * k as f64;
+            let psi = [10.0 * t.sin(), 1.0];
+            est.derivative(&s, &[2.0 * psi[0] - psi[1]], &psi, &mut ds);
+            s.iter_mut().zip(&ds).for_each(|(x, d)| *x += 1e-2 * d);
+        }
+        let mut eta = [0.0; 2];
+        est.estimate(&s, &mut eta);
+        assert!(
+            (eta[0] - 2.0).abs() < 1e-10 && (eta[1] + 1.0).abs() < 1e-10,
+            "{weighting:?}: {eta:?}"
+        );
+    }
+    assert_eq!(Weighting::parse("normalized"), Some(Weighting::Normalized));
+    assert_eq!(Weighting::parse("none"), Some(Weighting::None));
+    assert_eq!(Weighting::parse("Normalized"), None);
+}
+
+/// Noise whose size grows with the regressor, `Y = ψη + e`, `e ~ σ √(1 + ‖ψ‖²) N(0, 1)`, is
+/// what the normalisation is for: weighting each sample by the inverse of its error variance
+/// (up to σ², which cancels) is the weighted least-squares estimate, which has the smaller
+/// variance (Gauss–Markov / Aitken). Over 200 seeded draws of the noise, the normalised
+/// estimate's mean squared error is well below the unweighted one's; and with noise of one
+/// size everywhere (`e ~ σ N(0, 1)`), unweighted least squares is the better one, so the
+/// test measures what the weighting does, not a coincidence of the data.
+#[test]
+fn normalized_weighting_has_the_smaller_error_when_noise_grows_with_the_regressor() {
+    // A deterministic normal stream (xorshift + Box–Muller): no test depends on a crate's RNG.
+    struct Normal(u64);
+    impl Normal {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        }
+        fn next(&mut self) -> f64 {
+            let (u, v) = (self.uniform(), self.uniform());
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        }
+    }
+    let eta = [2.0, -1.0];
+    let mse = |weighting: Weighting, grows: bool| -> f64 {
+        let mut total = 0.0;
+        for seed in 1..=200u64 {
+            let mut rng = Normal(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+            let mut est = ft_weighted(1, weighting);
+            let mut s = vec![0.0; est.state_dim()];
+            let mut ds = vec![0.0; est.state_dim()];
+            for k in 0..400 {
+                let t = 0.05 * k as f64;
+                // Bursts: the regressor is 20 times larger for a fifth of the time.
+                let a = if (k / 20) % 5 == 0 { 20.0 } else { 1.0 };
+                let psi = [a * t.sin(), 1.0];
+                let size: f64 = if grows {
+                    (1.0 + psi[0] * psi[0] + psi[1] * psi[1]).sqrt()
+                } else {
+                    1.0
+                };
+                let y = psi[0] * eta[0] + psi[1] * eta[1] + 0.1 * size * rng.next();
+                est.derivative(&s, &[y], &psi, &mut ds);
+                s.iter_mut().zip(&ds).for_each(|(x, d)| *x += 0.05 * d);
+            }
+            let mut e = [0.0; 2];
+            est.estimate(&s, &mut e);
+            total += (e[0] - eta[0]).powi(2) + (e[1] - eta[1]).powi(2);
+        }
+        total / 200.0
+    };
+    let (plain, norm) = (mse(Weighting::None, true), mse(Weighting::Normalized, true));
+    assert!(
+        norm < 0.5 * plain,
+        "noise growing with ψ: normalised MSE {norm:.3e}, unweighted {plain:.3e}"
+    );
+    let (plain, norm) = (
+        mse(Weighting::None, false),
+        mse(Weighting::Normalized, false),
+    );
+    assert!(
+        plain < norm,
+        "noise of one size: unweighted MSE {plain:.3e}, normalised {norm:.3e}"
+    );
+}
+
+/// `weighting` in a scenario: `"normalized"` reaches the estimator; anything else (here the
+/// British spelling) is an error located at the value, with the accepted names.
+#[test]
+fn the_scenario_key_weighting_is_read_and_a_bad_value_is_located() {
+    use gpebo::simulation::{Scenario, ScenarioFile, SetupError};
+    use std::path::Path;
+    use std::sync::Arc;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let base = std::fs::read_to_string(dir.join("prismatic_robot_compare.toml")).unwrap();
+    let with = |w: &str| {
+        base.replacen(
+            "kind = \"finite-time\"",
+            &format!("kind = \"finite-time\"\nweighting = \"{w}\""),
+            1,
+        )
+    };
+    let resolve = |text: &str| {
+        let file =
+            ScenarioFile::parse("robot.toml", Arc::new(text.to_string()), Some(&dir)).unwrap();
+        Scenario::resolve(file)
+    };
+    let sc = resolve(&with("normalized")).unwrap();
+    match &sc.estimator {
+        gpebo::EstimatorConfig::FiniteTime(c) => assert_eq!(c.weighting, Weighting::Normalized),
+        other => panic!("{other:?}"),
+    }
+    match &resolve(&base).unwrap().estimator {
+        gpebo::EstimatorConfig::FiniteTime(c) => assert_eq!(c.weighting, Weighting::None),
+        other => panic!("{other:?}"),
+    }
+    let text = with("normalised");
+    let e = match resolve(&text) {
+        Ok(_) => panic!("resolved"),
+        Err(SetupError::Input(e)) => e,
+        Err(e) => panic!("{e}"),
+    };
+    assert!(
+        e.message.contains("unknown weighting `normalised`"),
+        "{}",
+        e.message
+    );
+    assert!(e.help.as_deref().unwrap_or("").contains("\"normalized\""));
+    assert_eq!(e.path, "robot.toml");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("weighting = "))
+        .unwrap()
+        + 1;
+    assert_eq!((e.line, e.column), (line, 13));
 }

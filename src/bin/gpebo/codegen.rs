@@ -5,7 +5,7 @@ use clap::{Args, ValueEnum};
 use gpebo::codegen::{self, CodegenError, CodegenOptions, Float, Lang};
 use gpebo::estimation::{
     DremConfig, EstimatorConfig, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
-    LeastSquaresConfig, MatrixNorm, FINITE_TIME_DELTA,
+    LeastSquaresConfig, MatrixNorm, Weighting, FINITE_TIME_DELTA,
 };
 use gpebo::observer::StepMethod;
 use gpebo::simulation::{Scenario, ScenarioFile, SetupError};
@@ -92,7 +92,7 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
         "ls+drem" | "drem" => &["gamma", "chi0", "f0", "k", "eta0", "gamma_i", "norm"],
         "ls" => &["gamma", "chi0", "f0", "k", "eta0", "norm"],
         "gradient" => &["gamma", "eta0"],
-        "finite-time" => &["delta", "eta0"],
+        "finite-time" => &["delta", "eta0", "weighting"],
         "kreisselmeier+drem" => &["a", "gamma_i", "eta0"],
         other => {
             return Err(format!(
@@ -109,6 +109,7 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
     let mut delta = FINITE_TIME_DELTA;
     let mut a = 1.0;
     let mut norm = MatrixNorm::Spectral;
+    let mut weighting = Weighting::None;
     for kv in rest.split(',').filter(|s| !s.trim().is_empty()) {
         let (key, value) = kv
             .split_once('=')
@@ -126,6 +127,11 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
                 "frobenius" => MatrixNorm::Frobenius,
                 v => return Err(format!("norm = {v}: use spectral or frobenius")),
             };
+            continue;
+        }
+        if key == "weighting" {
+            weighting = Weighting::parse(value.trim())
+                .ok_or_else(|| format!("weighting = {}: use none or normalized", value.trim()))?;
             continue;
         }
         let v: f64 = value
@@ -162,6 +168,7 @@ fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
         "finite-time" => EstimatorConfig::FiniteTime(FiniteTimeConfig {
             delta,
             eta0: vec![eta0; m],
+            weighting,
         }),
         _ => EstimatorConfig::KreisselmeierDrem(KreisselmeierDremConfig {
             a,
