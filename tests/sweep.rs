@@ -271,6 +271,16 @@ fn the_commands_write_their_files_and_refuse_bad_input() {
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(json["summary"]["runs"], 3);
     assert_eq!(json["vary"][0], "x0_hat=ball(1)");
+    // The figures, the final-vs-initial scatter among them, written whole.
+    for f in ["convergence_ecdf", "final_vs_initial"] {
+        let png = std::fs::read(out.join(format!("{f}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+        assert_eq!(&png[png.len() - 8..png.len() - 4], b"IEND", "{f}");
+        let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
+        assert!(svg.trim_end().ends_with("</svg>"), "{f}");
+    }
+    let svg = std::fs::read_to_string(out.join("final_vs_initial.svg")).unwrap();
+    assert!(svg.contains("GPEBO: reached the end (3)"), "{svg}");
     // compare: one file per observer, the same draws in each.
     let cmp = dir.path().join("c");
     let o = gpebo()
@@ -299,6 +309,12 @@ fn the_commands_write_their_files_and_refuse_bad_input() {
             .collect()
     };
     assert_eq!(draws("runs-gpebo.csv"), draws("runs-ekf.csv"));
+    // One scatter, one colour per observer.
+    let svg = std::fs::read_to_string(cmp.join("final_vs_initial.svg")).unwrap();
+    assert!(
+        svg.contains("GPEBO: reached the end (2)") && svg.contains("EKF: reached the end (2)"),
+        "{svg}"
+    );
     // Usage errors: exit 2 with the reason, nothing written.
     for (args, msg) in [
         (vec!["--runs", "0"], "--runs must be at least 1"),
@@ -410,6 +426,20 @@ fn merged_shards_are_the_unsharded_sweep() {
         assert_eq!(a["summary"][k], b["summary"][k], "{k}");
     }
     assert!(b["shard"].is_null());
+    // Merged with figures: the scatter is drawn from the rows read back.
+    let o = gpebo()
+        .arg("merge")
+        .args(["s0", "s1", "s2"].iter().map(|d| p(d)))
+        .args(["--out", &p("merged_figs")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(dir.path().join("merged_figs/final_vs_initial.svg")).unwrap();
+    assert!(svg.contains("GPEBO: "), "{svg}");
+    assert_eq!(
+        std::fs::read(dir.path().join("merged_figs/runs.csv")).unwrap(),
+        whole
+    );
     // A missing shard, a shard twice, shards of another sweep: exit 2, nothing written.
     let o = merge(&["s0", "s2"], "bad1");
     assert_eq!(o.status.code(), Some(2));

@@ -320,6 +320,10 @@ fn draw_scatter<DB: DrawingBackend>(
     }
     let (x0, x1) = decade_range(sc.groups.iter().flat_map(|g| g.points.iter().map(|p| p.0)));
     let (y0, y1) = decade_range(sc.groups.iter().flat_map(|g| g.points.iter().map(|p| p.1)));
+    // The ranges a hair wider than the decades: plotters places the first labelled power of
+    // ten at 10^ceil(log10(start)), which rounding can push past a start of exactly 10^a.
+    let widen = 1.0 + 1e-6;
+    let (x0, x1, y0, y1) = (x0 / widen, x1 * widen, y0 / widen, y1 * widen);
     let mut chart = ChartBuilder::on(&area)
         .margin_top(m / 2)
         .margin_right(layout.legend_width)
@@ -354,10 +358,13 @@ fn draw_scatter<DB: DrawingBackend>(
             ))?;
         }
     }
+    // Where colours overlap (two observers with the same estimates), the later colour's
+    // markers are smaller, so the earlier ones show as a ring around them.
+    let last_color = sc.groups.iter().map(|g| g.color).max().unwrap_or(0);
     for g in &sc.groups {
         let color = PALETTE[g.color % PALETTE.len()];
-        let size = layout.marker;
-        let w = (size / 2).max(2);
+        let size = layout.marker + 2 * (last_color - g.color).min(4) as u32;
+        let w = (layout.marker / 2).max(2);
         match g.marker {
             Marker::Circle => {
                 chart.draw_series(

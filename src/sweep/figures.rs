@@ -308,11 +308,15 @@ pub(crate) fn scatter_data(
             .join(", ")
     };
     let tick = crate::plot::scatter_tick;
-    let mut caption = vec![format!(
-        "× on the top line ({}): runs stopped early, no final error — {}",
-        tick(top),
-        count(Marker::Cross)
-    )];
+    let mut caption = vec![if groups.iter().any(|g| g.2 == Marker::Cross) {
+        format!(
+            "× on the top line ({}): runs stopped early, no final error — {}",
+            tick(top),
+            count(Marker::Cross)
+        )
+    } else {
+        format!("no run stopped early — {}", count(Marker::Cross))
+    }];
     if groups.iter().any(|g| g.2 == Marker::Triangle) {
         caption.push(format!(
             "▲ on the bottom line ({}): final error exactly 0, which a log axis cannot show — {}",
