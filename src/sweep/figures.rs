@@ -224,7 +224,8 @@ pub(crate) fn scatter_data(
     let mut y_lo = f64::INFINITY;
     let mut y_hi = f64::NEG_INFINITY;
     // (reached, zero, failed) per observer, before the lines' heights are known.
-    let mut per: Vec<(Vec<(f64, f64)>, Vec<f64>, Vec<f64>)> = Vec::new();
+    type Sorted = (Vec<(f64, f64)>, Vec<f64>, Vec<f64>);
+    let mut per: Vec<Sorted> = Vec::new();
     for (_, runs) in results {
         let (mut reached, mut zero, mut failed) = (Vec::new(), Vec::new(), Vec::new());
         for r in runs.iter() {
