@@ -6,8 +6,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use gpebo::estimation::{
-    Drem, DremConfig, Estimator, Gradient, KreisselmeierDrem, KreisselmeierDremConfig,
-    LeastSquares, LeastSquaresConfig, MatrixNorm,
+    Drem, DremConfig, Estimator, FiniteTime, FiniteTimeConfig, Gradient, KreisselmeierDrem,
+    KreisselmeierDremConfig, LeastSquares, LeastSquaresConfig, MatrixNorm, Weighting,
 };
 use gpebo::integrators::{DormandPrince54, Integrator, OdeSystem, Rk4, StepStats};
 
@@ -135,6 +135,20 @@ fn derivatives_and_steps_do_not_allocate() {
                 DremConfig {
                     gamma: 1.0.into(),
                     indices: Some(vec![0, 3]),
+                },
+            )
+            .unwrap(),
+        );
+    }
+    // The finite-time estimator with either weighting (its solve is the batch fit's).
+    for weighting in Weighting::ALL {
+        exercise(
+            FiniteTime::try_new(
+                2,
+                FiniteTimeConfig {
+                    delta: 1e-10,
+                    eta0: eta0.clone(),
+                    weighting,
                 },
             )
             .unwrap(),

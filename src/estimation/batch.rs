@@ -19,6 +19,10 @@
 //!    reported in the original coordinates (`D q`, normalised), and every entry of `η` with
 //!    a component above `1e-6` in one of them is listed in [`BatchFit::undetermined`]: the
 //!    data say nothing about it (its half-width is infinite).
+//!
+//!    Steps 1–3 for `η̂` are one solver (`ExcitedSolver`), the one the finite-time estimator
+//!    ([`super::FiniteTime`], `kind = "finite-time"`) runs at every step: batch and online
+//!    least squares share their solve.
 //! 4. `cov(η̂) = σ̂² (ψᵀψ)⁺` with `σ̂² = RSS / (N − rank)`, `N` the number of scalar
 //!    equations with a positive weight.
 //!

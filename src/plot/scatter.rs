@@ -336,8 +336,10 @@ fn draw_scatter<DB: DrawingBackend>(
         .bold_line_style(RGBColor(210, 210, 210).stroke_width(1))
         .light_line_style(RGBColor(238, 238, 238).stroke_width(1))
         .axis_style(BLACK.stroke_width(1))
-        .x_labels(10)
-        .y_labels(10)
+        // Few enough that plotters labels the powers of ten only (more would add 2, 3, … 9
+        // times each, which crowd a single decade).
+        .x_labels(5)
+        .y_labels(5)
         .label_style(text_style(layout.tick_size))
         .axis_desc_style(text_style(layout.desc_size))
         .x_label_formatter(&fmt)

@@ -196,22 +196,24 @@ pub(crate) type ScatterGroup = (String, Vec<(f64, f64)>, Marker, usize);
 pub(crate) struct ScatterData {
     /// Per observer (its colour is its index): the runs that reached the end (circles), those
     /// whose final error is exactly 0 (triangles on the bottom line), those that stopped early
-    /// (crosses on the top line); empty groups are left out.
+    /// (crosses on its line above the data); empty groups are left out.
     pub groups: Vec<ScatterGroup>,
     /// What the markers mean and what was moved or left out.
     pub caption: Vec<String>,
-    /// The height of the bottom line (a final error of 0) and of the top line (stopped early).
+    /// The height of the bottom line (a final error of 0).
     pub floor: f64,
-    /// See `floor`.
-    pub top: f64,
+    /// The height of each observer's line of runs stopped early: the first half a decade
+    /// above the largest final error, the next ones 0.15 decade lower each (still above every
+    /// final error), so crosses at the same initial error do not hide each other.
+    pub tops: Vec<f64>,
 }
 
 /// Places every run of `results` on log–log axes: `x = ‖x̃(0)‖`, `y = ‖x̃‖` at the last
 /// sample. A log axis has no place for 0, so a run with an initial error of 0 is left out
 /// (and counted in the caption); a final error of exactly 0 is drawn half a decade below the
 /// lowest positive one; a run that stopped early (or whose final error is not finite) has no
-/// final error and is drawn half a decade above the highest one. Both lines are named in the
-/// caption with their counts per observer.
+/// final error and is drawn on its observer's line above the highest one ([`ScatterData::tops`]).
+/// The lines are named in the caption with their counts per observer.
 ///
 /// # Errors
 ///
@@ -264,7 +266,10 @@ pub(crate) fn scatter_data(
         (y_lo, y_hi) = (1.0, 1.0);
     }
     let floor = 10f64.powf((y_lo.log10() + 1e-9).floor() - 0.5);
-    let top = 10f64.powf((y_hi.log10() - 1e-9).ceil() + 0.5);
+    let ceiling = (y_hi.log10() - 1e-9).ceil();
+    let tops: Vec<f64> = (0..results.len())
+        .map(|k| 10f64.powf(ceiling + 0.5 - 0.15 * k.min(3) as f64))
+        .collect();
     let name = |k: usize| results[k].0.display();
     let mut groups = Vec::new();
     for (k, (reached, zero, failed)) in per.into_iter().enumerate() {
@@ -287,7 +292,7 @@ pub(crate) fn scatter_data(
         if !failed.is_empty() {
             groups.push((
                 format!("{}: stopped early ({})", name(k), failed.len()),
-                failed.into_iter().map(|x| (x, top)).collect(),
+                failed.into_iter().map(|x| (x, tops[k])).collect(),
                 Marker::Cross,
                 k,
             ));
@@ -311,8 +316,8 @@ pub(crate) fn scatter_data(
     let tick = crate::plot::scatter_tick;
     let mut caption = vec![if groups.iter().any(|g| g.2 == Marker::Cross) {
         format!(
-            "× on the top line ({}): runs stopped early, no final error — {}",
-            tick(top),
+            "× above the data (from {}, one line per observer): runs stopped early, no final error — {}",
+            tick(tops[0]),
             count(Marker::Cross)
         )
     } else {
@@ -334,7 +339,7 @@ pub(crate) fn scatter_data(
         groups,
         caption,
         floor,
-        top,
+        tops,
     })
 }
 
@@ -429,7 +434,8 @@ mod tests {
         // Final errors lie in [2e-5, 40]: the bottom line half a decade under 1e-5, the top
         // line half a decade over 100.
         assert!((d.floor.log10() + 5.5).abs() < 1e-12, "{}", d.floor);
-        assert!((d.top.log10() - 2.5).abs() < 1e-12, "{}", d.top);
+        assert!((d.tops[0].log10() - 2.5).abs() < 1e-12, "{:?}", d.tops);
+        assert!((d.tops[1].log10() - 2.35).abs() < 1e-12, "{:?}", d.tops);
         let g = |label: &str| d.groups.iter().find(|g| g.0 == label).unwrap();
         assert_eq!(
             g("GPEBO: reached the end (2)").1,
@@ -438,11 +444,11 @@ mod tests {
         assert_eq!(g("GPEBO: reached the end (2)").2, Marker::Circle);
         assert_eq!(g("GPEBO: final error 0 (1)").1, vec![(2.0, d.floor)]);
         assert_eq!(g("GPEBO: final error 0 (1)").2, Marker::Triangle);
-        assert_eq!(g("GPEBO: stopped early (1)").1, vec![(5.0, d.top)]);
+        assert_eq!(g("GPEBO: stopped early (1)").1, vec![(5.0, d.tops[0])]);
         assert_eq!(g("GPEBO: stopped early (1)").2, Marker::Cross);
         // The EKF keeps its colour; its failure (with a finite last error) is on the top line.
         assert_eq!(g("EKF: reached the end (1)").3, 1);
-        assert_eq!(g("EKF: stopped early (1)").1, vec![(4.0, d.top)]);
+        assert_eq!(g("EKF: stopped early (1)").1, vec![(4.0, d.tops[1])]);
         assert_eq!(d.groups.len(), 5);
         // Every point can go on a log axis; the failures are above, the zeros below, all else.
         for (_, pts, m, _) in &d.groups {
@@ -467,7 +473,7 @@ mod tests {
         // No positive final error at all: the lines sit around 1.
         let none = [run(1.0, 0.0, None), run(2.0, f64::NAN, Some("x"))];
         let d = scatter_data(&[(ObserverKind::Gpebo, &none)]).unwrap();
-        assert!(d.floor < 1.0 && d.top > 1.0);
+        assert!(d.floor < 1.0 && d.tops[0] > 1.0);
     }
 
     #[test]
