@@ -79,10 +79,10 @@ impl Weighting {
 /// ```
 ///
 /// with the eigen-decomposition of the equilibrated `DΩD` from a warm-started
-/// [`JacobiEigen`] (the scaling makes the threshold independent of the units of the entries of
-/// `G`). This is the least-squares
-/// solution over `[0, t]`, i.e. "pure" least squares in its integral (batch) form (Ioannou and
-/// Sun, *Robust Adaptive Control*, ch. 4), restricted to the excited directions and keeping
+/// [`JacobiEigen`](super::JacobiEigen) (the scaling makes the threshold independent of the
+/// units of the entries of `G`). This is the least-squares solution over `[0, t]`, i.e.
+/// "pure" least squares in its integral (batch) form (Ioannou and Sun, *Robust Adaptive
+/// Control*, ch. 4), restricted to the excited directions and keeping
 /// `η0` in the others, so it is defined before the regressor is interval exciting. With
 /// noise-free data the estimate is exact in a direction as soon as that direction is excited;
 /// there is no gain to tune, only the threshold. The weight `w` of each sample is the
