@@ -740,7 +740,7 @@ fn cli_controller_gains_and_estimators() {
             .unwrap()
     };
     let out_dir = |n: &str| tmp.path().join(n).to_string_lossy().into_owned();
-    let bad: [(Vec<String>, &str); 4] = [
+    let bad: [(Vec<String>, &str); 5] = [
         (
             vec![
                 "prismatic_robot".into(),
@@ -763,6 +763,16 @@ fn cli_controller_gains_and_estimators() {
                 "finite-time:gamma=2".into(),
             ],
             "unknown key `gamma` in --estimator finite-time",
+        ),
+        (
+            vec![
+                "prismatic_robot".into(),
+                "--dt".into(),
+                "1e-3".into(),
+                "--estimator".into(),
+                "finite-time:weighting=normalised".into(),
+            ],
+            "weighting = normalised: use none or normalized",
         ),
         (
             vec![
@@ -827,4 +837,23 @@ fn cli_controller_gains_and_estimators() {
         lib.contains("pub delta: f64,") && lib.contains("delta: 1e-8,"),
         "{lib}"
     );
+    assert!(!lib.contains("ft_w"), "{lib}");
+    // Normalised weighting: the weight w = 1/(1 + |psi|^2) is in the generated derivative
+    // (its values against the runtime: the C test's robot_compare+normalized case).
+    let o = out_dir("ftw");
+    let r = gpebo(&[
+        "codegen",
+        "prismatic_robot",
+        "--dt",
+        "1e-3",
+        "--lang",
+        "rust",
+        "--out",
+        &o,
+        "--estimator",
+        "finite-time:weighting=normalized",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lib = std::fs::read_to_string(tmp.path().join("ftw/lib.rs")).unwrap();
+    assert!(lib.contains("let ft_w: f64 = "), "{lib}");
 }
