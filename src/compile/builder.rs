@@ -203,12 +203,22 @@ impl Builder {
                 self.ops[i].for_each_operand(|a| live[a as usize] = true);
             }
         }
+        // The constants first, then the loads, then the arithmetic (each in creation order,
+        // still topological: constants and loads read no register), so that an evaluation
+        // writes the first two groups without dispatching on each instruction.
         let mut renumber = vec![u32::MAX; self.ops.len()];
         let mut ops = Vec::with_capacity(live.iter().filter(|&&l| l).count());
-        for (i, op) in self.ops.iter().enumerate() {
-            if live[i] {
-                renumber[i] = ops.len() as u32;
-                ops.push(op.rename(|a| renumber[a as usize]));
+        let group = |op: &Op| match op {
+            Op::Const(_) => 0,
+            Op::Load(_) => 1,
+            _ => 2,
+        };
+        for g in 0..3 {
+            for (i, op) in self.ops.iter().enumerate() {
+                if live[i] && group(op) == g {
+                    renumber[i] = ops.len() as u32;
+                    ops.push(op.rename(|a| renumber[a as usize]));
+                }
             }
         }
         let outs = outs.iter().map(|&o| renumber[o as usize]).collect();

@@ -48,6 +48,10 @@ pub struct Tape {
     /// Register holding each output.
     outputs: Vec<u32>,
     n_inputs: usize,
+    /// The values of the leading `Const` instructions (registers `0..consts.len()`).
+    consts: Vec<f64>,
+    /// The inputs read by the `Load` instructions that follow them.
+    loads: Vec<u32>,
 }
 
 /// Number of instructions of each kind in a [`Tape`].
@@ -114,10 +118,27 @@ impl Tape {
         let mut lower = lower::Lowerer::new(n_inputs, constants);
         let vals: Vec<_> = outputs.iter().map(|e| lower.expr(e)).collect();
         let (ops, outputs) = lower.builder.finish(&vals);
+        // `finish` puts the constants first and the loads next.
+        let consts = ops
+            .iter()
+            .map_while(|op| match op {
+                Op::Const(bits) => Some(f64::from_bits(*bits)),
+                _ => None,
+            })
+            .collect::<Vec<_>>();
+        let loads = ops[consts.len()..]
+            .iter()
+            .map_while(|op| match op {
+                Op::Load(k) => Some(*k),
+                _ => None,
+            })
+            .collect();
         Tape {
             ops,
             outputs,
             n_inputs,
+            consts,
+            loads,
         }
     }
 
@@ -178,7 +199,12 @@ impl Tape {
             self.outputs.len(),
             "tape: wrong number of outputs"
         );
-        op::run(&self.ops, inputs, scratch);
+        let (nc, nl) = (self.consts.len(), self.loads.len());
+        scratch[..nc].copy_from_slice(&self.consts);
+        for (r, &k) in scratch[nc..nc + nl].iter_mut().zip(&self.loads) {
+            *r = inputs[k as usize];
+        }
+        op::run(&self.ops, nc + nl, inputs, scratch);
         for (o, &r) in out.iter_mut().zip(&self.outputs) {
             *o = scratch[r as usize];
         }

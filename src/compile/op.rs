@@ -75,12 +75,15 @@ impl Op {
 /// handful of loads and stores; it never allocates (function calls go through
 /// [`Func::apply`] on a stack array, so their semantics match [`crate::expr::Expr::eval`]
 /// exactly, including `clamp`'s NaN handling).
+///
+/// Registers `0..start` are already written (the caller writes the leading constants and
+/// loads without dispatching).
 #[inline]
-pub(crate) fn run(ops: &[Op], inputs: &[f64], regs: &mut [f64]) {
+pub(crate) fn run(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64]) {
     let regs = &mut regs[..ops.len()];
-    for (i, op) in ops.iter().enumerate() {
+    for i in start..ops.len() {
         let r = |k: u32| regs[k as usize];
-        let v = match *op {
+        let v = match ops[i] {
             Op::Load(k) => inputs[k as usize],
             Op::Const(bits) => f64::from_bits(bits),
             Op::Add(a, b) => r(a) + r(b),

@@ -165,7 +165,9 @@ fn listing_names_every_instruction() {
     let t = tape(&[mul(&x(), &y()).add(&Expr::int(2))]);
     let s = t.to_string();
     assert_eq!(s.lines().count(), t.len() + 1, "{s}");
-    assert!(s.contains("r0 * r1") || s.contains("r1 * r0"), "{s}");
+    // Constants first (r0 = 2.0), then the loads (r1, r2), then the arithmetic.
+    assert!(s.starts_with("r0 = 2.0\nr1 = in[0]\nr2 = in[1]\n"), "{s}");
+    assert!(s.contains("r1 * r2") || s.contains("r2 * r1"), "{s}");
 }
 
 #[test]

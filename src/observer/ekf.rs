@@ -6,8 +6,13 @@
 //!
 //! The Jacobians are the symbolic derivatives of the model's `f` and `h`, compiled into tapes
 //! once (exact, not finite differences); an update allocates nothing.
+//!
+//! The structural zeros of the Jacobians are known symbolically, so `f` and the non-zero
+//! entries of `A` are one tape (sharing their sub-expressions), `h` and the non-zero entries
+//! of `H` another, and the products with `A` and `H` only visit those entries (skipping a
+//! zero term of a sum changes no bit of it).
 
-use super::kalman::{chol_solve, cholesky, model_functions, mul, mul_bt, Joseph, KalmanConfig};
+use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig, Sparse};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::expr::Expr;
@@ -20,20 +25,21 @@ pub type EkfConfig = KalmanConfig;
 pub struct Ekf {
     n: usize,
     p: usize,
-    f: Tape,
-    a: Tape,
-    h: Tape,
-    hx: Tape,
+    /// `f`, then the non-zero entries of `A = ∂f/∂x` (row-major order).
+    fa: Tape,
+    /// `h`, then the non-zero entries of `H = ∂h/∂x`.
+    hh: Tape,
+    a_sp: Sparse,
+    h_sp: Sparse,
+    fa_now: Vec<f64>,
+    hh_now: Vec<f64>,
     values: Vec<f64>,
     scratch: Vec<f64>,
     x_syms: Vec<usize>,
     u_syms: Vec<usize>,
     cfg: EkfConfig,
     x_hat: Vec<f64>,
-    a_now: Vec<f64>,
-    h_now: Vec<f64>,
-    hx_now: Vec<f64>,
-    // Scratch of the update.
+    // Scratch of the update: `ph` is `Gᵀ = H P` (p × n).
     ph: Vec<f64>,
     s: Vec<f64>,
     s_chol: Vec<f64>,
@@ -68,24 +74,28 @@ impl Ekf {
         cfg.check(n, p)?;
         let nsym = model.symbols.len();
         let (f, h, consts) = model_functions(model, parameters);
-        let jac = |v: &[Expr]| -> Result<Vec<Expr>, ObserverError> {
-            let mut out = Vec::with_capacity(v.len() * n);
-            for e in v {
-                for x in &model.states {
-                    out.push(e.diff(*x).map_err(|_| ObserverError::NoDerivative)?);
+        // The functions, then the non-zero entries of their Jacobians, and where those are.
+        let with_jac = |v: Vec<Expr>| -> Result<(Vec<Expr>, Sparse), ObserverError> {
+            let mut out = v.clone();
+            let mut at = Vec::new();
+            for (i, e) in v.iter().enumerate() {
+                for (k, x) in model.states.iter().enumerate() {
+                    let d = e.diff(*x).map_err(|_| ObserverError::NoDerivative)?;
+                    if !d.is_zero() {
+                        out.push(d);
+                        at.push((i, k));
+                    }
                 }
             }
-            Ok(out)
+            Ok((out, Sparse::new(at)))
         };
-        let (a, hx) = (jac(&f)?, jac(&h)?);
-        let tapes = [
-            Tape::compile(&f, nsym, &consts),
-            Tape::compile(&a, nsym, &consts),
-            Tape::compile(&h, nsym, &consts),
-            Tape::compile(&hx, nsym, &consts),
-        ];
-        let scratch = tapes.iter().map(Tape::scratch_len).max().unwrap_or(0);
-        let [f, a, h, hx] = tapes;
+        let ((fa, a_sp), (hh, h_sp)) = (with_jac(f)?, with_jac(h)?);
+        let (fa_now, hh_now) = (vec![0.0; fa.len()], vec![0.0; hh.len()]);
+        let (fa, hh) = (
+            Tape::compile(&fa, nsym, &consts),
+            Tape::compile(&hh, nsym, &consts),
+        );
+        let scratch = fa.scratch_len().max(hh.scratch_len());
         let mut r_full = vec![0.0; p * p];
         for (i, v) in cfg.r.iter().enumerate() {
             r_full[i * p + i] = *v;
@@ -97,19 +107,18 @@ impl Ekf {
         Ok(Ekf {
             n,
             p,
-            f,
-            a,
-            h,
-            hx,
+            fa,
+            hh,
+            a_sp,
+            h_sp,
+            fa_now,
+            hh_now,
             values,
             scratch: vec![0.0; scratch],
             x_syms: model.states.iter().map(|s| s.index()).collect(),
             u_syms: model.inputs.iter().map(|s| s.index()).collect(),
             x_hat: cfg.x0_hat.clone(),
             cfg,
-            a_now: vec![0.0; n * n],
-            h_now: vec![0.0; p],
-            hx_now: vec![0.0; p * n],
             ph: vec![0.0; n * p],
             s: vec![0.0; p * p],
             s_chol: vec![0.0; p * p],
@@ -151,21 +160,27 @@ impl StateObserver for Ekf {
         self.x_hat.copy_from_slice(&s[..self.n]);
     }
 
+    /// The flow reads the state itself, not the estimate: nothing to do.
+    fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
+
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
         let n = self.n;
         let (x, pm) = s.split_at(n);
         self.load(u, x);
         let (dx, dp) = ds.split_at_mut(n);
-        self.f.eval(&self.values, &mut self.scratch, dx);
-        self.a
-            .eval(&self.values, &mut self.scratch, &mut self.a_now);
-        // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ).
-        mul(&self.a_now, pm, &mut self.tmp, n, n);
-        for (i, dp_row) in dp.chunks_exact_mut(n).enumerate() {
-            for (j, d) in dp_row.iter_mut().enumerate() {
-                *d = self.tmp[i * n + j] + self.tmp[j * n + i];
+        self.fa
+            .eval(&self.values, &mut self.scratch, &mut self.fa_now);
+        let (f_now, a_now) = self.fa_now.split_at(n);
+        dx.copy_from_slice(f_now);
+        // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ), A P over A's non-zero entries.
+        self.a_sp.mul(a_now, pm, &mut self.tmp, n);
+        for i in 0..n {
+            for j in i..n {
+                let d = self.tmp[i * n + j] + self.tmp[j * n + i];
+                dp[i * n + j] = d;
+                dp[j * n + i] = d;
             }
-            dp_row[i] += self.cfg.q[i];
+            dp[i * n + i] += self.cfg.q[i];
         }
     }
 
@@ -176,14 +191,13 @@ impl StateObserver for Ekf {
         }
         let (x, pm) = s.split_at_mut(n);
         self.load(u, x);
-        self.h
-            .eval(&self.values, &mut self.scratch, &mut self.h_now);
-        self.hx
-            .eval(&self.values, &mut self.scratch, &mut self.hx_now);
-        let hx = &self.hx_now;
-        // PHᵀ (n × p), S = H P Hᵀ + R (p × p).
-        mul_bt(pm, hx, &mut self.ph, n, p);
-        mul(hx, &self.ph, &mut self.s, n, p);
+        self.hh
+            .eval(&self.values, &mut self.scratch, &mut self.hh_now);
+        let (h_now, hx) = self.hh_now.split_at(p);
+        // Gᵀ = H P (p × n, the rows of P H ᵀ's transpose) and S = H P Hᵀ + R = Gᵀ Hᵀ + R
+        // (p × p), over H's non-zero entries.
+        self.h_sp.mul(hx, pm, &mut self.ph, n);
+        self.h_sp.mul_bt(&self.ph, hx, &mut self.s, n, p);
         for (i, r) in self.cfg.r.iter().enumerate() {
             self.s[i * p + i] += r;
         }
@@ -196,19 +210,23 @@ impl StateObserver for Ekf {
             return;
         }
         // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
-        for i in 0..n {
-            let row = &mut self.k[i * p..(i + 1) * p];
-            row.copy_from_slice(&self.ph[i * p..(i + 1) * p]);
+        for (i, row) in self.k.chunks_exact_mut(p).enumerate() {
+            for (a, kv) in row.iter_mut().enumerate() {
+                *kv = self.ph[a * n + i];
+            }
             chol_solve(&self.s_chol, p, row);
         }
-        for (i, xi) in x.iter_mut().enumerate() {
-            let dx: f64 = (0..p)
-                .map(|j| self.k[i * p + j] * (y[j] - self.h_now[j]))
+        for (xi, k_row) in x.iter_mut().zip(self.k.chunks_exact(p)) {
+            let dx: f64 = k_row
+                .iter()
+                .zip(y.iter().zip(h_now))
+                .map(|(kv, (yv, hv))| kv * (yv - hv))
                 .sum();
             *xi += dx;
         }
         // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
-        self.joseph.update(pm, &self.k, hx, &self.r_full);
+        self.joseph
+            .update(pm, &self.k, &self.ph, &self.h_sp, hx, &self.r_full);
         self.x_hat.copy_from_slice(x);
     }
 

@@ -113,14 +113,19 @@ impl KalmanConfig {
 /// The covariance update in Joseph form, `P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`, made exactly
 /// symmetric, with its scratch (no allocation per update). The EKF passes its `H = ∂h/∂x` and
 /// `R`; the UKF its statistical linearisation `H̃ = CᵀP⁻¹` and `R̃ = S − H̃C`.
+///
+/// Evaluated without forming `I − KH`: with `G = P Hᵀ` (which the gain is computed from),
+/// `(I − KH) P = P − K Gᵀ =: T` and `T (I − KH)ᵀ + K R Kᵀ = T + (K R − T Hᵀ) Kᵀ`, the same
+/// matrix for any `K` (so an error in `K` still only enters to second order), in
+/// `3 n² p + n p²` multiply-adds instead of `2 n³ + 2 n² p + n p²`, and with `H` as sparse as
+/// it is.
 #[derive(Clone, Debug)]
 pub(crate) struct Joseph {
     n: usize,
     p: usize,
-    ikh: Vec<f64>,
-    tmp: Vec<f64>,
-    p_new: Vec<f64>,
-    kr: Vec<f64>,
+    t: Vec<f64>,
+    w: Vec<f64>,
+    kt: Vec<f64>,
 }
 
 impl Joseph {
@@ -129,56 +134,110 @@ impl Joseph {
         Joseph {
             n,
             p,
-            ikh: vec![0.0; n * n],
-            tmp: vec![0.0; n * n],
-            p_new: vec![0.0; n * n],
-            kr: vec![0.0; n * p],
+            t: vec![0.0; n * n],
+            w: vec![0.0; n * p],
+            kt: vec![0.0; p * n],
         }
     }
 
-    /// `pm ← (I − K H) pm (I − K H)ᵀ + K R Kᵀ` with `K` (n × p), `H` (p × n), `R` (p × p).
-    pub(crate) fn update(&mut self, pm: &mut [f64], k: &[f64], h: &[f64], r: &[f64]) {
+    /// `pm ← (I − K H) pm (I − K H)ᵀ + K R Kᵀ` with `K` (n × p), `Gᵀ = H pm` (p × n), `H`
+    /// (p × n: the entries `h_vals` at `h_sp`'s places) and `R` (p × p, symmetric).
+    pub(crate) fn update(
+        &mut self,
+        pm: &mut [f64],
+        k: &[f64],
+        gt: &[f64],
+        h_sp: &Sparse,
+        h_vals: &[f64],
+        r: &[f64],
+    ) {
         let (n, p) = (self.n, self.p);
-        mul(k, h, &mut self.ikh, p, n);
-        for (i, row) in self.ikh.chunks_exact_mut(n).enumerate() {
-            for v in row.iter_mut() {
-                *v = -*v;
+        // T = P − K Gᵀ, row by row.
+        for ((t_row, p_row), k_row) in self
+            .t
+            .chunks_exact_mut(n)
+            .zip(pm.chunks_exact(n))
+            .zip(k.chunks_exact(p))
+        {
+            t_row.copy_from_slice(p_row);
+            for (kv, g_row) in k_row.iter().zip(gt.chunks_exact(n)) {
+                for (t, g) in t_row.iter_mut().zip(g_row) {
+                    *t -= kv * g;
+                }
             }
-            row[i] += 1.0;
         }
-        mul(&self.ikh, pm, &mut self.tmp, n, n);
-        mul_bt(&self.tmp, &self.ikh, &mut self.p_new, n, n);
-        mul(k, r, &mut self.kr, p, p);
-        mul_bt(&self.kr, k, &mut self.tmp, p, n);
-        for (o, v) in self.p_new.iter_mut().zip(&self.tmp) {
-            *o += v;
+        // W = K R − T Hᵀ.
+        h_sp.mul_bt(&self.t, h_vals, &mut self.w, n, p);
+        for (w_row, k_row) in self.w.chunks_exact_mut(p).zip(k.chunks_exact(p)) {
+            for (w, r_row) in w_row.iter_mut().zip(r.chunks_exact(p)) {
+                let kr: f64 = k_row.iter().zip(r_row).map(|(a, b)| a * b).sum();
+                *w = kr - *w;
+            }
+        }
+        // P⁺ = T + W Kᵀ (into `t`, row by row with Kᵀ's rows), then its symmetric part.
+        for (i, k_row) in k.chunks_exact(p).enumerate() {
+            for (a, kv) in k_row.iter().enumerate() {
+                self.kt[a * n + i] = *kv;
+            }
+        }
+        for (t_row, w_row) in self.t.chunks_exact_mut(n).zip(self.w.chunks_exact(p)) {
+            for (wv, kt_row) in w_row.iter().zip(self.kt.chunks_exact(n)) {
+                for (t, kv) in t_row.iter_mut().zip(kt_row) {
+                    *t += wv * kv;
+                }
+            }
         }
         for i in 0..n {
-            for j in 0..n {
-                pm[i * n + j] = 0.5 * (self.p_new[i * n + j] + self.p_new[j * n + i]);
+            for j in i..n {
+                let v = 0.5 * (self.t[i * n + j] + self.t[j * n + i]);
+                pm[i * n + j] = v;
+                pm[j * n + i] = v;
             }
         }
     }
 }
 
-/// `out (m × c) = a (m × k) · b (k × c)`, row-major. The inner loops run over rows as slices
-/// (`i-k-j` order), so they have no bounds checks and vectorise.
-pub(crate) fn mul(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) {
-    for (out_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
-        out_row.fill(0.0);
-        for (aik, b_row) in a_row.iter().zip(b.chunks_exact(c)) {
-            for (o, bv) in out_row.iter_mut().zip(b_row) {
-                *o += aik * bv;
+/// Where the non-zero entries of a matrix are (row, column), in row-major order; their values
+/// are a separate slice (a tape's outputs), in the same order.
+#[derive(Clone, Debug)]
+pub(crate) struct Sparse {
+    at: Vec<(usize, usize)>,
+}
+
+impl Sparse {
+    /// The entries at `at` (row-major order).
+    pub(crate) fn new(at: Vec<(usize, usize)>) -> Sparse {
+        Sparse { at }
+    }
+
+    /// Every entry of a dense `rows × cols` matrix.
+    pub(crate) fn dense(rows: usize, cols: usize) -> Sparse {
+        Sparse::new(
+            (0..rows)
+                .flat_map(|i| (0..cols).map(move |j| (i, j)))
+                .collect(),
+        )
+    }
+
+    /// `out (m × c) = A · b` with `A` this matrix (values `vals`, `m` rows) and `b` of
+    /// `k × c`, row-major. The same sums as the dense product without its zero terms.
+    pub(crate) fn mul(&self, vals: &[f64], b: &[f64], out: &mut [f64], c: usize) {
+        out.fill(0.0);
+        for (&(i, k), v) in self.at.iter().zip(vals) {
+            let b_row = &b[k * c..(k + 1) * c];
+            for (o, bv) in out[i * c..(i + 1) * c].iter_mut().zip(b_row) {
+                *o += v * bv;
             }
         }
     }
-}
 
-/// `out (m × c) = a (m × k) · bᵀ` with `b` of `c × k`, row-major: dot products of rows.
-pub(crate) fn mul_bt(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) {
-    for (out_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
-        for (o, b_row) in out_row.iter_mut().zip(b.chunks_exact(k)) {
-            *o = a_row.iter().zip(b_row).map(|(x, y)| x * y).sum();
+    /// `out (m × c) = a (m × k) · Aᵀ` with `A` this matrix (values `vals`, `c × k`).
+    pub(crate) fn mul_bt(&self, a: &[f64], vals: &[f64], out: &mut [f64], k: usize, c: usize) {
+        out.fill(0.0);
+        for (&(r, kk), v) in self.at.iter().zip(vals) {
+            for (o_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
+                o_row[r] += a_row[kk] * v;
+            }
         }
     }
 }
@@ -188,18 +247,27 @@ pub(crate) fn mul_bt(a: &[f64], b: &[f64], out: &mut [f64], k: usize, c: usize) 
 pub(crate) fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
     l.fill(0.0);
     for i in 0..p {
+        // Rows < i are done; row i is being written.
+        let (done, rest) = l.split_at_mut(i * p);
+        let row = &mut rest[..p];
         for j in 0..=i {
-            let mut v = a[i * p + j];
-            for k in 0..j {
-                v -= l[i * p + k] * l[j * p + k];
-            }
+            let lj = if j < i {
+                &done[j * p..j * p + j]
+            } else {
+                &row[..j]
+            };
+            // Subtracted term by term, in order (as the textbook loop).
+            let v = row[..j]
+                .iter()
+                .zip(lj)
+                .fold(a[i * p + j], |v, (x, y)| v - x * y);
             if i == j {
                 if !(v > 0.0 && v.is_finite()) {
                     return false;
                 }
-                l[i * p + i] = v.sqrt();
+                row[i] = v.sqrt();
             } else {
-                l[i * p + j] = v / l[j * p + j];
+                row[j] = v / done[j * p + j];
             }
         }
     }

@@ -340,7 +340,14 @@ impl Observer {
 
     /// `k_i = f(a, s + c·k_{i−1})` into `self.k[i]`.
     fn stage(&mut self, t0: f64, t1: f64, a: f64, from: Option<(usize, f64)>, i: usize) {
-        self.signals_at(t0, t1, a);
+        // A zero-order hold reads the last sample's signals where they are.
+        let (u, y) = match self.cfg.hold {
+            Hold::ZeroOrder => (&self.u, &self.y),
+            Hold::Linear => {
+                self.signals_at(t0, t1, a);
+                (&self.u_at, &self.y_at)
+            }
+        };
         let (k, rest) = self.k.split_at_mut(i);
         let out = &mut rest[0];
         let s: &[f64] = match from {
@@ -353,8 +360,8 @@ impl Observer {
             }
         };
         // No controller reads the estimates of an inner stage: only what the flow needs.
-        self.inner.prepare(a, &self.u_at, &self.y_at, s);
-        self.inner.derivative(a, &self.u_at, &self.y_at, s, out);
+        self.inner.prepare(a, u, y, s);
+        self.inner.derivative(a, u, y, s, out);
     }
 
     fn rk4(&mut self, t0: f64, t1: f64, a: f64, h: f64) {
@@ -363,8 +370,9 @@ impl Observer {
         self.stage(t0, t1, a + 0.5 * h, Some((1, 0.5 * h)), 2);
         self.stage(t0, t1, a + h, Some((2, h)), 3);
         let [k1, k2, k3, k4] = &self.k;
-        for (i, s) in self.s.iter_mut().enumerate() {
-            *s += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        let ks = k1.iter().zip(k2).zip(k3.iter().zip(k4));
+        for (s, ((a, b), (c, d))) in self.s.iter_mut().zip(ks) {
+            *s += h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
         }
     }
 

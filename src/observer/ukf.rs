@@ -23,7 +23,7 @@
 // Matrix arithmetic on flat row-major slices reads as the formulas with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig};
+use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig, Sparse};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::model::Model;
@@ -109,6 +109,8 @@ pub struct Ukf {
     chi: Vec<f64>,
     fx: Vec<f64>,
     hy: Vec<f64>,
+    /// Differences of `f` (or `h`) at the pairs of points (n rows).
+    df: Vec<f64>,
     mean: Vec<f64>,
     mu: Vec<f64>,
     s: Vec<f64>,
@@ -119,6 +121,10 @@ pub struct Ukf {
     tmp: Vec<f64>,
     /// `H̃` (p × n), from its transpose.
     h_lin: Vec<f64>,
+    /// `Cᵀ` (p × n).
+    ct: Vec<f64>,
+    /// Every entry of `H̃` (it is dense).
+    h_dense: Sparse,
     joseph: Joseph,
     rt: Vec<f64>,
     failure: Option<&'static str>,
@@ -185,6 +191,7 @@ impl Ukf {
             chi: vec![0.0; np * n],
             fx: vec![0.0; np * n],
             hy: vec![0.0; np * p],
+            df: vec![0.0; n * n.max(p)],
             mean: vec![0.0; n],
             mu: vec![0.0; p],
             s: vec![0.0; p * p],
@@ -194,6 +201,8 @@ impl Ukf {
             ht: vec![0.0; n * p],
             tmp: vec![0.0; n * n],
             h_lin: vec![0.0; p * n],
+            ct: vec![0.0; p * n],
+            h_dense: Sparse::dense(p, n),
             joseph: Joseph::new(n, p),
             rt: vec![0.0; p * p],
             failure: None,
@@ -247,6 +256,56 @@ impl Ukf {
     }
 }
 
+impl Ukf {
+    /// `tmp = wᶜ √c Σⱼ Lⱼ (f(χ₁₊ⱼ) − f(χ₁₊ₙ₊ⱼ))ᵀ` (n × n), the cross-covariance of the points
+    /// and `f` at them (`Σ wᶜᵢ (χᵢ − m)(fᵢ − f̄)ᵀ` for the symmetric points).
+    fn cross(&mut self, n: usize) {
+        let (plus, minus) = self.fx[n..].split_at(n * n);
+        for ((d, a), b) in self.df.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (t_row, l_row)) in self
+            .tmp
+            .chunks_exact_mut(n)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            t_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(self.df.chunks_exact(n)) {
+                let a = scale * lv;
+                for (t, d) in t_row.iter_mut().zip(d_row) {
+                    *t += a * d;
+                }
+            }
+        }
+    }
+
+    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p), as [`Ukf::cross`].
+    fn cross_c(&mut self, n: usize, p: usize) {
+        let (plus, minus) = self.hy[p..].split_at(n * p);
+        let dy = &mut self.df[..n * p];
+        for ((d, a), b) in dy.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (c_row, l_row)) in self
+            .c
+            .chunks_exact_mut(p)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            c_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(dy.chunks_exact(p)) {
+                let a = scale * lv;
+                for (c, d) in c_row.iter_mut().zip(d_row) {
+                    *c += a * d;
+                }
+            }
+        }
+    }
+}
+
 impl StateObserver for Ukf {
     fn name(&self) -> &'static str {
         "ukf"
@@ -267,6 +326,9 @@ impl StateObserver for Ukf {
         self.x_hat.copy_from_slice(&s[..self.n]);
     }
 
+    /// The flow reads the state itself, not the estimate: nothing to do.
+    fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
+
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
         let n = self.n;
         let (m, pm) = s.split_at(n);
@@ -275,29 +337,23 @@ impl StateObserver for Ukf {
             return;
         }
         self.at_points(u, false);
-        let np = 2 * n + 1;
         // f̄ = Σ wᵐ fᵢ is ṁ.
         let (dm, dp) = ds.split_at_mut(n);
         dm.fill(0.0);
-        for k in 0..np {
-            for i in 0..n {
-                dm[i] += self.wm[k] * self.fx[k * n + i];
+        for (f_row, w) in self.fx.chunks_exact(n).zip(&self.wm) {
+            for (d, f) in dm.iter_mut().zip(f_row) {
+                *d += w * f;
             }
         }
-        // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part.
-        self.tmp.fill(0.0);
-        for k in 1..np {
-            for i in 0..n {
-                let a = self.wc[k] * (self.chi[k * n + i] - m[i]);
-                for j in 0..n {
-                    self.tmp[i * n + j] += a * (self.fx[k * n + j] - dm[j]);
-                }
-            }
-        }
-        // χ₀ = m: the centre point adds nothing to the cross-covariance.
+        // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part. χ₀ = m adds nothing, and the other
+        // points come in pairs χ = m ± √c Lⱼ with the same weight, so the sum is
+        // `wᶜ √c Σⱼ Lⱼ (f₊ⱼ − f₋ⱼ)ᵀ` (f̄ cancels), and `L` is lower triangular.
+        self.cross(n);
         for i in 0..n {
-            for j in 0..n {
-                dp[i * n + j] = self.tmp[i * n + j] + self.tmp[j * n + i];
+            for j in i..n {
+                let v = self.tmp[i * n + j] + self.tmp[j * n + i];
+                dp[i * n + j] = v;
+                dp[j * n + i] = v;
             }
             dp[i * n + i] += self.cfg.q[i];
         }
@@ -322,21 +378,22 @@ impl StateObserver for Ukf {
                 self.mu[j] += self.wm[k] * self.hy[k * p + j];
             }
         }
-        // S = Σ wᶜ (Y − μ)(Y − μ)ᵀ + R, C = Σ wᶜ (χ − m)(Y − μ)ᵀ.
+        // S = Σ wᶜ (Y − μ)(Y − μ)ᵀ + R; C = Σ wᶜ (χ − m)(Y − μ)ᵀ, as Ṗ's sum: from the pairs of
+        // points.
         self.s.fill(0.0);
-        self.c.fill(0.0);
-        for k in 0..np {
-            let w = self.wc[k];
-            for a in 0..p {
-                let da = w * (self.hy[k * p + a] - self.mu[a]);
-                for b in 0..p {
-                    self.s[a * p + b] += da * (self.hy[k * p + b] - self.mu[b]);
-                }
-                for i in 0..n {
-                    self.c[i * p + a] += da * (self.chi[k * n + i] - m[i]);
+        for (y_row, w) in self.hy.chunks_exact(p).zip(&self.wc) {
+            for (a, (ya, ma)) in y_row.iter().zip(&self.mu).enumerate() {
+                let da = w * (ya - ma);
+                for ((sv, yb), mb) in self.s[a * p..(a + 1) * p]
+                    .iter_mut()
+                    .zip(y_row)
+                    .zip(&self.mu)
+                {
+                    *sv += da * (yb - mb);
                 }
             }
         }
+        self.cross_c(n, p);
         for j in 0..p {
             self.s[j * p + j] += self.cfg.r[j];
         }
@@ -381,7 +438,14 @@ impl StateObserver for Ukf {
                 self.h_lin[a * n + i] = self.ht[i * p + a];
             }
         }
-        self.joseph.update(pm, &self.k, &self.h_lin, &self.rt);
+        // P H̃ᵀ = C: its transpose into `h_lin`'s twin.
+        for (i, c_row) in self.c.chunks_exact(p).enumerate() {
+            for (a, cv) in c_row.iter().enumerate() {
+                self.ct[a * n + i] = *cv;
+            }
+        }
+        self.joseph
+            .update(pm, &self.k, &self.ct, &self.h_dense, &self.h_lin, &self.rt);
         self.x_hat.copy_from_slice(m);
     }
 
