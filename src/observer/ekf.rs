@@ -12,7 +12,10 @@
 //! of `H` another, and the products with `A` and `H` only visit those entries (skipping a
 //! zero term of a sum changes no bit of it).
 
-use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig, Sparse};
+use super::kalman::{
+    chol_solve, cholesky, model_functions, sized, sized_n, symmetric_flow, Joseph, KalmanConfig,
+    Sparse,
+};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::expr::Expr;
@@ -138,6 +141,44 @@ impl Ekf {
             self.values[sym] = *v;
         }
     }
+
+    /// The correction at a sample, after `h` and `H` are evaluated (`hh_now`): the gain, `x̂`
+    /// and the Joseph update; `false` when `S` is not positive definite.
+    #[inline(always)]
+    fn correct(&mut self, n: usize, p: usize, x: &mut [f64], pm: &mut [f64], y: &[f64]) -> bool {
+        let (h_now, hx) = self.hh_now.split_at(p);
+        // Gᵀ = H P (p × n, the rows of P H ᵀ's transpose) and S = H P Hᵀ + R = Gᵀ Hᵀ + R
+        // (p × p), over H's non-zero entries.
+        self.h_sp.mul(hx, pm, &mut self.ph, n);
+        self.h_sp.mul_bt(&self.ph, hx, &mut self.s, n, p);
+        for (i, r) in self.cfg.r.iter().enumerate() {
+            self.s[i * p + i] += r;
+        }
+        // Cholesky of S; a S that is not positive definite poisons the state, so the runner
+        // reports the covariance with the time.
+        if !cholesky(&self.s, p, &mut self.s_chol) {
+            return false;
+        }
+        // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
+        for (i, row) in self.k.chunks_exact_mut(p).enumerate() {
+            for (a, kv) in row.iter_mut().enumerate() {
+                *kv = self.ph[a * n + i];
+            }
+            chol_solve(&self.s_chol, p, row);
+        }
+        for (xi, k_row) in x.iter_mut().zip(self.k.chunks_exact(p)) {
+            let dx: f64 = k_row
+                .iter()
+                .zip(y.iter().zip(h_now))
+                .map(|(kv, (yv, hv))| kv * (yv - hv))
+                .sum();
+            *xi += dx;
+        }
+        // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
+        self.joseph
+            .update_sized(n, p, pm, &self.k, &self.ph, &self.h_sp, hx, &self.r_full);
+        true
+    }
 }
 
 impl StateObserver for Ekf {
@@ -173,15 +214,11 @@ impl StateObserver for Ekf {
         let (f_now, a_now) = self.fa_now.split_at(n);
         dx.copy_from_slice(f_now);
         // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ), A P over A's non-zero entries.
-        self.a_sp.mul(a_now, pm, &mut self.tmp, n);
-        for i in 0..n {
-            for j in i..n {
-                let d = self.tmp[i * n + j] + self.tmp[j * n + i];
-                dp[i * n + j] = d;
-                dp[j * n + i] = d;
-            }
-            dp[i * n + i] += self.cfg.q[i];
-        }
+        let (a_sp, tmp, q) = (&self.a_sp, &mut self.tmp, &self.cfg.q);
+        sized_n!(n, {
+            a_sp.mul(a_now, pm, tmp, n);
+            symmetric_flow(tmp, dp, q, n)
+        });
     }
 
     fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
@@ -193,40 +230,12 @@ impl StateObserver for Ekf {
         self.load(u, x);
         self.hh
             .eval(&self.values, &mut self.scratch, &mut self.hh_now);
-        let (h_now, hx) = self.hh_now.split_at(p);
-        // Gᵀ = H P (p × n, the rows of P H ᵀ's transpose) and S = H P Hᵀ + R = Gᵀ Hᵀ + R
-        // (p × p), over H's non-zero entries.
-        self.h_sp.mul(hx, pm, &mut self.ph, n);
-        self.h_sp.mul_bt(&self.ph, hx, &mut self.s, n, p);
-        for (i, r) in self.cfg.r.iter().enumerate() {
-            self.s[i * p + i] += r;
-        }
-        // Cholesky of S; a S that is not positive definite poisons the state, so the runner
-        // reports the covariance with the time.
-        if !cholesky(&self.s, p, &mut self.s_chol) {
+        if !sized!(n, p, self.correct(n, p, x, pm, y)) {
             self.failure =
                 Some("the EKF's innovation covariance H P Hᵀ + R is not positive definite");
             pm.fill(f64::NAN);
             return;
         }
-        // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
-        for (i, row) in self.k.chunks_exact_mut(p).enumerate() {
-            for (a, kv) in row.iter_mut().enumerate() {
-                *kv = self.ph[a * n + i];
-            }
-            chol_solve(&self.s_chol, p, row);
-        }
-        for (xi, k_row) in x.iter_mut().zip(self.k.chunks_exact(p)) {
-            let dx: f64 = k_row
-                .iter()
-                .zip(y.iter().zip(h_now))
-                .map(|(kv, (yv, hv))| kv * (yv - hv))
-                .sum();
-            *xi += dx;
-        }
-        // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
-        self.joseph
-            .update(pm, &self.k, &self.ph, &self.h_sp, hx, &self.r_full);
         self.x_hat.copy_from_slice(x);
     }
 

@@ -110,6 +110,84 @@ impl KalmanConfig {
     }
 }
 
+/// Evaluates `$body` with the dimensions `$n` (states) and `$p` (outputs) rebound to
+/// constants when they are those of a bundled model ((2, 1), (3, 1), (3, 2), (4, 1), (4, 2),
+/// (6, 1)), else to their values. The kernels it calls are `#[inline(always)]`, so in each arm
+/// their loops have fixed trip counts (unrolled, without bounds checks): at these sizes the
+/// loops' overhead, not the arithmetic, is the cost. Every arm does the same arithmetic.
+macro_rules! sized {
+    ($n:ident, $p:ident, $body:expr) => {
+        match ($n, $p) {
+            (2, 1) => {
+                let ($n, $p) = (2usize, 1usize);
+                $body
+            }
+            (3, 1) => {
+                let ($n, $p) = (3usize, 1usize);
+                $body
+            }
+            (3, 2) => {
+                let ($n, $p) = (3usize, 2usize);
+                $body
+            }
+            (4, 1) => {
+                let ($n, $p) = (4usize, 1usize);
+                $body
+            }
+            (4, 2) => {
+                let ($n, $p) = (4usize, 2usize);
+                $body
+            }
+            (6, 1) => {
+                let ($n, $p) = (6usize, 1usize);
+                $body
+            }
+            _ => $body,
+        }
+    };
+}
+pub(crate) use sized;
+
+/// [`sized!`] for a kernel of the state dimension `$n` alone (2, 3, 4, 6).
+macro_rules! sized_n {
+    ($n:ident, $body:expr) => {
+        match $n {
+            2 => {
+                let $n = 2usize;
+                $body
+            }
+            3 => {
+                let $n = 3usize;
+                $body
+            }
+            4 => {
+                let $n = 4usize;
+                $body
+            }
+            6 => {
+                let $n = 6usize;
+                $body
+            }
+            _ => $body,
+        }
+    };
+}
+pub(crate) use sized_n;
+
+/// `dp = T + Tᵀ + diag(q)` (n × n): a covariance flow from its half `T`, exactly symmetric.
+#[inline(always)]
+pub(crate) fn symmetric_flow(t: &[f64], dp: &mut [f64], q: &[f64], n: usize) {
+    let (t, dp) = (&t[..n * n], &mut dp[..n * n]);
+    for i in 0..n {
+        for j in i..n {
+            let d = t[i * n + j] + t[j * n + i];
+            dp[i * n + j] = d;
+            dp[j * n + i] = d;
+        }
+        dp[i * n + i] += q[i];
+    }
+}
+
 /// The covariance update in Joseph form, `P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`, made exactly
 /// symmetric, with its scratch (no allocation per update). The EKF passes its `H = ∂h/∂x` and
 /// `R`; the UKF its statistical linearisation `H̃ = CᵀP⁻¹` and `R̃ = S − H̃C`.
@@ -141,9 +219,14 @@ impl Joseph {
     }
 
     /// `pm ← (I − K H) pm (I − K H)ᵀ + K R Kᵀ` with `K` (n × p), `Gᵀ = H pm` (p × n), `H`
-    /// (p × n: the entries `h_vals` at `h_sp`'s places) and `R` (p × p, symmetric).
-    pub(crate) fn update(
+    /// (p × n: the entries `h_vals` at `h_sp`'s places) and `R` (p × p, symmetric); `n`, `p`
+    /// are the dimensions it was made for (constants inside [`sized!`]).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn update_sized(
         &mut self,
+        n: usize,
+        p: usize,
         pm: &mut [f64],
         k: &[f64],
         gt: &[f64],
@@ -151,7 +234,8 @@ impl Joseph {
         h_vals: &[f64],
         r: &[f64],
     ) {
-        let (n, p) = (self.n, self.p);
+        debug_assert!(n == self.n && p == self.p);
+        let (pm, k, gt, r) = (&mut pm[..n * n], &k[..n * p], &gt[..p * n], &r[..p * p]);
         // T = P − K Gᵀ, row by row.
         for ((t_row, p_row), k_row) in self
             .t
@@ -187,9 +271,10 @@ impl Joseph {
                 }
             }
         }
+        let t = &self.t[..n * n];
         for i in 0..n {
             for j in i..n {
-                let v = 0.5 * (self.t[i * n + j] + self.t[j * n + i]);
+                let v = 0.5 * (t[i * n + j] + t[j * n + i]);
                 pm[i * n + j] = v;
                 pm[j * n + i] = v;
             }
@@ -219,6 +304,7 @@ impl Sparse {
         )
     }
 
+    #[inline(always)]
     /// `out (m × c) = A · b` with `A` this matrix (values `vals`, `m` rows) and `b` of
     /// `k × c`, row-major. The same sums as the dense product without its zero terms.
     pub(crate) fn mul(&self, vals: &[f64], b: &[f64], out: &mut [f64], c: usize) {
@@ -231,6 +317,7 @@ impl Sparse {
         }
     }
 
+    #[inline(always)]
     /// `out (m × c) = a (m × k) · Aᵀ` with `A` this matrix (values `vals`, `c × k`).
     pub(crate) fn mul_bt(&self, a: &[f64], vals: &[f64], out: &mut [f64], k: usize, c: usize) {
         out.fill(0.0);
@@ -244,6 +331,7 @@ impl Sparse {
 
 /// Lower Cholesky factor of the symmetric `p × p` matrix `a` into `l`; `false` when `a` is
 /// not (numerically) positive definite.
+#[inline(always)]
 pub(crate) fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
     l.fill(0.0);
     for i in 0..p {
@@ -275,6 +363,7 @@ pub(crate) fn cholesky(a: &[f64], p: usize, l: &mut [f64]) -> bool {
 }
 
 /// Solves `L Lᵀ z = b` in place.
+#[inline(always)]
 pub(crate) fn chol_solve(l: &[f64], p: usize, b: &mut [f64]) {
     for i in 0..p {
         let mut v = b[i];

@@ -23,7 +23,10 @@
 // Matrix arithmetic on flat row-major slices reads as the formulas with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig, Sparse};
+use super::kalman::{
+    chol_solve, cholesky, model_functions, sized, sized_n, symmetric_flow, Joseph, KalmanConfig,
+    Sparse,
+};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::model::Model;
@@ -211,8 +214,8 @@ impl Ukf {
 
     /// The sigma points of `(m, P)` into `chi`; `false` (and the failure set) when `P` is
     /// not positive definite.
-    fn sigma_points(&mut self, m: &[f64], pm: &[f64]) -> bool {
-        let n = self.n;
+    #[inline(always)]
+    fn sigma_points(&mut self, n: usize, m: &[f64], pm: &[f64]) -> bool {
         if !cholesky(pm, n, &mut self.l) {
             self.failure = Some("the UKF's covariance P stopped being positive definite");
             return false;
@@ -229,8 +232,8 @@ impl Ukf {
     }
 
     /// `tape` at every sigma point, with input `u`, into `out` (one row of `dim` per point).
-    fn at_points(&mut self, u: &[f64], which_h: bool) {
-        let n = self.n;
+    #[inline(always)]
+    fn at_points(&mut self, n: usize, u: &[f64], which_h: bool) {
         for (&sym, v) in self.u_syms.iter().zip(u) {
             self.values[sym] = *v;
         }
@@ -257,86 +260,15 @@ impl Ukf {
 }
 
 impl Ukf {
-    /// `tmp = wᶜ √c Σⱼ Lⱼ (f(χ₁₊ⱼ) − f(χ₁₊ₙ₊ⱼ))ᵀ` (n × n), the cross-covariance of the points
-    /// and `f` at them (`Σ wᶜᵢ (χᵢ − m)(fᵢ − f̄)ᵀ` for the symmetric points).
-    fn cross(&mut self, n: usize) {
-        let (plus, minus) = self.fx[n..].split_at(n * n);
-        for ((d, a), b) in self.df.iter_mut().zip(plus).zip(minus) {
-            *d = a - b;
-        }
-        let scale = self.wc[1] * self.sqrt_c;
-        for (i, (t_row, l_row)) in self
-            .tmp
-            .chunks_exact_mut(n)
-            .zip(self.l.chunks_exact(n))
-            .enumerate()
-        {
-            t_row.fill(0.0);
-            for (lv, d_row) in l_row[..=i].iter().zip(self.df.chunks_exact(n)) {
-                let a = scale * lv;
-                for (t, d) in t_row.iter_mut().zip(d_row) {
-                    *t += a * d;
-                }
-            }
-        }
-    }
-
-    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p), as [`Ukf::cross`].
-    fn cross_c(&mut self, n: usize, p: usize) {
-        let (plus, minus) = self.hy[p..].split_at(n * p);
-        let dy = &mut self.df[..n * p];
-        for ((d, a), b) in dy.iter_mut().zip(plus).zip(minus) {
-            *d = a - b;
-        }
-        let scale = self.wc[1] * self.sqrt_c;
-        for (i, (c_row, l_row)) in self
-            .c
-            .chunks_exact_mut(p)
-            .zip(self.l.chunks_exact(n))
-            .enumerate()
-        {
-            c_row.fill(0.0);
-            for (lv, d_row) in l_row[..=i].iter().zip(dy.chunks_exact(p)) {
-                let a = scale * lv;
-                for (c, d) in c_row.iter_mut().zip(d_row) {
-                    *c += a * d;
-                }
-            }
-        }
-    }
-}
-
-impl StateObserver for Ukf {
-    fn name(&self) -> &'static str {
-        "ukf"
-    }
-
-    fn state_dim(&self) -> usize {
-        self.n + self.n * self.n
-    }
-
-    fn init(&mut self, s: &mut [f64]) {
-        let n = self.n;
-        self.failure = None;
-        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
-        self.cfg.initial_state(s);
-    }
-
-    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
-        self.x_hat.copy_from_slice(&s[..self.n]);
-    }
-
-    /// The flow reads the state itself, not the estimate: nothing to do.
-    fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
-
-    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
-        let n = self.n;
+    /// [`StateObserver::derivative`] for `n` states (a constant inside [`sized_n!`]).
+    #[inline(always)]
+    fn flow(&mut self, n: usize, u: &[f64], s: &[f64], ds: &mut [f64]) {
         let (m, pm) = s.split_at(n);
-        if !self.sigma_points(m, pm) {
+        if !self.sigma_points(n, m, pm) {
             ds.fill(f64::NAN);
             return;
         }
-        self.at_points(u, false);
+        self.at_points(n, u, false);
         // f̄ = Σ wᵐ fᵢ is ṁ.
         let (dm, dp) = ds.split_at_mut(n);
         dm.fill(0.0);
@@ -349,28 +281,20 @@ impl StateObserver for Ukf {
         // points come in pairs χ = m ± √c Lⱼ with the same weight, so the sum is
         // `wᶜ √c Σⱼ Lⱼ (f₊ⱼ − f₋ⱼ)ᵀ` (f̄ cancels), and `L` is lower triangular.
         self.cross(n);
-        for i in 0..n {
-            for j in i..n {
-                let v = self.tmp[i * n + j] + self.tmp[j * n + i];
-                dp[i * n + j] = v;
-                dp[j * n + i] = v;
-            }
-            dp[i * n + i] += self.cfg.q[i];
-        }
+        symmetric_flow(&self.tmp, dp, &self.cfg.q, n);
     }
 
-    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
-        let (n, p) = (self.n, self.p);
-        if p == 0 {
-            return;
-        }
+    /// [`StateObserver::at_sample`] for `n` states and `p` outputs (constants inside
+    /// [`sized!`]).
+    #[inline(always)]
+    fn correct(&mut self, n: usize, p: usize, u: &[f64], y: &[f64], s: &mut [f64]) {
         let (m, pm) = s.split_at_mut(n);
-        if !self.sigma_points(m, pm) {
+        if !self.sigma_points(n, m, pm) {
             m.fill(f64::NAN);
             pm.fill(f64::NAN);
             return;
         }
-        self.at_points(u, true);
+        self.at_points(n, u, true);
         let np = 2 * n + 1;
         self.mu.fill(0.0);
         for k in 0..np {
@@ -444,9 +368,104 @@ impl StateObserver for Ukf {
                 self.ct[a * n + i] = *cv;
             }
         }
-        self.joseph
-            .update(pm, &self.k, &self.ct, &self.h_dense, &self.h_lin, &self.rt);
+        self.joseph.update_sized(
+            n,
+            p,
+            pm,
+            &self.k,
+            &self.ct,
+            &self.h_dense,
+            &self.h_lin,
+            &self.rt,
+        );
         self.x_hat.copy_from_slice(m);
+    }
+
+    /// `tmp = wᶜ √c Σⱼ Lⱼ (f(χ₁₊ⱼ) − f(χ₁₊ₙ₊ⱼ))ᵀ` (n × n), the cross-covariance of the points
+    /// and `f` at them (`Σ wᶜᵢ (χᵢ − m)(fᵢ − f̄)ᵀ` for the symmetric points).
+    #[inline(always)]
+    fn cross(&mut self, n: usize) {
+        let (plus, minus) = self.fx[n..].split_at(n * n);
+        for ((d, a), b) in self.df.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (t_row, l_row)) in self
+            .tmp
+            .chunks_exact_mut(n)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            t_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(self.df.chunks_exact(n)) {
+                let a = scale * lv;
+                for (t, d) in t_row.iter_mut().zip(d_row) {
+                    *t += a * d;
+                }
+            }
+        }
+    }
+
+    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p), as [`Ukf::cross`].
+    #[inline(always)]
+    fn cross_c(&mut self, n: usize, p: usize) {
+        let (plus, minus) = self.hy[p..].split_at(n * p);
+        let dy = &mut self.df[..n * p];
+        for ((d, a), b) in dy.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (c_row, l_row)) in self
+            .c
+            .chunks_exact_mut(p)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            c_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(dy.chunks_exact(p)) {
+                let a = scale * lv;
+                for (c, d) in c_row.iter_mut().zip(d_row) {
+                    *c += a * d;
+                }
+            }
+        }
+    }
+}
+
+impl StateObserver for Ukf {
+    fn name(&self) -> &'static str {
+        "ukf"
+    }
+
+    fn state_dim(&self) -> usize {
+        self.n + self.n * self.n
+    }
+
+    fn init(&mut self, s: &mut [f64]) {
+        let n = self.n;
+        self.failure = None;
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
+        self.cfg.initial_state(s);
+    }
+
+    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
+        self.x_hat.copy_from_slice(&s[..self.n]);
+    }
+
+    /// The flow reads the state itself, not the estimate: nothing to do.
+    fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
+
+    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
+        let n = self.n;
+        sized_n!(n, self.flow(n, u, s, ds))
+    }
+
+    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
+        let (n, p) = (self.n, self.p);
+        if p == 0 {
+            return;
+        }
+        sized!(n, p, self.correct(n, p, u, y, s))
     }
 
     fn updates_at_samples(&self) -> bool {
