@@ -48,6 +48,10 @@ pub struct Tape {
     /// Register holding each output.
     outputs: Vec<u32>,
     n_inputs: usize,
+    /// The values of the leading `Const` instructions (registers `0..consts.len()`).
+    consts: Vec<f64>,
+    /// The inputs read by the `Load` instructions that follow them.
+    loads: Vec<u32>,
     /// How the constants' contributions were computed, when there are any.
     prologue: Option<Box<Prologue>>,
 }
@@ -145,12 +149,7 @@ impl Tape {
             for &(s, v) in constants {
                 values[s.index()] = v;
             }
-            let tape = Tape {
-                ops: pro_ops,
-                outputs: pro_outputs,
-                n_inputs: width,
-                prologue: None,
-            };
+            let tape = Tape::from_parts(pro_ops, pro_outputs, width, None);
             let mut scratch = vec![0.0; tape.scratch_len()];
             let mut out = vec![0.0; tape.n_outputs()];
             tape.eval(&values, &mut scratch, &mut out);
@@ -163,10 +162,37 @@ impl Tape {
                 values: constants.iter().map(|&(s, v)| (s.index(), v)).collect(),
             })
         });
+        Tape::from_parts(ops, outputs, n_inputs, prologue)
+    }
+
+    /// A tape of finished instructions (constants first, then loads: see `Builder::finish`).
+    fn from_parts(
+        ops: Vec<Op>,
+        outputs: Vec<u32>,
+        n_inputs: usize,
+        prologue: Option<Box<Prologue>>,
+    ) -> Tape {
+        // `finish` puts the constants first and the loads next.
+        let consts = ops
+            .iter()
+            .map_while(|op| match op {
+                Op::Const(bits) => Some(f64::from_bits(*bits)),
+                _ => None,
+            })
+            .collect::<Vec<_>>();
+        let loads = ops[consts.len()..]
+            .iter()
+            .map_while(|op| match op {
+                Op::Load(k) => Some(*k),
+                _ => None,
+            })
+            .collect();
         Tape {
             ops,
             outputs,
             n_inputs,
+            consts,
+            loads,
             prologue,
         }
     }
@@ -228,7 +254,12 @@ impl Tape {
             self.outputs.len(),
             "tape: wrong number of outputs"
         );
-        op::run(&self.ops, inputs, scratch);
+        let (nc, nl) = (self.consts.len(), self.loads.len());
+        scratch[..nc].copy_from_slice(&self.consts);
+        for (r, &k) in scratch[nc..nc + nl].iter_mut().zip(&self.loads) {
+            *r = inputs[k as usize];
+        }
+        op::run(&self.ops, nc + nl, inputs, scratch);
         for (o, &r) in out.iter_mut().zip(&self.outputs) {
             *o = scratch[r as usize];
         }
@@ -293,6 +324,7 @@ impl Tape {
             pro.tape.eval(&inputs, &mut scratch, &mut out);
             for (&r, v) in pro.fills.iter().zip(&out) {
                 t.ops[r as usize] = Op::Const(v.to_bits());
+                t.consts[r as usize] = *v;
             }
         }
         t

@@ -23,7 +23,10 @@
 // Matrix arithmetic on flat row-major slices reads as the formulas with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-use super::kalman::{chol_solve, cholesky, model_functions, Joseph, KalmanConfig};
+use super::kalman::{
+    chol_solve, cholesky, model_functions, sized, sized_n, symmetric_flow, Joseph, KalmanConfig,
+    Sparse,
+};
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
 use crate::model::Model;
@@ -109,6 +112,8 @@ pub struct Ukf {
     chi: Vec<f64>,
     fx: Vec<f64>,
     hy: Vec<f64>,
+    /// Differences of `f` (or `h`) at the pairs of points (n rows).
+    df: Vec<f64>,
     mean: Vec<f64>,
     mu: Vec<f64>,
     s: Vec<f64>,
@@ -119,6 +124,10 @@ pub struct Ukf {
     tmp: Vec<f64>,
     /// `H̃` (p × n), from its transpose.
     h_lin: Vec<f64>,
+    /// `Cᵀ` (p × n).
+    ct: Vec<f64>,
+    /// Every entry of `H̃` (it is dense).
+    h_dense: Sparse,
     joseph: Joseph,
     rt: Vec<f64>,
     failure: Option<&'static str>,
@@ -185,6 +194,7 @@ impl Ukf {
             chi: vec![0.0; np * n],
             fx: vec![0.0; np * n],
             hy: vec![0.0; np * p],
+            df: vec![0.0; n * n.max(p)],
             mean: vec![0.0; n],
             mu: vec![0.0; p],
             s: vec![0.0; p * p],
@@ -194,6 +204,8 @@ impl Ukf {
             ht: vec![0.0; n * p],
             tmp: vec![0.0; n * n],
             h_lin: vec![0.0; p * n],
+            ct: vec![0.0; p * n],
+            h_dense: Sparse::dense(p, n),
             joseph: Joseph::new(n, p),
             rt: vec![0.0; p * p],
             failure: None,
@@ -202,8 +214,8 @@ impl Ukf {
 
     /// The sigma points of `(m, P)` into `chi`; `false` (and the failure set) when `P` is
     /// not positive definite.
-    fn sigma_points(&mut self, m: &[f64], pm: &[f64]) -> bool {
-        let n = self.n;
+    #[inline(always)]
+    fn sigma_points(&mut self, n: usize, m: &[f64], pm: &[f64]) -> bool {
         if !cholesky(pm, n, &mut self.l) {
             self.failure = Some("the UKF's covariance P stopped being positive definite");
             return false;
@@ -220,8 +232,8 @@ impl Ukf {
     }
 
     /// `tape` at every sigma point, with input `u`, into `out` (one row of `dim` per point).
-    fn at_points(&mut self, u: &[f64], which_h: bool) {
-        let n = self.n;
+    #[inline(always)]
+    fn at_points(&mut self, n: usize, u: &[f64], which_h: bool) {
         for (&sym, v) in self.u_syms.iter().zip(u) {
             self.values[sym] = *v;
         }
@@ -247,74 +259,42 @@ impl Ukf {
     }
 }
 
-impl StateObserver for Ukf {
-    fn name(&self) -> &'static str {
-        "ukf"
-    }
-
-    fn state_dim(&self) -> usize {
-        self.n + self.n * self.n
-    }
-
-    fn init(&mut self, s: &mut [f64]) {
-        let n = self.n;
-        self.failure = None;
-        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
-        self.cfg.initial_state(s);
-    }
-
-    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
-        self.x_hat.copy_from_slice(&s[..self.n]);
-    }
-
-    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
-        let n = self.n;
+impl Ukf {
+    /// [`StateObserver::derivative`] for `n` states (a constant inside [`sized_n!`]).
+    #[inline(always)]
+    fn flow(&mut self, n: usize, u: &[f64], s: &[f64], ds: &mut [f64]) {
         let (m, pm) = s.split_at(n);
-        if !self.sigma_points(m, pm) {
+        if !self.sigma_points(n, m, pm) {
             ds.fill(f64::NAN);
             return;
         }
-        self.at_points(u, false);
-        let np = 2 * n + 1;
+        self.at_points(n, u, false);
         // f̄ = Σ wᵐ fᵢ is ṁ.
         let (dm, dp) = ds.split_at_mut(n);
         dm.fill(0.0);
-        for k in 0..np {
-            for i in 0..n {
-                dm[i] += self.wm[k] * self.fx[k * n + i];
+        for (f_row, w) in self.fx.chunks_exact(n).zip(&self.wm) {
+            for (d, f) in dm.iter_mut().zip(f_row) {
+                *d += w * f;
             }
         }
-        // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part.
-        self.tmp.fill(0.0);
-        for k in 1..np {
-            for i in 0..n {
-                let a = self.wc[k] * (self.chi[k * n + i] - m[i]);
-                for j in 0..n {
-                    self.tmp[i * n + j] += a * (self.fx[k * n + j] - dm[j]);
-                }
-            }
-        }
-        // χ₀ = m: the centre point adds nothing to the cross-covariance.
-        for i in 0..n {
-            for j in 0..n {
-                dp[i * n + j] = self.tmp[i * n + j] + self.tmp[j * n + i];
-            }
-            dp[i * n + i] += self.cfg.q[i];
-        }
+        // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part. χ₀ = m adds nothing, and the other
+        // points come in pairs χ = m ± √c Lⱼ with the same weight, so the sum is
+        // `wᶜ √c Σⱼ Lⱼ (f₊ⱼ − f₋ⱼ)ᵀ` (f̄ cancels), and `L` is lower triangular.
+        self.cross(n);
+        symmetric_flow(&self.tmp, dp, &self.cfg.q, n);
     }
 
-    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
-        let (n, p) = (self.n, self.p);
-        if p == 0 {
-            return;
-        }
+    /// [`StateObserver::at_sample`] for `n` states and `p` outputs (constants inside
+    /// [`sized!`]).
+    #[inline(always)]
+    fn correct(&mut self, n: usize, p: usize, u: &[f64], y: &[f64], s: &mut [f64]) {
         let (m, pm) = s.split_at_mut(n);
-        if !self.sigma_points(m, pm) {
+        if !self.sigma_points(n, m, pm) {
             m.fill(f64::NAN);
             pm.fill(f64::NAN);
             return;
         }
-        self.at_points(u, true);
+        self.at_points(n, u, true);
         let np = 2 * n + 1;
         self.mu.fill(0.0);
         for k in 0..np {
@@ -322,21 +302,22 @@ impl StateObserver for Ukf {
                 self.mu[j] += self.wm[k] * self.hy[k * p + j];
             }
         }
-        // S = Σ wᶜ (Y − μ)(Y − μ)ᵀ + R, C = Σ wᶜ (χ − m)(Y − μ)ᵀ.
+        // S = Σ wᶜ (Y − μ)(Y − μ)ᵀ + R; C = Σ wᶜ (χ − m)(Y − μ)ᵀ, as Ṗ's sum: from the pairs of
+        // points.
         self.s.fill(0.0);
-        self.c.fill(0.0);
-        for k in 0..np {
-            let w = self.wc[k];
-            for a in 0..p {
-                let da = w * (self.hy[k * p + a] - self.mu[a]);
-                for b in 0..p {
-                    self.s[a * p + b] += da * (self.hy[k * p + b] - self.mu[b]);
-                }
-                for i in 0..n {
-                    self.c[i * p + a] += da * (self.chi[k * n + i] - m[i]);
+        for (y_row, w) in self.hy.chunks_exact(p).zip(&self.wc) {
+            for (a, (ya, ma)) in y_row.iter().zip(&self.mu).enumerate() {
+                let da = w * (ya - ma);
+                for ((sv, yb), mb) in self.s[a * p..(a + 1) * p]
+                    .iter_mut()
+                    .zip(y_row)
+                    .zip(&self.mu)
+                {
+                    *sv += da * (yb - mb);
                 }
             }
         }
+        self.cross_c(n, p);
         for j in 0..p {
             self.s[j * p + j] += self.cfg.r[j];
         }
@@ -381,8 +362,110 @@ impl StateObserver for Ukf {
                 self.h_lin[a * n + i] = self.ht[i * p + a];
             }
         }
-        self.joseph.update(pm, &self.k, &self.h_lin, &self.rt);
+        // P H̃ᵀ = C: its transpose into `h_lin`'s twin.
+        for (i, c_row) in self.c.chunks_exact(p).enumerate() {
+            for (a, cv) in c_row.iter().enumerate() {
+                self.ct[a * n + i] = *cv;
+            }
+        }
+        self.joseph.update_sized(
+            n,
+            p,
+            pm,
+            &self.k,
+            &self.ct,
+            &self.h_dense,
+            &self.h_lin,
+            &self.rt,
+        );
         self.x_hat.copy_from_slice(m);
+    }
+
+    /// `tmp = wᶜ √c Σⱼ Lⱼ (f(χ₁₊ⱼ) − f(χ₁₊ₙ₊ⱼ))ᵀ` (n × n), the cross-covariance of the points
+    /// and `f` at them (`Σ wᶜᵢ (χᵢ − m)(fᵢ − f̄)ᵀ` for the symmetric points).
+    #[inline(always)]
+    fn cross(&mut self, n: usize) {
+        let (plus, minus) = self.fx[n..].split_at(n * n);
+        for ((d, a), b) in self.df.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (t_row, l_row)) in self
+            .tmp
+            .chunks_exact_mut(n)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            t_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(self.df.chunks_exact(n)) {
+                let a = scale * lv;
+                for (t, d) in t_row.iter_mut().zip(d_row) {
+                    *t += a * d;
+                }
+            }
+        }
+    }
+
+    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p), as [`Ukf::cross`].
+    #[inline(always)]
+    fn cross_c(&mut self, n: usize, p: usize) {
+        let (plus, minus) = self.hy[p..].split_at(n * p);
+        let dy = &mut self.df[..n * p];
+        for ((d, a), b) in dy.iter_mut().zip(plus).zip(minus) {
+            *d = a - b;
+        }
+        let scale = self.wc[1] * self.sqrt_c;
+        for (i, (c_row, l_row)) in self
+            .c
+            .chunks_exact_mut(p)
+            .zip(self.l.chunks_exact(n))
+            .enumerate()
+        {
+            c_row.fill(0.0);
+            for (lv, d_row) in l_row[..=i].iter().zip(dy.chunks_exact(p)) {
+                let a = scale * lv;
+                for (c, d) in c_row.iter_mut().zip(d_row) {
+                    *c += a * d;
+                }
+            }
+        }
+    }
+}
+
+impl StateObserver for Ukf {
+    fn name(&self) -> &'static str {
+        "ukf"
+    }
+
+    fn state_dim(&self) -> usize {
+        self.n + self.n * self.n
+    }
+
+    fn init(&mut self, s: &mut [f64]) {
+        let n = self.n;
+        self.failure = None;
+        self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
+        self.cfg.initial_state(s);
+    }
+
+    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
+        self.x_hat.copy_from_slice(&s[..self.n]);
+    }
+
+    /// The flow reads the state itself, not the estimate: nothing to do.
+    fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
+
+    fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
+        let n = self.n;
+        sized_n!(n, self.flow(n, u, s, ds))
+    }
+
+    fn at_sample(&mut self, _t: f64, u: &[f64], y: &[f64], s: &mut [f64]) {
+        let (n, p) = (self.n, self.p);
+        if p == 0 {
+            return;
+        }
+        sized!(n, p, self.correct(n, p, u, y, s))
     }
 
     fn updates_at_samples(&self) -> bool {
