@@ -580,7 +580,7 @@ fn a_covariance_that_stops_being_positive_definite_stops_the_run_with_the_time()
         Err(RunError::Observer { reason, t }) => {
             assert_eq!(
                 reason,
-                "the UKF's covariance P stopped being positive definite"
+                "in an integration step too coarse for it (try a smaller dt), the UKF's covariance P stopped being positive definite"
             );
             assert_eq!(t, 0.01);
         }
@@ -590,4 +590,33 @@ fn a_covariance_that_stops_being_positive_definite_stops_the_run_with_the_time()
         .failure
         .unwrap()
         .contains("stopped being positive definite at t = 0.01 s"));
+}
+
+/// A nearly exact measurement of one state of a coupled pair (Lotka–Volterra, prey counted,
+/// R = 1e-4 against P0 = diag(0.1, 4)): over the first prediction `P12` grows faster than
+/// `P11`, and the RK4 stage at `h/2` of a 10 ms step is not positive definite. The run stops
+/// there with a message that says where and what helps; ten steps per sample run through.
+#[test]
+fn a_stage_of_the_ukf_prediction_that_is_not_positive_definite_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("lv.toml"),
+        "name = \"LV\"\nstates = [\"x1\", \"x2\"]\noutputs = [\"y\"]\n[parameters]\na = 1.0\nb = 0.5\nc = 0.8\nd = 0.2\n[dynamics]\nx1 = 'a*x1 - b*x1*x2'\nx2 = '-c*x2 + d*x1*x2'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    let run = |dt: &str| {
+        let text = format!("model = \"lv.toml\"\n[plant]\nx0 = [2.0, 1.0]\n[observer]\nkind = \"ukf\"\nx0_hat = [2.0, 3.0]\nP0 = [0.1, 4.0]\nQ = [1e-6, 1e-6]\nR = 1e-4\n[simulation]\nt_end = 2.0\nsample = 0.01\nmethod = \"rk4\"\ndt = {dt}\n");
+        let file = ScenarioFile::parse("lv_sc.toml", Arc::new(text), Some(dir.path())).unwrap();
+        simulate(&Scenario::resolve(file).unwrap())
+    };
+    match run("0.01").2 {
+        Err(RunError::Observer { reason, t }) => {
+            assert!(reason.contains("try a smaller dt"), "{reason}");
+            assert_eq!(t, 0.01);
+        }
+        other => panic!("{other:?}"),
+    }
+    let (s, _, result) = run("0.001");
+    assert!(result.is_ok(), "{result:?}");
+    assert!(s.failure.is_none());
 }

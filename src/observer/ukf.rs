@@ -265,6 +265,10 @@ impl Ukf {
     fn flow(&mut self, n: usize, u: &[f64], s: &[f64], ds: &mut [f64]) {
         let (m, pm) = s.split_at(n);
         if !self.sigma_points(n, m, pm) {
+            // At an integration stage: the step, not the filter, is usually what is too coarse.
+            self.failure = Some(
+                "in an integration step too coarse for it (try a smaller dt), the UKF's covariance P stopped being positive definite",
+            );
             ds.fill(f64::NAN);
             return;
         }
