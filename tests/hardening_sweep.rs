@@ -88,8 +88,8 @@ fn a_killed_sweep_never_mixes_two_sweeps() {
     let sc = robot(dir.path());
     let out = dir.path().join("out");
     assert!(sweep(&sc, &out, 20, &[]).output().unwrap().status.success());
-    let old: Vec<(String, Vec<u8>)> = {
-        let mut v: Vec<_> = std::fs::read_dir(&out)
+    let snapshot = |dir: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(dir)
             .unwrap()
             .map(|e| {
                 let e = e.unwrap();
@@ -102,6 +102,7 @@ fn a_killed_sweep_never_mixes_two_sweeps() {
         v.sort();
         v
     };
+    let mut old = snapshot(&out);
     let (old_names, _, _) = contents(&out);
     let start = Instant::now();
     let probe = dir.path().join("probe");
@@ -141,6 +142,8 @@ fn a_killed_sweep_never_mixes_two_sweeps() {
                 .success());
             let (_, rows, _) = contents(&out);
             assert_eq!(rows, 20);
+            // The restored sweep is the reference now (its summary's wall time differs).
+            old = snapshot(&out);
         }
     }
     eprintln!(

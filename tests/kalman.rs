@@ -57,6 +57,23 @@ fn on_a_linear_model_the_ukf_is_the_kalman_filter() {
     equals_the_kalman_filter(ukf_of);
 }
 
+/// The covariance `P` (row-major) from a filter's state after `x̂` (`n` entries): the EKF
+/// keeps `P`, the UKF its factor `A` (`P = AAᵀ`).
+fn covariance(ukf: bool, s: &[f64], n: usize) -> Vec<f64> {
+    let m = &s[n..n + n * n];
+    if ukf {
+        let mut p = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                p[i * n + j] = (0..n).map(|k| m[i * n + k] * m[j * n + k]).sum();
+            }
+        }
+        p
+    } else {
+        m.to_vec()
+    }
+}
+
 fn equals_the_kalman_filter(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>) {
     let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
     let (k, c) = (2.0, 0.3);
@@ -73,6 +90,7 @@ fn equals_the_kalman_filter(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObs
         1,
         OnlineConfig::default().max_step(Some(dt / 50.0)),
     );
+    let ukf = obs.inner().name() == "ukf";
     // Exact discretisation over one sample with u held: Φ, Γ, Q_d (Van Loan).
     let phi = expm(&(&a * dt));
     let mut aug = DMatrix::zeros(3, 3);
@@ -103,7 +121,7 @@ fn equals_the_kalman_filter(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObs
         obs.update(t, &[u], &[y]).unwrap();
         u_prev = u;
         let xs = obs.x_hat();
-        let ps = &obs.state()[2..];
+        let ps = &covariance(ukf, obs.state(), 2);
         for i in 0..2 {
             worst_x = worst_x.max((xs[i] - x[i]).abs());
             for j in 0..2 {
@@ -263,6 +281,7 @@ fn reproduces_the_reference(
         1,
         OnlineConfig::default().max_step(Some(dt / 100.0)),
     );
+    let ukf = obs.inner().name() == "ukf";
     let (mut worst, mut worst_other) = (0.0f64, 0.0f64);
     let mut checked = 0;
     for k in 0..200 {
@@ -274,7 +293,8 @@ fn reproduces_the_reference(
         let find = |r: &[(usize, [f64; 2], [f64; 3])]| r.iter().find(|e| e.0 == k).copied();
         if let (Some((_, m, p)), Some((_, m2, p2))) = (find(reference), find(other)) {
             let s = obs.state();
-            let got = [s[0], s[1], s[2], s[3], s[5]];
+            let pc = covariance(ukf, s, 2);
+            let got = [s[0], s[1], pc[0], pc[1], pc[3]];
             let want = [m[0], m[1], p[0], p[1], p[2]];
             let want2 = [m2[0], m2[1], p2[0], p2[1], p2[2]];
             for i in 0..5 {
@@ -311,8 +331,8 @@ fn a_covariance_that_is_not_positive_definite_is_named() {
     )
     .unwrap();
     assert_eq!(ukf.failure(), None);
-    // P = [[1, 2], [2, 1]] is indefinite.
-    let mut s = [0.1, 0.2, 1.0, 2.0, 2.0, 1.0];
+    // The state holds A (P = AAᵀ): a zero on its diagonal is a singular P.
+    let mut s = [0.1, 0.2, 1.0, 0.0, 2.0, 0.0];
     ukf.at_sample(0.0, &[0.0], &[0.5], &mut s);
     assert!(s.iter().all(|v| v.is_nan()), "{s:?}");
     assert_eq!(
@@ -570,34 +590,46 @@ fn a_covariance_that_stops_being_positive_definite_stops_the_run_with_the_time()
         "name = \"fast decay\"\nstates = [\"x1\"]\noutputs = [\"y\"]\n[parameters]\nk = 1000.0\n[dynamics]\nx1 = '-k*x1'\n[output]\ny = 'x1'\n",
     )
     .unwrap();
-    // RK4 with k·dt = 10 is unstable: the Riccati flow of P overshoots through zero.
+    // RK4 with k·dt = 10 is unstable: the flow of the factor A overshoots and the run stops
+    // at the first step, naming the estimate that jumped and the time.
     let text = "model = \"fast.toml\"\n[plant]\nx0 = [0.0]\n[observer]\nkind = \"ukf\"\nx0_hat = [1.0]\nP0 = 1.0\nQ = 0.0\nR = 1.0\n[simulation]\nt_end = 1.0\nsample = 0.1\nmethod = \"rk4\"\ndt = 0.01\n";
     let file =
         ScenarioFile::parse("fast_sc.toml", Arc::new(text.into()), Some(dir.path())).unwrap();
     let sc = Scenario::resolve(file).unwrap();
     let (s, _, result) = simulate(&sc);
     match result {
-        Err(RunError::Observer { reason, t }) => {
-            assert_eq!(
-                reason,
-                "in an integration step too coarse for it (try a smaller dt), the UKF's covariance P stopped being positive definite"
-            );
+        Err(RunError::Unresolved { signal, t, .. }) => {
+            assert_eq!(signal, "x1_hat (the UKF's estimate)");
             assert_eq!(t, 0.01);
         }
         other => panic!("{other:?}"),
     }
-    assert!(s
-        .failure
-        .unwrap()
-        .contains("stopped being positive definite at t = 0.01 s"));
+    assert!(s.failure.unwrap().contains("x1_hat (the UKF's estimate)"));
+    // A factor A that is singular when the measurement comes: the update says P.
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    let mut ukf = Ukf::new(
+        &model,
+        &model.parameter_values(),
+        cfg,
+        SigmaPoints::default(),
+    )
+    .unwrap();
+    let mut st = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0];
+    ukf.at_sample(0.0, &[0.0], &[0.5], &mut st);
+    assert_eq!(
+        ukf.failure(),
+        Some("the UKF's covariance P stopped being positive definite")
+    );
 }
 
 /// A nearly exact measurement of one state of a coupled pair (Lotka–Volterra, prey counted,
 /// R = 1e-4 against P0 = diag(0.1, 4)): over the first prediction `P12` grows faster than
-/// `P11`, and the RK4 stage at `h/2` of a 10 ms step is not positive definite. The run stops
-/// there with a message that says where and what helps; ten steps per sample run through.
+/// `P11`, and the RK4 stage at `h/2` of a 10 ms step of the covariance form `Ṗ = …` is not
+/// positive definite (the UKF stopped there before it integrated the factor `A` of
+/// `P = AAᵀ`). The square-root form runs through at 10 ms and agrees with 1 ms.
 #[test]
-fn a_stage_of_the_ukf_prediction_that_is_not_positive_definite_is_named() {
+fn the_square_root_prediction_survives_a_coarse_step() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
         dir.path().join("lv.toml"),
@@ -609,14 +641,27 @@ fn a_stage_of_the_ukf_prediction_that_is_not_positive_definite_is_named() {
         let file = ScenarioFile::parse("lv_sc.toml", Arc::new(text), Some(dir.path())).unwrap();
         simulate(&Scenario::resolve(file).unwrap())
     };
-    match run("0.01").2 {
-        Err(RunError::Observer { reason, t }) => {
-            assert!(reason.contains("try a smaller dt"), "{reason}");
-            assert_eq!(t, 0.01);
-        }
-        other => panic!("{other:?}"),
-    }
-    let (s, _, result) = run("0.001");
+    let (coarse, rc, result) = run("0.01");
     assert!(result.is_ok(), "{result:?}");
-    assert!(s.failure.is_none());
+    let (fine, rf, result) = run("0.001");
+    assert!(result.is_ok(), "{result:?}");
+    assert!(coarse.failure.is_none() && fine.failure.is_none());
+    // The estimates at the end agree (both converged to the plant's x2).
+    let last = |r: &Recorder| r.data[r.data.len() - r.width..].to_vec();
+    let (a, b) = (last(&rc), last(&rf));
+    let x2_hat = 4; // t, x1, x2, x1_hat, x2_hat
+    for r in [&a, &b] {
+        assert!(
+            (r[x2_hat] - r[2]).abs() < 1e-4,
+            "x2_hat {} vs x2 {}",
+            r[x2_hat],
+            r[2]
+        );
+    }
+    assert!(
+        (a[x2_hat] - b[x2_hat]).abs() < 1e-4,
+        "{} vs {}",
+        a[x2_hat],
+        b[x2_hat]
+    );
 }

@@ -186,7 +186,7 @@ fn failed_runs_are_rows_with_their_reason() {
         "name = \"fast decay\"\nstates = [\"x1\"]\noutputs = [\"y\"]\n[parameters]\nk = 1000.0\n[dynamics]\nx1 = '-k*x1'\n[output]\ny = 'x1'\n",
     )
     .unwrap();
-    // k·dt = 10: RK4 is unstable, the UKF's covariance fails in every run at once; with
+    // k·dt = 10: RK4 is unstable, the UKF's flow blows up in every run at once; with
     // k = 1 (drawn for half of the runs... here for the plant only) nothing changes for
     // the filter, which keeps the model's k.
     let text = "model = \"fast.toml\"\n[plant]\nx0 = [0.0]\n[observer]\nkind = \"ukf\"\nx0_hat = [1.0]\nP0 = 1.0\nQ = 0.0\nR = 1.0\n[simulation]\nt_end = 1.0\nsample = 0.1\nmethod = \"rk4\"\ndt = 0.01\n";
@@ -207,16 +207,12 @@ fn failed_runs_are_rows_with_their_reason() {
             .failure
             .as_ref()
             .unwrap()
-            .contains("stopped being positive definite"));
+            .contains("x1_hat (the UKF's estimate)"));
         assert_eq!(r.failure_time, Some(0.01));
     }
     let csv = sweep::csv(&["x1"], &[], &runs);
     assert_eq!(csv.lines().count(), 5);
-    assert!(csv
-        .lines()
-        .nth(1)
-        .unwrap()
-        .ends_with("positive definite at t = 0.01 s"));
+    assert!(csv.lines().nth(1).unwrap().contains("at t = 0.01"));
 }
 
 /// The robot comparison scenario shortened to 0.3 s, written into `dir` (its model by an

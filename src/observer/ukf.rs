@@ -4,10 +4,14 @@
 //! Between measurements the mean `m` and covariance `P` follow the ODEs of Särkkä (2007,
 //! *On Unscented Kalman Filtering for State Estimation of Continuous-Time Nonlinear
 //! Systems*, IEEE TAC 52(9), eq. (33)–(34)): with the sigma points
-//! `χ_0 = m`, `χ_i = m ± √c Lᵢ` (`L` the Cholesky factor of `P`, `c = α²(n + κ)`),
-//! `ṁ = Σ wᵐᵢ f(χᵢ, u)` and `Ṗ = Σ wᶜᵢ [(χᵢ − m)(fᵢ − f̄)ᵀ + (fᵢ − f̄)(χᵢ − m)ᵀ] + Q`. On a
-//! linear model these are exactly `ṁ = A m + B u` and `Ṗ = A P + P Aᵀ + Q`, the Kalman–Bucy
-//! prediction.
+//! `χ_0 = m`, `χ_i = m ± √c Aᵢ` (`c = α²(n + κ)`),
+//! `ṁ = Σ wᵐᵢ f(χᵢ, u)` and `Ṗ = Σ wᶜᵢ [(χᵢ − m)(fᵢ − f̄)ᵀ + (fᵢ − f̄)(χᵢ − m)ᵀ] + Q`,
+//! integrated in the square-root form of the same paper (Sec. 4): the state holds the lower
+//! triangular factor `A` of `P = AAᵀ`, and `Ȧ = A Φ(A⁻¹ Ṗ A⁻ᵀ)`, `Φ` taking the lower
+//! triangle with half the diagonal. `P = AAᵀ` is positive semi-definite at every stage of the
+//! integration whatever the step, where the covariance form's explicit stages can leave the
+//! cone (and then have no sigma points). On a linear model these are exactly
+//! `ṁ = A m + B u` and `Ṗ = A P + P Aᵀ + Q`, the Kalman–Bucy prediction.
 //!
 //! At each measurement the standard unscented update: `Yᵢ = h(χᵢ)`, `μ = Σ wᵐᵢ Yᵢ`,
 //! `S = Σ wᶜᵢ (Yᵢ − μ)(Yᵢ − μ)ᵀ + R`, `C = Σ wᶜᵢ (χᵢ − m)(Yᵢ − μ)ᵀ`, `K = C S⁻¹`,
@@ -16,7 +20,8 @@
 //! algebraically the same, a sum of two positive semi-definite terms under rounding (and
 //! the EKF's Joseph form when `h` is linear).
 //!
-//! A `P` that stops being positive definite (its Cholesky factorisation fails) makes the
+//! After the update `A` is the Cholesky factor of the new `P`. A `P` that stops being
+//! positive definite (a singular `A`, or a failed factorisation after an update) makes the
 //! filter's state NaN and [`StateObserver::failure`] say so; the runner reports it with the
 //! time.
 
@@ -24,8 +29,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::kalman::{
-    chol_solve, cholesky, model_functions, sized, sized_n, symmetric_flow, Joseph, KalmanConfig,
-    Sparse,
+    chol_solve, cholesky, model_functions, sized, sized_n, Joseph, KalmanConfig, Sparse,
 };
 use super::{ObserverError, StateObserver};
 use crate::compile::Tape;
@@ -122,6 +126,12 @@ pub struct Ukf {
     k: Vec<f64>,
     ht: Vec<f64>,
     tmp: Vec<f64>,
+    /// `G = wᶜ √c A⁻¹ DFᵀ` in the square-root flow; `P = AAᵀ` in the update.
+    sq: Vec<f64>,
+    /// `B = A⁻¹ diag(√q)` in the square-root flow.
+    sq2: Vec<f64>,
+    /// `√qᵢ`, the square roots of the process noise intensities.
+    sqrt_q: Vec<f64>,
     /// `H̃` (p × n), from its transpose.
     h_lin: Vec<f64>,
     /// `Cᵀ` (p × n).
@@ -175,6 +185,7 @@ impl Ukf {
         let mut wc = vec![wi; np];
         wm[0] = wm0;
         wc[0] = wc0;
+        let sqrt_q = cfg.q.iter().map(|q| q.sqrt()).collect();
         Ok(Ukf {
             n,
             p,
@@ -203,6 +214,9 @@ impl Ukf {
             k: vec![0.0; n * p],
             ht: vec![0.0; n * p],
             tmp: vec![0.0; n * n],
+            sq: vec![0.0; n * n],
+            sq2: vec![0.0; n * n],
+            sqrt_q,
             h_lin: vec![0.0; p * n],
             ct: vec![0.0; p * n],
             h_dense: Sparse::dense(p, n),
@@ -212,11 +226,18 @@ impl Ukf {
         })
     }
 
-    /// The sigma points of `(m, P)` into `chi`; `false` (and the failure set) when `P` is
-    /// not positive definite.
+    /// The sigma points of `(m, P = AAᵀ)` into `chi`, the factor `A` (lower triangular)
+    /// into `l`; `false` (and the failure set) when `A` is singular or not finite.
     #[inline(always)]
-    fn sigma_points(&mut self, n: usize, m: &[f64], pm: &[f64]) -> bool {
-        if !cholesky(pm, n, &mut self.l) {
+    fn sigma_points(&mut self, n: usize, m: &[f64], a: &[f64]) -> bool {
+        self.l.copy_from_slice(&a[..n * n]);
+        // The sign of a column of A does not matter (P = AAᵀ); a zero or non-finite diagonal
+        // entry is a P that is no longer positive definite.
+        if (0..n).any(|i| {
+            let d = self.l[i * n + i];
+            d == 0.0 || !d.is_finite()
+        }) || self.l.iter().any(|v| !v.is_finite())
+        {
             self.failure = Some("the UKF's covariance P stopped being positive definite");
             return false;
         }
@@ -263,8 +284,8 @@ impl Ukf {
     /// [`StateObserver::derivative`] for `n` states (a constant inside [`sized_n!`]).
     #[inline(always)]
     fn flow(&mut self, n: usize, u: &[f64], s: &[f64], ds: &mut [f64]) {
-        let (m, pm) = s.split_at(n);
-        if !self.sigma_points(n, m, pm) {
+        let (m, a) = s.split_at(n);
+        if !self.sigma_points(n, m, a) {
             // At an integration stage: the step, not the filter, is usually what is too coarse.
             self.failure = Some(
                 "in an integration step too coarse for it (try a smaller dt), the UKF's covariance P stopped being positive definite",
@@ -284,19 +305,78 @@ impl Ukf {
         // Σ wᶜ (χ − m)(f − f̄)ᵀ, then its symmetric part. χ₀ = m adds nothing, and the other
         // points come in pairs χ = m ± √c Lⱼ with the same weight, so the sum is
         // `wᶜ √c Σⱼ Lⱼ (f₊ⱼ − f₋ⱼ)ᵀ` (f̄ cancels), and `L` is lower triangular.
-        self.cross(n);
-        symmetric_flow(&self.tmp, dp, &self.cfg.q, n);
+        // The square-root form (Särkkä 2007, Sec. 4): with P = AAᵀ, Ȧ = A Φ(M),
+        // M = A⁻¹ Ṗ A⁻ᵀ, Φ the lower triangle with half the diagonal; P = AAᵀ is positive
+        // semi-definite at every stage of the integration, whatever the step. Ṗ's sum is
+        // N + Nᵀ + Q with N = wᶜ √c A DF (DF's rows f(χ₊ⱼ) − f(χ₋ⱼ): the points come in
+        // pairs χ = m ± √c Aⱼ, and f̄ cancels), so M = G + Gᵀ + BBᵀ with G = wᶜ √c A⁻¹ DFᵀ
+        // and B = A⁻¹ diag(√q): two triangular solves, no product with A before them.
+        let scale = self.wc[1] * self.sqrt_c;
+        {
+            let (plus, minus) = self.fx[n..].split_at(n * n);
+            for j in 0..n {
+                for i in 0..n {
+                    self.sq[i * n + j] = scale * (plus[j * n + i] - minus[j * n + i]);
+                }
+            }
+        }
+        lower_solve(&self.l, n, &mut self.sq);
+        self.sq2.fill(0.0);
+        for i in 0..n {
+            self.sq2[i * n + i] = self.sqrt_q[i];
+        }
+        lower_solve(&self.l, n, &mut self.sq2);
+        let (l, g, b) = (&self.l, &self.sq, &self.sq2);
+        // Φ(M) into `tmp` (lower triangle, half diagonal), then Ȧ = A Φ(M).
+        // (Exclusive ranges: an inclusive range's iterator costs a test per step here.)
+        let phi = &mut self.tmp[..n * n];
+        for k in 0..n {
+            let (bk, gk) = (&b[k * n..k * n + n], &g[k * n..k * n + n]);
+            for j in 0..k + 1 {
+                let bj = &b[j * n..j * n + n];
+                let mut m = gk[j] + g[j * n + k];
+                for r in 0..j + 1 {
+                    m += bk[r] * bj[r];
+                }
+                phi[k * n + j] = if k == j { 0.5 * m } else { m };
+            }
+        }
+        let dp = &mut dp[..n * n];
+        for i in 0..n {
+            let li = &l[i * n..i * n + n];
+            for j in 0..n {
+                let mut acc = 0.0;
+                for k in j..i + 1 {
+                    acc += li[k] * phi[k * n + j];
+                }
+                dp[i * n + j] = acc;
+            }
+        }
     }
 
     /// [`StateObserver::at_sample`] for `n` states and `p` outputs (constants inside
     /// [`sized!`]).
     #[inline(always)]
     fn correct(&mut self, n: usize, p: usize, u: &[f64], y: &[f64], s: &mut [f64]) {
-        let (m, pm) = s.split_at_mut(n);
-        if !self.sigma_points(n, m, pm) {
+        let (m, a) = s.split_at_mut(n);
+        if !self.sigma_points(n, m, a) {
             m.fill(f64::NAN);
-            pm.fill(f64::NAN);
+            a.fill(f64::NAN);
             return;
+        }
+        // P = AAᵀ: the update is written for P, and A is its factor again afterwards.
+        {
+            let (l, pm) = (&self.l[..n * n], &mut self.sq[..n * n]);
+            for i in 0..n {
+                for j in 0..i + 1 {
+                    let mut acc = 0.0;
+                    for k in 0..j + 1 {
+                        acc += l[i * n + k] * l[j * n + k];
+                    }
+                    pm[i * n + j] = acc;
+                    pm[j * n + i] = acc;
+                }
+            }
         }
         self.at_points(n, u, true);
         let np = 2 * n + 1;
@@ -328,7 +408,7 @@ impl Ukf {
         if !cholesky(&self.s, p, &mut self.s_chol) {
             self.failure = Some("the UKF's innovation covariance S is not positive definite");
             m.fill(f64::NAN);
-            pm.fill(f64::NAN);
+            a.fill(f64::NAN);
             return;
         }
         // K = C S⁻¹ (row by row: S Kᵢᵀ = Cᵢᵀ).
@@ -375,42 +455,25 @@ impl Ukf {
         self.joseph.update_sized(
             n,
             p,
-            pm,
+            &mut self.sq,
             &self.k,
             &self.ct,
             &self.h_dense,
             &self.h_lin,
             &self.rt,
         );
+        if !cholesky(&self.sq, n, &mut self.l) {
+            self.failure = Some("the UKF's covariance P stopped being positive definite");
+            m.fill(f64::NAN);
+            a.fill(f64::NAN);
+            return;
+        }
+        a[..n * n].copy_from_slice(&self.l);
         self.x_hat.copy_from_slice(m);
     }
 
-    /// `tmp = wᶜ √c Σⱼ Lⱼ (f(χ₁₊ⱼ) − f(χ₁₊ₙ₊ⱼ))ᵀ` (n × n), the cross-covariance of the points
-    /// and `f` at them (`Σ wᶜᵢ (χᵢ − m)(fᵢ − f̄)ᵀ` for the symmetric points).
-    #[inline(always)]
-    fn cross(&mut self, n: usize) {
-        let (plus, minus) = self.fx[n..].split_at(n * n);
-        for ((d, a), b) in self.df.iter_mut().zip(plus).zip(minus) {
-            *d = a - b;
-        }
-        let scale = self.wc[1] * self.sqrt_c;
-        for (i, (t_row, l_row)) in self
-            .tmp
-            .chunks_exact_mut(n)
-            .zip(self.l.chunks_exact(n))
-            .enumerate()
-        {
-            t_row.fill(0.0);
-            for (lv, d_row) in l_row[..=i].iter().zip(self.df.chunks_exact(n)) {
-                let a = scale * lv;
-                for (t, d) in t_row.iter_mut().zip(d_row) {
-                    *t += a * d;
-                }
-            }
-        }
-    }
-
-    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p), as [`Ukf::cross`].
+    /// `c = wᶜ √c Σⱼ Lⱼ (h(χ₁₊ⱼ) − h(χ₁₊ₙ₊ⱼ))ᵀ` (n × p): the cross-covariance of the
+    /// points and `h` at them (`Σ wᶜᵢ (χᵢ − m)(hᵢ − h̄)ᵀ` for the symmetric points).
     #[inline(always)]
     fn cross_c(&mut self, n: usize, p: usize) {
         let (plus, minus) = self.hy[p..].split_at(n * p);
@@ -450,6 +513,11 @@ impl StateObserver for Ukf {
         self.failure = None;
         self.x_hat.copy_from_slice(&self.cfg.x0_hat[..n]);
         self.cfg.initial_state(s);
+        // The state holds A, P = AAᵀ: P(0) is diagonal.
+        for i in 0..n {
+            let d = &mut s[n + i * n + i];
+            *d = d.sqrt();
+        }
     }
 
     fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
@@ -481,10 +549,36 @@ impl StateObserver for Ukf {
     }
 
     fn entry_name(&self, k: usize) -> String {
-        super::kalman::entry_name("UKF", self.n, k)
+        let n = self.n;
+        if k < n {
+            super::kalman::entry_name("UKF", n, k)
+        } else {
+            let (i, j) = ((k - n) / n + 1, (k - n) % n + 1);
+            format!("A{i}_{j} (entry ({i}, {j}) of the UKF's factor A of its covariance P = AAᵀ)")
+        }
     }
 
     fn failure(&self) -> Option<&'static str> {
         self.failure
+    }
+}
+
+/// `B ← L⁻¹ B` for a lower-triangular `L` and an `n × n` row-major `B` (forward
+/// substitution on whole rows).
+#[inline(always)]
+fn lower_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i * n);
+        let row = &mut rest[..n];
+        for k in 0..i {
+            let lik = l[i * n + k];
+            for (x, y) in row.iter_mut().zip(&done[k * n..(k + 1) * n]) {
+                *x -= lik * y;
+            }
+        }
+        let d = l[i * n + i];
+        for x in row.iter_mut() {
+            *x /= d;
+        }
     }
 }
