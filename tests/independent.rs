@@ -416,6 +416,88 @@ fn check_of_a_printed_immersion_uses_both_verifiers() {
     assert_eq!(bad.wrong[0].row, 3);
 }
 
+/// A correct row whose residual is zero only by `sin² + cos² = 1` (not canonically zero):
+/// both verifiers accept it, so it is neither wrong nor a disagreement, and it is not among
+/// the rows proved symbolically.
+#[test]
+fn a_row_correct_only_numerically_is_correct_but_not_proved() {
+    use gpebo::immersion::check::check_proposed;
+    let text = PENDULUM_PROPOSED.replace("SIGN", "-1").replace(
+        "W = [['0','0','0','0'],",
+        "W = [['0','sin(y)^2 + cos(y)^2','0','0'],",
+    );
+    let text = text.replace("L = ['y', '0', '0', '0']", "L = ['0', '0', '0', '0']");
+    let m = parse_model("p.toml", Arc::new(text)).unwrap();
+    let report = check_proposed(&m, &Options::default()).unwrap();
+    assert!(report.wrong.is_empty(), "{} wrong rows", report.wrong.len());
+    assert_eq!(report.proved_rows, [1, 2, 3]);
+    assert!(
+        report.relative_residual <= 1e-12,
+        "{}",
+        report.relative_residual
+    );
+}
+
+/// The pendulum's coordinates proposed in the other order (`cos x1` first). `gpebo check`
+/// derives W and L in the proposed coordinates whatever the caller's `use_proposed` says, so
+/// the derived immersion's rows line up with the proposal's, and a wrong row is reported with
+/// the correct row next to it.
+#[test]
+fn check_derives_in_the_proposed_coordinates_even_when_told_not_to_use_them() {
+    use gpebo::immersion::check::check_proposed;
+    let toml = |sign: &str| {
+        format!(
+            r#"
+name = "pendulum"
+states = ["x1", "x2"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = '-sin(x1)'
+[output]
+y = 'x2'
+[proposed]
+phi = ['cos(x1)', 'sin(x1)']
+W = [['0','0','0','0'], ['0','0','0','-1'], ['0','0','0','-y'], ['0','0','{sign}*y','0']]
+L = ['y', '0', '0', '0']
+"#
+        )
+    };
+    let opts = Options {
+        use_proposed: false,
+        ..Options::default()
+    };
+    let texts = |m: &Model, es: &[Expr]| -> Vec<String> {
+        es.iter().map(|e| e.to_text(&m.symbols)).collect()
+    };
+    // Without the proposal the search finds the same two coordinates, sine first.
+    let own = immerse(&parse_model("p.toml", Arc::new(toml("1"))).unwrap(), &opts).unwrap();
+    assert_eq!(
+        texts(&parse_model("p.toml", Arc::new(toml("1"))).unwrap(), &own.z),
+        ["x1", "x2", "sin(x1)", "cos(x1)"]
+    );
+    for sign in ["1", "-1"] {
+        let m = parse_model("p.toml", Arc::new(toml(sign))).unwrap();
+        let report = check_proposed(&m, &opts).unwrap();
+        let derived = report
+            .derived
+            .as_ref()
+            .expect("derived in the proposed coordinates");
+        assert_eq!(texts(&m, &report.z), ["x1", "x2", "cos(x1)", "sin(x1)"]);
+        assert_eq!(texts(&m, &derived.z), texts(&m, &report.z), "sign {sign}");
+        if sign == "1" {
+            assert!(report.wrong.is_empty(), "{:?}", report.wrong.len());
+        } else {
+            assert_eq!(report.wrong.len(), 1);
+            let wrong = &report.wrong[0];
+            assert_eq!(wrong.row, 3);
+            assert_eq!(texts(&m, &wrong.proposed_w), ["0", "0", "-y", "0"]);
+            let correct = wrong.correct_w.as_ref().expect("the correct row");
+            assert_eq!(texts(&m, correct), ["0", "0", "y", "0"]);
+        }
+    }
+}
+
 /// Random small models (polynomial and transcendental terms, one or two outputs): the two
 /// verdicts never disagree on a correct derivation — no false alarm from the finite
 /// differences.

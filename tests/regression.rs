@@ -337,3 +337,17 @@ fn squared_position_of_an_oscillator_designs_and_its_observer_converges() {
         assert!((e - truth).abs() < 1e-4, "eta = {eta:?}");
     }
 }
+
+/// `Kind::as_str` is the name the JSON report and the text print: the serde name of each kind.
+#[test]
+fn kind_names_are_the_json_names() {
+    for (kind, name) in [
+        (Kind::Linear, "linear"),
+        (Kind::Separable, "separable"),
+        (Kind::NonSeparable, "non_separable"),
+        (Kind::None, "none"),
+    ] {
+        assert_eq!(kind.as_str(), name);
+        assert_eq!(serde_json::to_value(kind).unwrap(), name);
+    }
+}

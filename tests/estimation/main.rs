@@ -4,6 +4,7 @@ mod batch;
 mod common;
 mod config;
 mod drem;
+mod estimator;
 mod finite_time;
 mod gradient;
 mod jacobi;
