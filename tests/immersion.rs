@@ -245,3 +245,102 @@ fn a_bad_proposed_coordinate_is_named_by_its_index() {
         other => panic!("{:?}", other.map(|im| im.nz())),
     }
 }
+
+/// Each entry of a chain that does not close says where its term appears: the derivative of
+/// a state by name, of a coordinate by its expression in parentheses.
+#[test]
+fn growing_chain_names_the_row_each_term_appears_in() {
+    let m = inline("name='grow'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='x2^2'\n[output]\ny='x1'\n");
+    let err = immerse(
+        &m,
+        &Options {
+            max_degree: 3,
+            ..Options::default()
+        },
+    )
+    .unwrap_err();
+    let ImmersionError::NotClosed(nc) = err else {
+        panic!("{err:?}")
+    };
+    assert_eq!(
+        nc.chain,
+        [
+            ("x2^2".to_string(), "appears in d/dt of x2".to_string()),
+            ("x2^3".to_string(), "appears in d/dt of (x2^2)".to_string()),
+            ("x2^4".to_string(), "appears in d/dt of (x2^3)".to_string()),
+        ]
+    );
+}
+
+/// A negative power of an unmeasured state is given coordinates (`x2^-1`, `x2^-3`, …) until
+/// the bound on extra coordinates, and only then refused as not polynomial, with the whole
+/// chain.
+#[test]
+fn an_inverse_of_an_unmeasured_state_is_refused_at_the_coordinate_bound() {
+    let m = inline("name='inv'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='1/x2'\nx2='x1'\n[output]\ny='x1'\n");
+    let err = immerse(
+        &m,
+        &Options {
+            max_extra: 3,
+            ..Options::default()
+        },
+    )
+    .unwrap_err();
+    let ImmersionError::NotClosed(nc) = err else {
+        panic!("{err:?}")
+    };
+    assert!(nc.reason.contains("x2 is not measured"), "{}", nc.reason);
+    let terms: Vec<&str> = nc.chain.iter().map(|(t, _)| t.as_str()).collect();
+    assert_eq!(terms, ["1/x2", "1/x2^2", "1/x2^3", "1/x2^4"]);
+}
+
+/// A proposed coordinate must be a constant multiple of a monomial of degree two or more in
+/// the states: a state, or a scale with a measured signal, is refused, by index (a constant
+/// is refused by the model's parser already).
+#[test]
+fn a_state_a_constant_or_a_signal_scale_is_not_a_proposed_coordinate() {
+    for (phi, message) in [
+        ("2*x1", "a state (or a constant) is not an extra coordinate"),
+        ("y*x2^2", "the scale must be a constant"),
+    ] {
+        let text = "name='p'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\n[output]\ny='x1'\n[proposed]\nphi=['x2^2', 'x1^2']\n";
+        // Set through the library: the file parser refuses a signal in `phi` by itself.
+        let mut m = inline(text);
+        let e = m.parse_expr(phi).unwrap();
+        m.proposed.as_mut().unwrap().phi[1] = e;
+        match immerse(&m, &Options::default()) {
+            Err(ImmersionError::BadProposed {
+                index,
+                message: got,
+            }) => {
+                assert_eq!((index, got.as_str()), (2, message), "{phi}");
+            }
+            other => panic!("{phi}: {:?}", other.map(|im| im.nz())),
+        }
+    }
+}
+
+/// A negative power of an unmeasured state at exactly the degree bound (8) is a coordinate
+/// like any other monomial of that degree: `1/x2^8`, whose derivative is 0 here, closes.
+#[test]
+fn an_inverse_power_at_the_degree_bound_is_admitted() {
+    let m = inline("name='inv8'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='1/x2^8'\nx2='0'\n[output]\ny='x1'\n");
+    let im = immerse(&m, &Options::default()).unwrap();
+    let phis: Vec<String> = im.phi.iter().map(|c| c.expr.to_text(&m.symbols)).collect();
+    assert_eq!(phis, ["1/x2^8"]);
+}
+
+/// A state measured through a parameter (`y = a·x1`): the term `−x1 = −y/a` of `ẋ2`, linear in
+/// `y` with a constant factor containing the parameter, goes to `W` as `−x1`, not into `L`.
+#[test]
+fn a_state_measured_through_a_parameter_goes_to_w() {
+    let m = inline("name='scaled'\nstates=['x1','x2']\noutputs=['y']\n[parameters]\na=2.0\n[dynamics]\nx1='x2'\nx2='-x1 + a*x2'\n[output]\ny='a*x1'\n");
+    let im = immerse(&m, &Options::default()).unwrap();
+    let w: Vec<Vec<String>> =
+        im.w.iter()
+            .map(|r| r.iter().map(|e| e.to_text(&m.symbols)).collect())
+            .collect();
+    let l: Vec<String> = im.l.iter().map(|e| e.to_text(&m.symbols)).collect();
+    assert_eq!(w, [["0", "1"], ["-1", "a"]]);
+    assert_eq!(l, ["0", "0"]);
+}
