@@ -34,6 +34,7 @@ fn the_default_entry_name_is_the_one_based_index() {
         FiniteTimeConfig {
             delta: 0.5,
             eta0: vec![0.0; 2],
+            weighting: Default::default(),
         },
     )
     .unwrap();
