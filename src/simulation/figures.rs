@@ -21,7 +21,19 @@ pub(crate) fn figure(
         ));
         return Ok(());
     }
-    match write_figure(fig, &set.staging().join(stem)) {
+    let drawn = write_figure(fig, &set.staging().join(stem));
+    record(set, stem, drawn, written)
+}
+
+/// What drawing a figure into the set gave: its files recorded under their final names, an
+/// I/O error passed on (a full disk is not a skipped figure), any other reason noted.
+pub(crate) fn record(
+    set: &OutputSet,
+    stem: &str,
+    drawn: Result<Vec<std::path::PathBuf>, PlotError>,
+    written: &mut Written,
+) -> Result<(), OutputError> {
+    match drawn {
         Ok(files) => {
             for f in files {
                 let name = f.file_name().map(|n| n.to_string_lossy().into_owned());

@@ -5,9 +5,7 @@
 
 use super::{RunOutcome, Vary};
 use crate::files::OutputSet;
-use crate::plot::{
-    write_scatter, Figure, Guide, Marker, Panel, PlotError, PointGroup, Scatter, Series,
-};
+use crate::plot::{write_scatter, Figure, Guide, Marker, Panel, PointGroup, Scatter, Series};
 use crate::simulation::figures::figure;
 use crate::simulation::output::{OutputError, Written};
 use crate::simulation::ObserverKind;
@@ -371,22 +369,8 @@ fn scatter_figure(
         width: 1200,
         height: 800,
     };
-    match write_scatter(&sc, &set.staging().join(stem)) {
-        Ok(files) => {
-            for f in files {
-                let name = f.file_name().map(|n| n.to_string_lossy().into_owned());
-                written
-                    .files
-                    .push(set.final_path(&name.unwrap_or_default()));
-            }
-            Ok(())
-        }
-        Err(PlotError::Io { path, source }) => Err(crate::files::FileError { path, source }.into()),
-        Err(e) => {
-            written.notes.push(format!("figure {stem} skipped: {e}"));
-            Ok(())
-        }
-    }
+    let drawn = write_scatter(&sc, &set.staging().join(stem));
+    crate::simulation::figures::record(set, stem, drawn, written)
 }
 
 #[cfg(test)]
