@@ -1,14 +1,18 @@
 //! The estimators' code: the runtime's [`crate::estimation`] members, unrolled for the sizes
 //! of a design, in the runtime's order of operations (sums left to right as its loops add).
 //!
-//! Supported: `ls+drem` (spectral or Frobenius norm), `ls`, `gradient`. The Jacobi eigen
-//! solver behind the spectral norm and DREM's adjugate is the runtime's
-//! [`crate::estimation::JacobiEigen`] with the absolute threshold: warm-started from the last
+//! Supported: `ls+drem` (spectral or Frobenius norm), `ls`, `gradient`, `finite-time`,
+//! `kreisselmeier+drem`. The spectral norm and DREM's determinant and adjugate come from the
+//! runtime's [`crate::estimation::Tridiagonal`] (`super::tridiagonal`: the Householder
+//! reduction, the warm-started Laguerre iteration with its memory in the generated state, the
+//! continuants). The Gramian-based estimators use the runtime's
+//! [`crate::estimation::JacobiEigen`] with the relative threshold: warm-started from the last
 //! call's eigenvectors (kept in the generated state), round-robin pivot order,
 //! re-orthonormalised every 64 warm starts, at most 60 sweeps.
 
 // The runtime's own pivot order, so the generated sweeps rotate exactly as the runtime's.
 use super::emit::{Em, V};
+use super::tridiagonal::Tri;
 use super::CodegenError;
 use crate::estimation::jacobi::round_robin_pairs;
 use crate::estimation::{packed_index, packed_len, EstimatorConfig, Gain, MatrixNorm, Weighting};
@@ -207,11 +211,23 @@ impl Est {
     /// Size of the Jacobi solver's matrix, if it has one.
     pub(crate) fn jacobi_dim(&self) -> Option<usize> {
         match self {
-            Est::Ls(ls) if ls.norm == MatrixNorm::Spectral => Some(ls.m),
-            Est::Drem { ls, .. } => Some(ls.m),
             Est::FiniteTime { eta0, .. } | Est::Kreisselmeier { eta0, .. } => Some(eta0.len()),
             _ => None,
         }
+    }
+
+    /// Whether the estimator computes `λ_max` with the tridiagonal reduction (its warm start
+    /// is state).
+    pub(crate) fn has_max_eigenvalue(&self) -> bool {
+        match self {
+            Est::Ls(ls) | Est::Drem { ls, .. } => ls.norm == MatrixNorm::Spectral,
+            _ => false,
+        }
+    }
+
+    /// Whether the estimator reduces `F` to tridiagonal form.
+    pub(crate) fn reduces(&self) -> bool {
+        self.has_max_eigenvalue() || matches!(self, Est::Drem { .. })
     }
 
     /// The initial state, entry by entry.
@@ -405,8 +421,8 @@ impl Est {
                 ls_core(em, ls, s, y, psi, ds, false);
             }
             Est::Drem { ls, idx, gammas } => {
-                let eig = ls_core(em, ls, s, y, psi, ds, true).expect("DREM decomposes F");
-                drem(em, ls, idx, gammas, s, ds, &eig);
+                let tri = ls_core(em, ls, s, y, psi, ds, true).expect("DREM reduces F");
+                drem(em, ls, idx, gammas, s, ds, &tri);
             }
             Est::FiniteTime {
                 eta0, normalized, ..
@@ -462,7 +478,7 @@ pub(crate) struct Eigen {
 }
 
 /// The least-squares derivative (the runtime's `LeastSquares::derivative_core`); returns the
-/// eigendecomposition of `F` when it was computed.
+/// tridiagonal reduction of `F` when it was computed.
 fn ls_core(
     em: &mut Em,
     ls: &Ls,
@@ -470,8 +486,8 @@ fn ls_core(
     y: &[V],
     psi: &[V],
     ds: &dyn Fn(usize) -> String,
-    need_eigen: bool,
-) -> Option<Eigen> {
+    need_reduction: bool,
+) -> Option<Tri> {
     let m = ls.m;
     let p = y.len();
     let np = packed_len(m);
@@ -505,19 +521,14 @@ fn ls_core(
         let d = em.v(&d);
         em.set(&ds(j), &d);
     }
-    let eig = if need_eigen || ls.norm == MatrixNorm::Spectral {
-        Some(jacobi(em, m, &f, false))
+    let tri = if need_reduction || ls.norm == MatrixNorm::Spectral {
+        Some(super::tridiagonal::reduce(em, m, &f))
     } else {
         None
     };
     let norm = match ls.norm {
         MatrixNorm::Spectral => {
-            let lambda = &eig.as_ref().expect("decomposed").lambda;
-            let mut acc = lambda[0].clone();
-            for l in &lambda[1..] {
-                acc = em.call("fmax", &[&acc, l]);
-            }
-            acc
+            super::tridiagonal::max_eigenvalue(em, tri.as_ref().expect("reduced"))
         }
         MatrixNorm::Frobenius => {
             let mut terms = Vec::new();
@@ -554,10 +565,10 @@ fn ls_core(
         }
     }
     em.set(&ds(m + np), &format!("-ls_chi * {z}"));
-    eig
+    tri
 }
 
-/// DREM on the LS state (the runtime's `Drem::regression_from_eigen` and derivative).
+/// DREM on the LS state (the runtime's `Drem::regression_from_reduction` and derivative).
 fn drem(
     em: &mut Em,
     ls: &Ls,
@@ -565,7 +576,7 @@ fn drem(
     gammas: &[f64],
     s: &dyn Fn(usize) -> String,
     ds: &dyn Fn(usize) -> String,
-    eig: &Eigen,
+    tri: &Tri,
 ) {
     let m = ls.m;
     let np = packed_len(m);
@@ -576,16 +587,7 @@ fn drem(
         &format!("{} * {}", s(m + np), em.atom(&em.gain("f0", ls.f0))),
     );
     let zf0 = V::n("dr_zf0");
-    let mut a = Vec::new();
-    for j in 0..m {
-        let name = format!("dr_a{j}");
-        em.decl(
-            &name,
-            &format!("{} - dr_zf0 * {}", em.lit(1.0), eig.lambda[j]),
-        );
-        a.push(V::N(name));
-    }
-    // v = η̂ − z f0 F η0
+    // v = η̂ − z f0 F η0, then w = Qᵀ v (in place).
     let mut v = Vec::new();
     for i in 0..m {
         let terms: Vec<Option<V>> = (0..m)
@@ -597,10 +599,28 @@ fn drem(
             None => s(i),
             Some(p) => format!("{} - {}", s(i), em.atom(&p)),
         };
-        em.decl(&name, &rhs);
-        v.push(V::N(name));
+        em.decl_mut(&name, &rhs);
+        v.push(name);
     }
-    drem_tail(em, &a, &v, eig, idx, gammas, s, ds, n);
+    super::tridiagonal::apply(em, tri, &v, false);
+    // 𝐘 = Q adj(I − z f0 T) w, Δ = det(I − z f0 T).
+    let ycal: Vec<String> = (0..m).map(|i| format!("dr_y{i}")).collect();
+    let delta = super::tridiagonal::shifted_adjugate(em, tri, "dr_zf0", &v, &ycal);
+    super::tridiagonal::apply(em, tri, &ycal, true);
+    for (k, (&i, g)) in idx.iter().zip(gammas).enumerate() {
+        let rhs = format!(
+            "{} * {delta} * ({} - {delta} * {})",
+            em.atom(&em.gain(&format!("gamma_i[{k}]"), *g)),
+            ycal[i],
+            s(n + k)
+        );
+        em.set(&ds(n + k), &rhs);
+    }
+    let unused: Vec<&str> = (0..m)
+        .filter(|i| !idx.contains(i))
+        .map(|i| ycal[i].as_str())
+        .collect();
+    em.unused(&unused);
 }
 
 /// DREM's extended regression and scalar estimators from the factors `a_j` of the

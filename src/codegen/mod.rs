@@ -36,6 +36,7 @@ pub mod estimators;
 mod plan;
 mod rust;
 pub mod tape;
+mod tridiagonal;
 
 use crate::design::Design;
 use crate::estimation::{EstimatorConfig, EstimatorKind};

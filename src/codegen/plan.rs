@@ -263,6 +263,7 @@ impl<'a> Plan<'a> {
         tapes.extend(self.routes.iter().filter_map(|r| r.factor.as_ref()));
         tapes.extend(self.controller.as_ref());
         self.jacobi().is_some()
+            || self.est.reduces()
             || self.n_angles > 0
             || tapes.iter().any(|t| !tape::calls(t).is_empty())
             || matches!(&self.est, super::estimators::Est::Ls(l) if l.norm == crate::estimation::MatrixNorm::Frobenius)
@@ -580,6 +581,10 @@ impl<'a> Plan<'a> {
             f.push(("jhave", FieldKind::Bool, 0));
             f.push(("jwarm", FieldKind::Count, 0));
         }
+        if self.est.has_max_eigenvalue() {
+            f.push(("tlast", FieldKind::Float, 0));
+            f.push(("tmargin", FieldKind::Float, 0));
+        }
         if !self.params.is_empty() {
             f.push(("p", FieldKind::Params, 0));
         }
@@ -659,6 +664,14 @@ impl<'a> Plan<'a> {
             let f = if em.c() { "0" } else { "false" };
             em.set(&em.st("jhave"), f);
             em.set(&em.st("jwarm"), "0");
+        }
+        if self.est.has_max_eigenvalue() {
+            // The tridiagonal reduction's warm start: none yet.
+            em.set(&em.st("tlast"), &em.lit(f64::NAN));
+            em.set(
+                &em.st("tmargin"),
+                &em.lit(crate::estimation::tridiagonal::MIN_MARGIN),
+            );
         }
         let f = if em.c() { "0" } else { "false" };
         em.set(&em.st("started"), f);

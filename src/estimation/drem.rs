@@ -1,6 +1,6 @@
 //! LS + DREM: dynamic regressor extension and mixing on top of least squares.
 
-use super::jacobi::{adjugate_apply, eigen_cofactors, packed_len};
+use super::jacobi::packed_len;
 use super::least_squares::{LeastSquares, LeastSquaresConfig};
 use super::{check_indices, Estimator, EstimatorConfigError, Gain};
 
@@ -25,10 +25,10 @@ pub struct DremConfig {
 /// θ̂_i' = γ_i Δ (𝐘_i − Δ θ̂_i),  θ̂_i(0) = η0_i,   i ∈ I
 /// ```
 ///
-/// At t = 0, `I − z f0 F = 0`, so the adjugate is taken from the
-/// eigendecomposition `F = Q diag(μ) Qᵀ` (shared with the LS spectral norm):
-/// `a_j = 1 − z f0 μ_j`, `Δ = Π a_j`, `adj = Q diag(Π_{k≠j} a_k) Qᵀ`, with
-/// no division anywhere.
+/// At t = 0, `I − z f0 F = 0`, so no inverse exists: `Δ` and the adjugate come from the
+/// tridiagonal form `F = Q T Qᵀ` (shared with the LS spectral norm) as
+/// `Δ = det(I − z f0 T)`, `𝐘 = Q adj(I − z f0 T) Qᵀ v` by continuants
+/// ([`super::Tridiagonal::shifted_adjugate`]), with no division anywhere.
 ///
 /// State layout: the LS state (see [`LeastSquares`]) followed by θ̂ for the
 /// indices in I, in the order of [`Drem::indices`].
@@ -38,12 +38,8 @@ pub struct Drem {
     idx: Vec<usize>,
     gammas: Vec<f64>,
     ls_dim: usize,
-    /// a_j = 1 − z f0 μ_j
-    a: Vec<f64>,
-    cof: Vec<f64>,
     /// v = η̂ − z f0 F η0
     v: Vec<f64>,
-    work: Vec<f64>,
     ycal: Vec<f64>,
 }
 
@@ -69,10 +65,7 @@ impl Drem {
             idx,
             gammas,
             ls_dim,
-            a: vec![0.0; m],
-            cof: vec![0.0; m],
             v: vec![0.0; m],
-            work: vec![0.0; m],
             ycal: vec![0.0; m],
         })
     }
@@ -94,8 +87,8 @@ impl Drem {
         &self.ls
     }
 
-    /// Mutable access to the LS part, e.g. to toggle the Jacobi warm start
-    /// via [`LeastSquares::jacobi_mut`].
+    /// Mutable access to the LS part, e.g. to forget the warm start via
+    /// [`LeastSquares::tridiagonal_mut`].
     pub fn least_squares_mut(&mut self) -> &mut LeastSquares {
         &mut self.ls
     }
@@ -111,25 +104,21 @@ impl Drem {
     }
 
     /// The extended scalar regression at state `s`: returns Δ and writes
-    /// 𝐘 (all m entries) into `ycal`. Costs one Jacobi decomposition.
+    /// 𝐘 (all m entries) into `ycal`. Costs one tridiagonal reduction.
     pub fn extended_regression(&mut self, s: &[f64], ycal: &mut [f64]) -> f64 {
         let m = self.ls.m();
         super::jacobi::unpack_symmetric(m, self.ls.f_packed(s), &mut self.ls.f_full);
-        self.ls.eig.decompose(&self.ls.f_full);
-        let delta = self.regression_from_eigen(s);
+        self.ls.tri.reduce(&self.ls.f_full);
+        let delta = self.regression_from_reduction(s);
         ycal.copy_from_slice(&self.ycal);
         delta
     }
 
-    /// Δ and `self.ycal = 𝐘`, assuming `ls.f_full` and `ls.eig` describe the
+    /// Δ and `self.ycal = 𝐘`, assuming `ls.f_full` and `ls.tri` describe the
     /// `F` of state `s`.
-    fn regression_from_eigen(&mut self, s: &[f64]) -> f64 {
+    fn regression_from_reduction(&mut self, s: &[f64]) -> f64 {
         let m = self.ls.m();
         let zf0 = self.ls.z(s) * self.ls.f0();
-        for (a, &mu) in self.a.iter_mut().zip(self.ls.eig.eigenvalues()) {
-            *a = 1.0 - zf0 * mu;
-        }
-        let delta = eigen_cofactors(&self.a, &mut self.cof);
         // v = η̂ − z f0 F η0
         let eta = &s[..m];
         let eta0 = self.ls.eta0();
@@ -139,14 +128,10 @@ impl Drem {
             let fe: f64 = row.iter().zip(eta0).map(|(a, b)| a * b).sum();
             self.v[i] = eta[i] - zf0 * fe;
         }
-        adjugate_apply(
-            m,
-            self.ls.eig.eigenvectors(),
-            &self.cof,
-            &self.v,
-            &mut self.work,
-            &mut self.ycal,
-        );
+        // 𝐘 = Q adj(I − z f0 T) Qᵀ v
+        self.ls.tri.apply_qt(&mut self.v);
+        let delta = self.ls.tri.shifted_adjugate(zf0, &self.v, &mut self.ycal);
+        self.ls.tri.apply_q(&mut self.ycal);
         delta
     }
 }
@@ -177,9 +162,9 @@ impl Estimator for Drem {
         debug_assert_eq!(s.len(), n + self.idx.len());
         debug_assert_eq!(ds.len(), n + self.idx.len());
         debug_assert_eq!(n, self.ls.m() + packed_len(self.ls.m()) + 1);
-        // One eigendecomposition serves both the spectral norm and the adjugate.
+        // One reduction serves both the spectral norm and the adjugate.
         self.ls.derivative_core(&s[..n], y, psi, &mut ds[..n], true);
-        let delta = self.regression_from_eigen(s);
+        let delta = self.regression_from_reduction(s);
         for (k, &i) in self.idx.iter().enumerate() {
             let theta = s[n + k];
             ds[n + k] = self.gammas[k] * delta * (self.ycal[i] - delta * theta);

@@ -1,6 +1,7 @@
 //! Least-squares estimator with bounded-gain forgetting (the paper's Appendix A).
 
-use super::jacobi::{packed_index, packed_len, unpack_symmetric, JacobiEigen, JacobiThreshold};
+use super::jacobi::{packed_index, packed_len};
+use super::tridiagonal::Tridiagonal;
 use super::{
     check_dim, check_finite_vec, check_non_negative, check_positive, Estimator,
     EstimatorConfigError, MatrixNorm,
@@ -52,8 +53,9 @@ impl LeastSquaresConfig {
 /// [`LeastSquares::f_packed`] and [`LeastSquares::z`] decode it. Storing the
 /// upper triangle keeps `F` exactly symmetric whatever the integrator does.
 ///
-/// With [`MatrixNorm::Spectral`], `‖F‖ = max eig F` comes from a
-/// warm-started [`JacobiEigen`] (the same decomposition DREM reuses).
+/// With [`MatrixNorm::Spectral`], `‖F‖ = max eig F` comes from the
+/// tridiagonal form of `F` ([`Tridiagonal`], warm-started Newton steps), the same
+/// reduction DREM reuses for its determinant and adjugate.
 #[derive(Debug, Clone)]
 pub struct LeastSquares {
     p: usize,
@@ -70,7 +72,7 @@ pub struct LeastSquares {
     err: Vec<f64>,
     /// `B = ψ F` (p × m).
     b: Vec<f64>,
-    pub(super) eig: JacobiEigen,
+    pub(super) tri: Tridiagonal,
     last_chi: f64,
 }
 
@@ -105,10 +107,6 @@ impl LeastSquares {
                 k
             }
         };
-        // ‖F‖₂ and DREM's a_j = 1 − z f0 μ_j only need eigenvalues accurate
-        // to O(ε‖F‖) absolutely, so the cheaper absolute threshold suffices.
-        let mut eig = JacobiEigen::new(m);
-        eig.set_threshold(JacobiThreshold::Absolute);
         Ok(Self {
             p,
             m,
@@ -121,7 +119,7 @@ impl LeastSquares {
             f_full: vec![0.0; m * m],
             err: vec![0.0; p],
             b: vec![0.0; p * m],
-            eig,
+            tri: Tridiagonal::new(m),
             last_chi: 0.0,
         })
     }
@@ -188,18 +186,18 @@ impl LeastSquares {
         s[self.m + packed_len(self.m)]
     }
 
-    /// The Jacobi solver (its stats show sweeps per call).
-    pub fn jacobi(&self) -> &JacobiEigen {
-        &self.eig
+    /// The tridiagonal reduction of `F` (its stats show Newton steps per call).
+    pub fn tridiagonal(&self) -> &Tridiagonal {
+        &self.tri
     }
 
-    /// Mutable access to the Jacobi solver, e.g. to toggle warm start.
-    pub fn jacobi_mut(&mut self) -> &mut JacobiEigen {
-        &mut self.eig
+    /// Mutable access to the reduction, e.g. to forget its warm start.
+    pub fn tridiagonal_mut(&mut self) -> &mut Tridiagonal {
+        &mut self.tri
     }
 
-    /// The LS derivative. When `need_eigen` (or with the spectral norm),
-    /// leaves the eigendecomposition of the current `F` in `self.eig` and
+    /// The LS derivative. When `need_reduction` (or with the spectral norm),
+    /// leaves the tridiagonal form of the current `F` in `self.tri` and
     /// `F` itself in `self.f_full`, for DREM to reuse.
     pub(super) fn derivative_core(
         &mut self,
@@ -207,9 +205,31 @@ impl LeastSquares {
         y: &[f64],
         psi: &[f64],
         ds: &mut [f64],
-        need_eigen: bool,
+        need_reduction: bool,
     ) {
-        let (p, m) = (self.p, self.m);
+        // One copy per common size (constant loop bounds, no bounds checks); the same
+        // operations in the same order in every copy.
+        match self.m {
+            3 => self.core_sized(3, s, y, psi, ds, need_reduction),
+            4 => self.core_sized(4, s, y, psi, ds, need_reduction),
+            5 => self.core_sized(5, s, y, psi, ds, need_reduction),
+            6 => self.core_sized(6, s, y, psi, ds, need_reduction),
+            8 => self.core_sized(8, s, y, psi, ds, need_reduction),
+            m => self.core_sized(m, s, y, psi, ds, need_reduction),
+        }
+    }
+
+    #[inline(always)]
+    fn core_sized(
+        &mut self,
+        m: usize,
+        s: &[f64],
+        y: &[f64],
+        psi: &[f64],
+        ds: &mut [f64],
+        need_reduction: bool,
+    ) {
+        let p = self.p;
         let np = packed_len(m);
         let n = m + np + 1;
         debug_assert!(s.len() >= n && ds.len() >= n);
@@ -218,52 +238,66 @@ impl LeastSquares {
         let eta = &s[..m];
         let fp = &s[m..m + np];
         let z = s[m + np];
-        unpack_symmetric(m, fp, &mut self.f_full);
-        let f = &self.f_full;
+        let f = &mut self.f_full[..m * m];
+        let mut k = 0;
+        for i in 0..m {
+            for j in i..m {
+                f[i * m + j] = fp[k];
+                f[j * m + i] = fp[k];
+                k += 1;
+            }
+        }
+        let psi = &psi[..p * m];
+        let b = &mut self.b[..p * m];
 
         // e = Y − ψ η̂
-        for r in 0..p {
-            let row = &psi[r * m..(r + 1) * m];
-            self.err[r] = y[r] - row.iter().zip(eta).map(|(a, b)| a * b).sum::<f64>();
+        for (r, row) in psi.chunks_exact(m).enumerate() {
+            let mut acc = 0.0;
+            for (a, e) in row.iter().zip(eta) {
+                acc += a * e;
+            }
+            self.err[r] = y[r] - acc;
         }
         // B = ψ F, so that F ψᵀ e = Bᵀ e and F ψᵀ ψ F = Bᵀ B (F symmetric).
-        for r in 0..p {
-            for j in 0..m {
+        for (row, brow) in psi.chunks_exact(m).zip(b.chunks_exact_mut(m)) {
+            for (j, bj) in brow.iter_mut().enumerate() {
                 let mut acc = 0.0;
-                for k in 0..m {
-                    acc += psi[r * m + k] * f[k * m + j];
+                for (k, &pk) in row.iter().enumerate() {
+                    acc += pk * f[k * m + j];
                 }
-                self.b[r * m + j] = acc;
+                *bj = acc;
             }
         }
         // η̂' = γ Bᵀ e
         for (j, d) in ds[..m].iter_mut().enumerate() {
             let mut acc = 0.0;
-            for r in 0..p {
-                acc += self.b[r * m + j] * self.err[r];
+            for (brow, &e) in b.chunks_exact(m).zip(&self.err) {
+                acc += brow[j] * e;
             }
             *d = self.gamma * acc;
         }
 
-        if need_eigen || self.norm == MatrixNorm::Spectral {
-            self.eig.decompose(&self.f_full);
+        if need_reduction || self.norm == MatrixNorm::Spectral {
+            self.tri.reduce(f);
         }
         let norm = match self.norm {
-            MatrixNorm::Spectral => self.eig.max_eigenvalue(),
-            MatrixNorm::Frobenius => self.f_full.iter().map(|v| v * v).sum::<f64>().sqrt(),
+            MatrixNorm::Spectral => self.tri.max_eigenvalue(),
+            MatrixNorm::Frobenius => f.iter().map(|v| v * v).sum::<f64>().sqrt(),
         };
         let chi = self.chi0 * (1.0 - norm / self.k);
         self.last_chi = chi;
 
-        // F' = −γ Bᵀ B + χ F, upper triangle only.
-        let f = &self.f_full;
+        // F' = −γ Bᵀ B + χ F, upper triangle only, in packed order.
+        let dfp = &mut ds[m..m + np];
+        let mut k = 0;
         for i in 0..m {
             for j in i..m {
                 let mut acc = 0.0;
-                for r in 0..p {
-                    acc += self.b[r * m + i] * self.b[r * m + j];
+                for brow in b.chunks_exact(m) {
+                    acc += brow[i] * brow[j];
                 }
-                ds[m + packed_index(m, i, j)] = -self.gamma * acc + chi * f[i * m + j];
+                dfp[k] = -self.gamma * acc + chi * f[i * m + j];
+                k += 1;
             }
         }
         ds[m + np] = -chi * z;
@@ -272,11 +306,11 @@ impl LeastSquares {
 
 impl Estimator for LeastSquares {
     fn memory(&self, out: &mut Vec<f64>) {
-        self.eig.memory(out);
+        self.tri.memory(out);
     }
 
     fn set_memory(&mut self, m: &[f64]) {
-        self.eig.set_memory(m);
+        self.tri.set_memory(m);
     }
 
     fn state_dim(&self) -> usize {

@@ -25,7 +25,9 @@
 //! [`KreisselmeierDrem`] ("kreisselmeier+drem") and [`FiniteTime`] ("finite-time", least
 //! squares over the growing window), and [`Fixed`] (a given η̂, for the reconstruction after a batch fit). The eigen-solver behind the
 //! spectral norm and the division-free adjugates is [`JacobiEigen`]. Over a whole log, in
-//! batch: [`NormalEquations`] (least squares from the normal equations, one pass).
+//! batch: [`NormalEquations`] (least squares from the normal equations, one pass). LS and
+//! LS+DREM take `‖F‖₂`, `det` and the adjugate from [`Tridiagonal`] (a Householder reduction,
+//! no eigenvectors).
 
 mod batch;
 mod config;
@@ -36,6 +38,7 @@ mod gradient;
 pub(crate) mod jacobi;
 mod kreisselmeier;
 mod least_squares;
+pub(crate) mod tridiagonal;
 
 pub use batch::{
     BatchError, BatchFit, BatchOptions, NormalEquations, ResidualPass, RssSource,
@@ -56,6 +59,7 @@ pub use jacobi::{
 };
 pub use kreisselmeier::{KreisselmeierDrem, KreisselmeierDremConfig};
 pub use least_squares::{LeastSquares, LeastSquaresConfig};
+pub use tridiagonal::{Tridiagonal, TridiagonalStats};
 
 /// A continuous-time estimator of the constant η in `Y(t) = ψ(t) η`.
 pub trait Estimator {

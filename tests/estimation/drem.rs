@@ -63,8 +63,9 @@ fn drem_identity_with_f0(f0: f64) {
         let delta = sim.est.extended_regression(s, &mut ycal);
         let ls = sim.est.least_squares();
         let zf0 = ls.z(s) * ls.f0();
-        let min_a = ls
-            .jacobi()
+        let mut eig = gpebo::estimation::JacobiEigen::new(3);
+        eig.decompose_packed(ls.f_packed(s));
+        let min_a = eig
             .eigenvalues()
             .iter()
             .map(|mu| 1.0 - zf0 * mu)
@@ -124,15 +125,17 @@ fn subset_overrides_only_chosen_entries() {
 }
 
 #[test]
-fn warm_start_cuts_sweeps() {
+fn warm_start_cuts_newton_steps() {
     let mut sweeps = [0.0; 2];
     for (k, warm) in [true, false].into_iter().enumerate() {
         let mut est = drem(None, vec![0.0; 3]);
-        est.least_squares_mut().jacobi_mut().set_warm_start(warm);
+        est.least_squares_mut()
+            .tridiagonal_mut()
+            .set_warm_start(warm);
         let mut sim = RegressionSim::new(est, &ETA3, 1, psi3);
         sim.run(1e-2, 5.0, 5.0, |_, _, _| {});
-        let st = sim.est.least_squares().jacobi().stats();
-        sweeps[k] = st.sweeps as f64 / st.calls as f64;
+        let st = sim.est.least_squares().tridiagonal().stats();
+        sweeps[k] = st.newton_steps as f64 / st.eigenvalue_calls as f64;
     }
     assert!(
         sweeps[0] < sweeps[1],

@@ -10,3 +10,4 @@ mod gradient;
 mod jacobi;
 mod kreisselmeier;
 mod least_squares;
+mod tridiagonal;

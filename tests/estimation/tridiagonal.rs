@@ -1,0 +1,320 @@
+//! The tridiagonal reduction against nalgebra: `λ_max`, `det(I − cF)` and `adj(I − cF) w`
+//! (cofactor expansion, an independent route), singular and clustered matrices, the warm
+//! start, scales near the ends of the exponent range, and non-finite input.
+
+use gpebo::estimation::Tridiagonal;
+use nalgebra::{DMatrix, SymmetricEigen};
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+fn random_orthogonal(m: usize, rng: &mut Lcg) -> DMatrix<f64> {
+    DMatrix::from_fn(m, m, |_, _| rng.next()).qr().q()
+}
+
+/// `Q diag(lambda) Qᵀ` as a row-major vector.
+fn with_spectrum(lambda: &[f64], rng: &mut Lcg) -> Vec<f64> {
+    let m = lambda.len();
+    let q = random_orthogonal(m, rng);
+    let f = &q * DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(lambda)) * q.transpose();
+    let mut out = vec![0.0; m * m];
+    for i in 0..m {
+        for j in 0..m {
+            // Exactly symmetric: the reduction reads the upper triangle only anyway.
+            out[i * m + j] = f[(i.min(j), i.max(j))];
+        }
+    }
+    out
+}
+
+fn random_symmetric(m: usize, rng: &mut Lcg) -> Vec<f64> {
+    let mut a = vec![0.0; m * m];
+    for i in 0..m {
+        for j in i..m {
+            let v = rng.next();
+            a[i * m + j] = v;
+            a[j * m + i] = v;
+        }
+    }
+    a
+}
+
+fn lambda_max_nalgebra(m: usize, f: &[f64]) -> f64 {
+    let e = SymmetricEigen::new(DMatrix::from_row_slice(m, m, f));
+    e.eigenvalues
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn norm_inf(m: usize, f: &[f64]) -> f64 {
+    (0..m)
+        .map(|i| (0..m).map(|j| f[i * m + j].abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+}
+
+/// `adj(A)` by cofactors (each a determinant of a minor by nalgebra's LU), and `det A`.
+fn adjugate_by_cofactors(m: usize, a: &[f64]) -> (DMatrix<f64>, f64) {
+    let am = DMatrix::from_row_slice(m, m, a);
+    let det = am.clone().determinant();
+    if m == 1 {
+        return (DMatrix::from_element(1, 1, 1.0), det);
+    }
+    let adj = DMatrix::from_fn(m, m, |i, j| {
+        // adj_ij = (−1)^{i+j} det(A without row j, column i)
+        let minor = am.clone().remove_row(j).remove_column(i);
+        let s = if (i + j) % 2 == 0 { 1.0 } else { -1.0 };
+        s * minor.determinant()
+    });
+    (adj, det)
+}
+
+/// `det(I − cF)` and `adj(I − cF) w` through the reduction.
+fn through_reduction(tri: &mut Tridiagonal, m: usize, c: f64, w: &[f64]) -> (Vec<f64>, f64) {
+    let mut x = w.to_vec();
+    tri.apply_qt(&mut x);
+    let mut y = vec![0.0; m];
+    let det = tri.shifted_adjugate(c, &x, &mut y);
+    tri.apply_q(&mut y);
+    (y, det)
+}
+
+#[test]
+fn largest_eigenvalue_matches_nalgebra_for_random_matrices() {
+    let mut rng = Lcg(7);
+    for m in 1..=12 {
+        for _ in 0..40 {
+            let f = random_symmetric(m, &mut rng);
+            let mut tri = Tridiagonal::new(m);
+            tri.reduce(&f);
+            let got = tri.max_eigenvalue();
+            let want = lambda_max_nalgebra(m, &f);
+            let tol = 64.0 * f64::EPSILON * norm_inf(m, &f);
+            assert!((got - want).abs() <= tol, "m = {m}: {got} vs {want}");
+            assert!(tri.stats().newton_steps < 60, "{:?}", tri.stats());
+        }
+    }
+}
+
+#[test]
+fn the_diagonal_and_off_diagonal_have_the_spectrum_of_the_input() {
+    // T is similar to F: its eigenvalues (from nalgebra on the tridiagonal) are F's.
+    let mut rng = Lcg(11);
+    for m in [2, 3, 5, 8] {
+        let f = random_symmetric(m, &mut rng);
+        let mut tri = Tridiagonal::new(m);
+        tri.reduce(&f);
+        let (al, be) = (tri.diagonal(), tri.off_diagonal());
+        assert_eq!(be.len(), m - 1);
+        let t = DMatrix::from_fn(m, m, |i, j| {
+            if i == j {
+                al[i]
+            } else if i + 1 == j {
+                be[i]
+            } else if j + 1 == i {
+                be[j]
+            } else {
+                0.0
+            }
+        });
+        let mut et: Vec<f64> = SymmetricEigen::new(t).eigenvalues.iter().copied().collect();
+        let mut ef: Vec<f64> = SymmetricEigen::new(DMatrix::from_row_slice(m, m, &f))
+            .eigenvalues
+            .iter()
+            .copied()
+            .collect();
+        et.sort_by(f64::total_cmp);
+        ef.sort_by(f64::total_cmp);
+        for (a, b) in et.iter().zip(&ef) {
+            assert!((a - b).abs() < 1e-13 * norm_inf(m, &f), "{et:?} vs {ef:?}");
+        }
+    }
+}
+
+#[test]
+fn repeated_and_clustered_top_eigenvalues_are_found() {
+    let mut rng = Lcg(3);
+    let spectra: &[&[f64]] = &[
+        &[1.0, 1.0, 1.0, 0.5, 0.2, 0.1, 0.05, 1e-6],
+        &[
+            1.0,
+            1.0 - 1e-13,
+            1.0 - 1e-10,
+            1.0 - 1e-7,
+            1.0 - 1e-4,
+            0.3,
+            1e-9,
+            1e-12,
+        ],
+        &[2.0; 6],
+        &[1e3, 20.0, 1.3, 1e-2, 4.8e-4, 1.8e-6, 1.1e-7, 1.7e-12],
+    ];
+    for spec in spectra {
+        let m = spec.len();
+        let f = with_spectrum(spec, &mut rng);
+        let mut tri = Tridiagonal::new(m);
+        tri.reduce(&f);
+        let got = tri.max_eigenvalue();
+        let want = spec.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            (got - want).abs() <= 64.0 * f64::EPSILON * want,
+            "{spec:?}: {got} vs {want}"
+        );
+        assert!(tri.stats().newton_steps < 90, "{spec:?}: {:?}", tri.stats());
+    }
+}
+
+#[test]
+fn determinant_and_adjugate_match_cofactors_also_when_singular() {
+    let mut rng = Lcg(5);
+    for m in 1..=7 {
+        for case in 0..12 {
+            // F with eigenvalues in (0, 1/c]; some exactly 1/c makes I − cF singular.
+            let c = 0.5 + 0.25 * case as f64;
+            let mut spec: Vec<f64> = (0..m).map(|_| (0.5 + 0.5 * rng.next()) / c).collect();
+            if case % 3 == 1 {
+                spec[0] = 1.0 / c;
+            }
+            if case % 3 == 2 && m >= 2 {
+                spec[0] = 1.0 / c;
+                spec[1] = 1.0 / c;
+            }
+            let f = with_spectrum(&spec, &mut rng);
+            let a: Vec<f64> = (0..m * m)
+                .map(|k| f64::from(u8::from(k / m == k % m)) - c * f[k])
+                .collect();
+            let (adj, det_ref) = adjugate_by_cofactors(m, &a);
+            let w: Vec<f64> = (0..m).map(|_| rng.next()).collect();
+            let want = &adj * nalgebra::DVector::from_row_slice(&w);
+            let mut tri = Tridiagonal::new(m);
+            tri.reduce(&f);
+            let (got, det) = through_reduction(&mut tri, m, c, &w);
+            assert!(
+                (det - det_ref).abs() < 1e-13,
+                "m {m} case {case}: det {det} vs {det_ref}"
+            );
+            for i in 0..m {
+                assert!(
+                    (got[i] - want[i]).abs() < 1e-13,
+                    "m {m} case {case}: adj w [{i}] {} vs {}",
+                    got[i],
+                    want[i]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_zero_matrix_and_i_minus_i_give_zero_adjugate_and_determinant() {
+    // DREM at t = 0: F = I/f0, c = f0, so I − cF = 0 exactly.
+    for m in 1..=6 {
+        let f0 = 10.0;
+        let mut f = vec![0.0; m * m];
+        for i in 0..m {
+            f[i * m + i] = 1.0 / f0;
+        }
+        let mut tri = Tridiagonal::new(m);
+        tri.reduce(&f);
+        assert_eq!(tri.max_eigenvalue(), 0.1);
+        let w = vec![1.0; m];
+        let (y, det) = through_reduction(&mut tri, m, f0, &w);
+        assert_eq!(det, 0.0);
+        // adj(0) = 0 for m ≥ 2, and 1 for m = 1.
+        let want = if m == 1 { 1.0 } else { 0.0 };
+        assert!(y.iter().all(|&v| v == want), "{y:?}");
+        let mut zero = Tridiagonal::new(m);
+        zero.reduce(&vec![0.0; m * m]);
+        assert_eq!(zero.max_eigenvalue(), 0.0);
+    }
+}
+
+#[test]
+fn scale_does_not_matter_near_the_ends_of_the_exponent_range() {
+    let mut rng = Lcg(13);
+    let base = random_symmetric(6, &mut rng);
+    let want = lambda_max_nalgebra(6, &base);
+    for scale in [1e-300, 1e-150, 1.0, 1e150, 1e300] {
+        let f: Vec<f64> = base.iter().map(|v| v * scale).collect();
+        let mut tri = Tridiagonal::new(6);
+        tri.reduce(&f);
+        let got = tri.max_eigenvalue() / scale;
+        assert!(
+            (got - want).abs() < 1e-13 * norm_inf(6, &base),
+            "scale {scale:e}: {got} vs {want}"
+        );
+    }
+}
+
+#[test]
+fn non_finite_input_gives_nan_and_a_cold_start_after() {
+    let mut tri = Tridiagonal::new(3);
+    let mut f = vec![1.0, 0.2, 0.0, 0.2, 2.0, 0.1, 0.0, 0.1, 3.0];
+    tri.reduce(&f);
+    let good = tri.max_eigenvalue();
+    f[4] = f64::NAN;
+    tri.reduce(&f);
+    assert!(tri.max_eigenvalue().is_nan());
+    f[4] = 2.0;
+    tri.reduce(&f);
+    let before = tri.stats().cold_starts;
+    assert_eq!(tri.max_eigenvalue(), good);
+    assert_eq!(tri.stats().cold_starts, before + 1);
+    f[0] = f64::INFINITY;
+    tri.reduce(&f);
+    assert!(tri.max_eigenvalue().is_nan());
+}
+
+/// Along a slowly changing matrix the warm start needs few Laguerre steps, agrees with a
+/// cold start to rounding, and its memory restores an identical continuation.
+#[test]
+fn warm_start_is_cheap_accurate_and_restorable() {
+    let mut rng = Lcg(17);
+    let m = 8;
+    let q = random_orthogonal(m, &mut rng);
+    let spectrum = |t: f64| -> Vec<f64> {
+        (0..m)
+            .map(|i| (1.0 + i as f64) * (1.0 + 0.3 * (t + i as f64).sin()))
+            .collect()
+    };
+    let at = |t: f64| -> Vec<f64> {
+        let d = nalgebra::DVector::from_vec(spectrum(t));
+        let f = &q * DMatrix::from_diagonal(&d) * q.transpose();
+        (0..m * m).map(|k| f[(k / m, k % m)]).collect()
+    };
+    let mut warm = Tridiagonal::new(m);
+    let mut cold = Tridiagonal::new(m);
+    cold.set_warm_start(false);
+    let mut memory = Vec::new();
+    let mut resumed = None;
+    for k in 0..400 {
+        let f = at(k as f64 * 1e-3);
+        warm.reduce(&f);
+        cold.reduce(&f);
+        let (a, b) = (warm.max_eigenvalue(), cold.max_eigenvalue());
+        assert!((a - b).abs() < 32.0 * f64::EPSILON * a, "{k}: {a} vs {b}");
+        if k == 200 {
+            warm.memory(&mut memory);
+            let mut r = Tridiagonal::new(m);
+            assert_eq!(r.set_memory(&memory), 2);
+            resumed = Some(r);
+        } else if let Some(r) = resumed.as_mut() {
+            r.reduce(&f);
+            assert_eq!(r.max_eigenvalue().to_bits(), a.to_bits(), "{k}");
+        }
+    }
+    let (w, c) = (warm.stats(), cold.stats());
+    let per =
+        |s: gpebo::estimation::TridiagonalStats| s.newton_steps as f64 / s.eigenvalue_calls as f64;
+    assert!(per(w) < 3.5, "warm {w:?}");
+    assert!(per(w) < per(c), "warm {w:?} vs cold {c:?}");
+    assert_eq!(w.cold_starts, 1, "{w:?}");
+}
