@@ -800,18 +800,29 @@ impl<'a> Plan<'a> {
             "estimate (theta, z_hat, x_hat): {est_a} arithmetic + {est_c} calls\n"
         ));
         let jacobi_in_estimate = matches!(self.est, Est::FiniteTime { .. });
-        out.push_str(&format!(
-            "derivative (tape, xi', Phi', estimator{}): {der_a} arithmetic + {der_c} calls as written{}\n",
-            if self.jacobi().is_some() && !jacobi_in_estimate { " incl. Jacobi" } else { "" },
-            if self.jacobi().is_some() {
-                if jacobi_in_estimate {
-                    " (the finite-time estimator's Jacobi is in the estimate, a sweep counted once)"
+        let (incl, note) = if self.est.reduces() {
+            (
+                " incl. the tridiagonal reduction",
+                if self.est.has_max_eigenvalue() {
+                    " (a Laguerre step for the largest eigenvalue counted once)"
                 } else {
-                    " (a Jacobi sweep counted once)"
-                }
+                    ""
+                },
+            )
+        } else if self.jacobi().is_some() {
+            if jacobi_in_estimate {
+                (
+                    "",
+                    " (the finite-time estimator's Jacobi is in the estimate, a sweep counted once)",
+                )
             } else {
-                ""
+                (" incl. Jacobi", " (a Jacobi sweep counted once)")
             }
+        } else {
+            ("", "")
+        };
+        out.push_str(&format!(
+            "derivative (tape, xi', Phi', estimator{incl}): {der_a} arithmetic + {der_c} calls as written{note}\n"
         ));
         let evals = match self.opts.method {
             StepMethod::Rk4 => 4,

@@ -201,15 +201,19 @@ impl Tridiagonal {
     fn reduce_sized(&mut self, m: usize, full: &[f64]) {
         let a = &mut self.a[..m * m];
         let full = &full[..m * m];
-        let mut amax = 0.0_f64;
+        // The largest |entry| in four independent chains (max is exact in any order).
+        let mut amax = [0.0_f64; 4];
+        let mut lane = 0;
         for i in 0..m {
             for j in i..m {
                 let v = full[i * m + j];
                 a[i * m + j] = v;
                 a[j * m + i] = v;
-                amax = amax.max(v.abs());
+                amax[lane] = amax[lane].max(v.abs());
+                lane = (lane + 1) & 3;
             }
         }
+        let amax = amax[0].max(amax[1]).max(amax[2].max(amax[3]));
         // Far from 1 (where Σx² of a column could underflow or overflow), scale by a power
         // of two, exactly; in between, scaling changes no bit, so it is not done.
         let mut up = 1.0;
