@@ -438,7 +438,7 @@ impl Est {
                 let m = eta0.len();
                 let np = packed_len(m);
                 gramian(em, m, Some(*a), false, s, y, psi, ds);
-                let eig = jacobi(em, m, &|i, j| V::n(s(packed_index(m, i, j))), true);
+                let eig = jacobi(em, m, &|i, j| V::n(s(packed_index(m, i, j))));
                 let lam: Vec<V> = eig.lambda.iter().map(|l| V::n(l.clone())).collect();
                 let q: Vec<V> = (0..m).map(|i| V::n(s(np + i))).collect();
                 drem_tail(em, &lam, &q, &eig, idx, gammas, s, ds, np + m);
@@ -711,10 +711,10 @@ fn drem_tail(
 }
 
 /// The warm-started Jacobi decomposition of the symmetric `f` (the runtime's
-/// `JacobiEigen::decompose` with the absolute threshold), on locals `ja_i_j` (upper triangle
+/// `JacobiEigen::decompose` with the relative threshold), on locals `ja_i_j` (upper triangle
 /// of the working matrix) and `jv_i_j` (rows of `V = Qᵀ`), with the basis kept in
 /// `st.jv`, `st.jhave`, `st.jwarm`.
-fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) -> Eigen {
+fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Eigen {
     let a = |i: usize, j: usize| format!("ja_{}_{}", i.min(j), i.max(j));
     let v = |i: usize, j: usize| format!("jv_{i}_{j}");
     let full = |em: &Em, i: usize, j: usize| em.atom(&f(i.min(j), i.max(j)));
@@ -816,13 +816,6 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) 
         format!("while j_sweeps < {MAX_SWEEPS}")
     });
     let eps = em.eps();
-    if !relative {
-        let mut tol = em.call("fabs", &[&a(0, 0)]);
-        for k in 1..m {
-            tol = em.call("fmax", &[&tol, &em.call("fabs", &[&a(k, k)])]);
-        }
-        em.decl("j_tol", &format!("{eps} * {tol}"));
-    }
     if em.c() {
         em.line(format!("{int} j_rot = 0;"));
     } else {
@@ -832,7 +825,7 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) 
     let two = em.lit(2.0);
     let four = em.lit(4.0);
     for (p, r) in round_robin_pairs(m) {
-        if relative {
+        {
             // The runtime's `needs_rotation`: |a_pr| > ε sqrt(|a_pp a_rr|), tested on squares,
             // without squaring where a_pr² underflows; NaN never rotates.
             em.open("");
@@ -861,8 +854,6 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) 
                 ));
                 em.if_("jneed");
             }
-        } else {
-            em.if_(&format!("{} > j_tol", em.call("fabs", &[&a(p, r)])));
         }
         em.decl("apr", &a(p, r));
         em.decl("app", &a(p, p));
@@ -932,9 +923,7 @@ fn jacobi(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V, relative: bool) 
         }
         em.set("j_rot", "j_rot + 1");
         em.close();
-        if relative {
-            em.close();
-        }
+        em.close();
     }
     em.if_("j_rot == 0");
     em.line("break;");
@@ -1068,12 +1057,9 @@ fn finite_time_estimate(
             );
         }
     }
-    let eig = jacobi(
-        em,
-        m,
-        &|i, j| V::n(format!("ft_a_{}_{}", i.min(j), i.max(j))),
-        true,
-    );
+    let eig = jacobi(em, m, &|i, j| {
+        V::n(format!("ft_a_{}_{}", i.min(j), i.max(j)))
+    });
     let mut lmax = em.lit(f64::NEG_INFINITY);
     for l in &eig.lambda {
         lmax = em.call("fmax", &[&lmax, l]);
