@@ -28,6 +28,7 @@ pub fn packed_index(m: usize, i: usize, j: usize) -> usize {
 }
 
 /// Expand a packed upper triangle into a full row-major symmetric matrix.
+#[inline]
 pub fn unpack_symmetric(m: usize, packed: &[f64], full: &mut [f64]) {
     debug_assert_eq!(packed.len(), packed_len(m));
     debug_assert_eq!(full.len(), m * m);

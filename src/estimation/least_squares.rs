@@ -1,6 +1,6 @@
 //! Least-squares estimator with bounded-gain forgetting (the paper's Appendix A).
 
-use super::jacobi::{packed_index, packed_len};
+use super::jacobi::{packed_index, packed_len, unpack_symmetric};
 use super::tridiagonal::Tridiagonal;
 use super::{
     check_dim, check_finite_vec, check_non_negative, check_positive, Estimator,
@@ -239,14 +239,7 @@ impl LeastSquares {
         let fp = &s[m..m + np];
         let z = s[m + np];
         let f = &mut self.f_full[..m * m];
-        let mut k = 0;
-        for i in 0..m {
-            for j in i..m {
-                f[i * m + j] = fp[k];
-                f[j * m + i] = fp[k];
-                k += 1;
-            }
-        }
+        unpack_symmetric(m, fp, f);
         let psi = &psi[..p * m];
         let b = &mut self.b[..p * m];
 

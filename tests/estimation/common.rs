@@ -92,3 +92,34 @@ impl<E: Estimator, F: FnMut(f64, &mut [f64])> OdeSystem for RegressionSim<E, F> 
         self.est.derivative(x, &self.y, &self.psi, dx);
     }
 }
+
+/// Small deterministic generator (the tests must not depend on a RNG crate).
+pub struct Lcg(pub u64);
+impl Lcg {
+    /// Uniform in [−1, 1).
+    pub fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+/// A random symmetric `m × m` matrix (row-major), entries in [−1, 1).
+pub fn random_symmetric(m: usize, rng: &mut Lcg) -> Vec<f64> {
+    let mut a = vec![0.0; m * m];
+    for i in 0..m {
+        for j in i..m {
+            let v = rng.next();
+            a[i * m + j] = v;
+            a[j * m + i] = v;
+        }
+    }
+    a
+}
+
+/// A random orthogonal matrix (nalgebra's QR of a random matrix).
+pub fn random_orthogonal(m: usize, rng: &mut Lcg) -> nalgebra::DMatrix<f64> {
+    nalgebra::DMatrix::from_fn(m, m, |_, _| rng.next()).qr().q()
+}

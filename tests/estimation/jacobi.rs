@@ -1,42 +1,13 @@
 //! Jacobi eigen-solver vs nalgebra, and division-free adjugates vs cofactor
 //! expansion, including singular matrices.
 
+use super::common::{random_orthogonal, random_symmetric, Lcg};
 use gpebo::estimation::{
     adjugate_apply, eigen_cofactors, pack_upper, packed_index, packed_len, unpack_symmetric,
     JacobiEigen,
 };
 use nalgebra::{DMatrix, SymmetricEigen};
 use proptest::prelude::*;
-
-/// Small deterministic generator (the tests must not depend on a RNG crate).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-fn random_symmetric(m: usize, rng: &mut Lcg) -> Vec<f64> {
-    let mut a = vec![0.0; m * m];
-    for i in 0..m {
-        for j in i..m {
-            let v = rng.next();
-            a[i * m + j] = v;
-            a[j * m + i] = v;
-        }
-    }
-    a
-}
-
-/// Random orthogonal matrix via Gram–Schmidt of a random matrix (nalgebra QR).
-fn random_orthogonal(m: usize, rng: &mut Lcg) -> DMatrix<f64> {
-    let g = DMatrix::from_fn(m, m, |_, _| rng.next());
-    g.qr().q()
-}
 
 /// det by Laplace expansion along the first row (reference, tiny m only).
 fn det_laplace(m: usize, a: &[f64]) -> f64 {

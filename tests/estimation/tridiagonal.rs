@@ -2,23 +2,9 @@
 //! (cofactor expansion, an independent route), singular and clustered matrices, the warm
 //! start, scales near the ends of the exponent range, and non-finite input.
 
+use super::common::{random_orthogonal, random_symmetric, Lcg};
 use gpebo::estimation::Tridiagonal;
 use nalgebra::{DMatrix, SymmetricEigen};
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-fn random_orthogonal(m: usize, rng: &mut Lcg) -> DMatrix<f64> {
-    DMatrix::from_fn(m, m, |_, _| rng.next()).qr().q()
-}
 
 /// `Q diag(lambda) Qᵀ` as a row-major vector.
 fn with_spectrum(lambda: &[f64], rng: &mut Lcg) -> Vec<f64> {
@@ -33,18 +19,6 @@ fn with_spectrum(lambda: &[f64], rng: &mut Lcg) -> Vec<f64> {
         }
     }
     out
-}
-
-fn random_symmetric(m: usize, rng: &mut Lcg) -> Vec<f64> {
-    let mut a = vec![0.0; m * m];
-    for i in 0..m {
-        for j in i..m {
-            let v = rng.next();
-            a[i * m + j] = v;
-            a[j * m + i] = v;
-        }
-    }
-    a
 }
 
 fn lambda_max_nalgebra(m: usize, f: &[f64]) -> f64 {
