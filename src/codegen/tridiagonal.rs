@@ -20,6 +20,23 @@ pub(crate) struct Tri {
     v: Vec<Vec<String>>,
 }
 
+/// The runtime's `dot2` order: the even terms and the odd terms each summed left to right,
+/// then added.
+fn sum2(terms: &[String]) -> String {
+    let even: Vec<&str> = terms.iter().step_by(2).map(String::as_str).collect();
+    let odd: Vec<&str> = terms
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(String::as_str)
+        .collect();
+    if odd.is_empty() {
+        even.join(" + ")
+    } else {
+        format!("({}) + ({})", even.join(" + "), odd.join(" + "))
+    }
+}
+
 fn a(i: usize, j: usize) -> String {
     format!("ta_{}_{}", i.min(j), i.max(j))
 }
@@ -66,7 +83,7 @@ pub(crate) fn reduce(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Tr
         em.decl_mut(&v0, &zero);
         let sq: Vec<String> = (n0 + 1..m).map(|j| format!("{0} * {0}", a(k, j))).collect();
         let sig = format!("ts{k}");
-        em.decl(&sig, &sq.join(" + "));
+        em.decl(&sig, &sum2(&sq));
         let mut vk = vec![String::new(); m];
         vk[n0] = v0.clone();
         for (j, e) in vk.iter_mut().enumerate().skip(n0 + 1) {
@@ -94,13 +111,10 @@ pub(crate) fn reduce(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Tr
             let terms: Vec<String> = (n0..m)
                 .map(|j| format!("{} * {}", a(i, j), vk[j]))
                 .collect();
-            em.decl(
-                &format!("tp{i}"),
-                &format!("{tk} * ({})", terms.join(" + ")),
-            );
+            em.decl(&format!("tp{i}"), &format!("{tk} * ({})", sum2(&terms)));
         }
         let pv: Vec<String> = (n0..m).map(|i| format!("tp{i} * {}", vk[i])).collect();
-        em.decl("tpv", &pv.join(" + "));
+        em.decl("tpv", &sum2(&pv));
         em.decl("tk", &format!("{} * {tk} * tpv", em.lit(0.5)));
         for i in n0..m {
             em.decl(&format!("tw{i}"), &format!("tp{i} - tk * {}", vk[i]));

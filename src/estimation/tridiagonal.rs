@@ -227,10 +227,10 @@ impl Tridiagonal {
         for k in 0..m.saturating_sub(2) {
             let n0 = k + 1;
             let x0 = a[k * m + n0];
-            let mut sigma = 0.0;
-            for &x in &a[k * m + n0 + 1..(k + 1) * m] {
-                sigma += x * x;
-            }
+            let sigma = dot2(
+                &a[k * m + n0 + 1..(k + 1) * m],
+                &a[k * m + n0 + 1..(k + 1) * m],
+            );
             let hv = &mut self.hv[k * m..(k + 1) * m];
             if sigma == 0.0 {
                 // Column already reduced: H_k = I.
@@ -255,17 +255,10 @@ impl Tridiagonal {
             // p = τ S v on the trailing block S = a[n0.., n0..].
             let p = &mut self.p[n0..m];
             for (pi, row) in p.iter_mut().zip(a[n0 * m..].chunks_exact(m)) {
-                let mut s = 0.0;
-                for (x, y) in row[n0..].iter().zip(v) {
-                    s += x * y;
-                }
-                *pi = tau * s;
+                *pi = tau * dot2(&row[n0..], v);
             }
             // w = p − (τ/2)(pᵀv) v, stored over p.
-            let mut pv = 0.0;
-            for (x, y) in p.iter().zip(v) {
-                pv += x * y;
-            }
+            let pv = dot2(p, v);
             let kk = 0.5 * tau * pv;
             for (pi, &vi) in p.iter_mut().zip(v) {
                 *pi -= kk * vi;
@@ -514,4 +507,20 @@ fn char_poly(sal: &[f64], sb2: &[f64], x: f64) -> (f64, f64, f64, bool) {
         (p0, p1, q0, q1, r0, r1) = (p1, p2, q1, q2, r1, r2);
     }
     (p1, q1, r1, above)
+}
+
+/// `Σ x_i y_i` in two chains (even and odd i), added at the end: half the latency of one
+/// chain. The generated code sums in the same order.
+#[inline(always)]
+fn dot2(x: &[f64], y: &[f64]) -> f64 {
+    let (mut e, mut o) = (0.0, 0.0);
+    let mut it = x.iter().zip(y);
+    while let Some((a, b)) = it.next() {
+        e += a * b;
+        match it.next() {
+            Some((a, b)) => o += a * b,
+            None => break,
+        }
+    }
+    e + o
 }
