@@ -7,7 +7,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::emit::{Em, V};
-use crate::estimation::tridiagonal::{MAX_NEWTON, MIN_MARGIN, SCALE_HIGH, SCALE_LOW};
+use crate::estimation::tridiagonal::{MAX_STEPS, MIN_MARGIN, SCALE_HIGH, SCALE_LOW};
 
 /// The names the reduction leaves: `T`'s diagonal and off-diagonal, and the reflectors.
 pub(crate) struct Tri {
@@ -248,9 +248,9 @@ pub(crate) fn max_eigenvalue(em: &mut Em, tri: &Tri) -> String {
     em.close();
     em.close();
     if em.c() {
-        em.open(format!("for (int tit = 0; tit < {MAX_NEWTON}; tit++)"));
+        em.open(format!("for (int tit = 0; tit < {MAX_STEPS}; tit++)"));
     } else {
-        em.open(format!("for _ in 0..{MAX_NEWTON}"));
+        em.open(format!("for _ in 0..{MAX_STEPS}"));
     }
     em.decl_mut("cp0", &em.lit(1.0));
     em.decl_mut("cp1", "tal0 - tx");

@@ -59,7 +59,7 @@ pub use jacobi::{
 };
 pub use kreisselmeier::{KreisselmeierDrem, KreisselmeierDremConfig};
 pub use least_squares::{LeastSquares, LeastSquaresConfig};
-pub use tridiagonal::{Tridiagonal, TridiagonalStats};
+pub use tridiagonal::{Tridiagonal, TridiagonalStats, MAX_STEPS, MIN_MARGIN};
 
 /// A continuous-time estimator of the constant η in `Y(t) = ψ(t) η`.
 pub trait Estimator {

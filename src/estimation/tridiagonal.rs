@@ -1,12 +1,12 @@
 //! Householder reduction of a small symmetric matrix to tridiagonal form, and what the
-//! least-squares estimators need of it: the largest eigenvalue (a warm-started Newton
+//! least-squares estimators need of it: the largest eigenvalue (a warm-started Laguerre
 //! iteration on the characteristic polynomial) and, for `I − cT`, the determinant and the
 //! adjugate applied to a vector, by continuants and without any division.
 //!
 //! Why not the Jacobi solver ([`super::JacobiEigen`]) here: LS needs only `λ_max(F)`, and
 //! DREM only `det(I − c F)` and `adj(I − c F) v`, never the eigenvectors. The reduction
 //! `F = Q T Qᵀ` costs a fixed ≈ (4/3) m³ flops with no iteration; everything after it is
-//! O(m) per Newton step. On the magnetic levitation (m = 8) the warm-started Jacobi solver
+//! O(m) per Laguerre step. On the magnetic levitation (m = 8) the warm-started Jacobi solver
 //! needed 1.5 sweeps and 22 rotations per call, 2–3 times that arithmetic, and its
 //! rotations are a chain of divisions and square roots.
 //!
@@ -28,9 +28,9 @@ pub const SCALE_LOW: f64 = 3.8725919148493183e-121; // 2^-400
 /// See [`SCALE_LOW`].
 pub const SCALE_HIGH: f64 = 2.5822498780869086e120; // 2^400
 
-/// Newton steps at most per largest-eigenvalue computation (a cold start from the
+/// Laguerre steps at most per largest-eigenvalue computation (a cold start from the
 /// Gershgorin bound on a matrix with clustered eigenvalues takes tens).
-pub const MAX_NEWTON: u32 = 100;
+pub const MAX_STEPS: u32 = 100;
 
 /// The smallest warm-start margin, as a fraction of `‖T‖∞` (see
 /// [`Tridiagonal::max_eigenvalue`]).
@@ -43,8 +43,8 @@ pub struct TridiagonalStats {
     pub reductions: u64,
     /// Largest-eigenvalue computations.
     pub eigenvalue_calls: u64,
-    /// Newton steps (characteristic-polynomial evaluations), summed over calls.
-    pub newton_steps: u64,
+    /// Laguerre steps (characteristic-polynomial evaluations), summed over calls.
+    pub laguerre_steps: u64,
     /// Calls that started from the Gershgorin bound (no usable warm start).
     pub cold_starts: u64,
 }
@@ -90,7 +90,7 @@ pub struct Tridiagonal {
     phi: Vec<f64>,
     /// Suffix sums of the adjugate product.
     sfx: Vec<f64>,
-    /// `α_i / s` and `(β_i / s)²` for the Newton iteration.
+    /// `α_i / s` and `(β_i / s)²` for the Laguerre iteration.
     sal: Vec<f64>,
     sb2: Vec<f64>,
     /// The last `λ_max` (NaN: none, start cold).
@@ -332,16 +332,17 @@ impl Tridiagonal {
 
     /// The largest eigenvalue of the last reduced matrix.
     ///
-    /// Newton's iteration on `p(x) = det(T − x I)` from above: for a polynomial with real
-    /// roots it decreases monotonically to the largest root. The start is the last call's
-    /// value raised by a margin, when the signs of the leading minors prove it above every
-    /// eigenvalue (else the margin is quadrupled, up to the Gershgorin bound). The margin
-    /// follows the changes between calls: twice the last change, or half the last margin,
-    /// at least [`MIN_MARGIN`]`·‖T‖∞`. Where the steps shrink slowly (a cluster of r
-    /// eigenvalues makes Newton linear with ratio (r−1)/r), the step is multiplied by the
-    /// estimated r and kept only if the next point is still above. Stops when a step is
-    /// under `4ε‖T‖∞`. `T` is scaled by a power of two (exactly) so the minors neither
-    /// overflow nor underflow for the sizes estimators use.
+    /// Laguerre's iteration on `p(x) = det(T − x I)` from above (Press et al., *Numerical
+    /// Recipes*, 3rd ed., §9.5): for a polynomial with real roots it decreases
+    /// monotonically to the largest root, cubically for a simple one (Newton's iteration
+    /// would be linear, ratio (r−1)/r, on the clusters of r eigenvalues that unexcited
+    /// directions of `F` form). The start is the last call's value raised by a margin, when
+    /// the signs of the leading minors prove it above every eigenvalue (else the margin is
+    /// quadrupled, up to the Gershgorin bound). The margin follows the changes between
+    /// calls: twice the last change, or half the last margin, at least
+    /// [`MIN_MARGIN`]`·‖T‖∞`. Stops when a step is under `4ε‖T‖∞`, after at most
+    /// [`MAX_STEPS`] evaluations. `T` is scaled by a power of two (exactly) so the minors
+    /// neither overflow nor underflow for the sizes estimators use.
     pub fn max_eigenvalue(&mut self) -> f64 {
         let m = self.m;
         self.stats.eigenvalue_calls += 1;
@@ -392,8 +393,8 @@ impl Tridiagonal {
             self.stats.cold_starts += 1;
         }
         let n = m as f64;
-        for _ in 0..MAX_NEWTON {
-            self.stats.newton_steps += 1;
+        for _ in 0..MAX_STEPS {
+            self.stats.laguerre_steps += 1;
             let (p, q, r, above) = char_poly(&self.sal[..m], &self.sb2[..m], x);
             if !above {
                 if warm {

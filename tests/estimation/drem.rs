@@ -125,7 +125,7 @@ fn subset_overrides_only_chosen_entries() {
 }
 
 #[test]
-fn warm_start_cuts_newton_steps() {
+fn warm_start_cuts_laguerre_steps() {
     let mut sweeps = [0.0; 2];
     for (k, warm) in [true, false].into_iter().enumerate() {
         let mut est = drem(None, vec![0.0; 3]);
@@ -135,7 +135,7 @@ fn warm_start_cuts_newton_steps() {
         let mut sim = RegressionSim::new(est, &ETA3, 1, psi3);
         sim.run(1e-2, 5.0, 5.0, |_, _, _| {});
         let st = sim.est.least_squares().tridiagonal().stats();
-        sweeps[k] = st.newton_steps as f64 / st.eigenvalue_calls as f64;
+        sweeps[k] = st.laguerre_steps as f64 / st.eigenvalue_calls as f64;
     }
     assert!(
         sweeps[0] < sweeps[1],

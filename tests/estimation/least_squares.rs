@@ -59,15 +59,15 @@ fn converges_and_keeps_gain_bounded() {
 }
 
 #[test]
-fn spectral_norm_uses_warm_started_newton_steps() {
+fn spectral_norm_uses_warm_started_laguerre_steps() {
     let mut sim = RegressionSim::new(ls(MatrixNorm::Spectral), &ETA3, 1, psi3);
     sim.run(1e-2, 5.0, 5.0, |_, _, _| {});
     let st = sim.est.tridiagonal().stats();
     assert_eq!(st.eigenvalue_calls, 4 * 500);
     assert_eq!(st.reductions, 4 * 500);
-    // Warm start: a few Newton steps per call, and almost never a cold start.
+    // Warm start: a few Laguerre steps per call, and almost never a cold start.
     assert!(
-        (st.newton_steps as f64) / (st.eigenvalue_calls as f64) < 5.0,
+        (st.laguerre_steps as f64) / (st.eigenvalue_calls as f64) < 5.0,
         "{st:?}"
     );
     assert!(st.cold_starts < 10, "{st:?}");

@@ -73,7 +73,7 @@ fn largest_eigenvalue_matches_nalgebra_for_random_matrices() {
             let want = lambda_max_nalgebra(m, &f);
             let tol = 64.0 * f64::EPSILON * norm_inf(m, &f);
             assert!((got - want).abs() <= tol, "m = {m}: {got} vs {want}");
-            assert!(tri.stats().newton_steps < 60, "{:?}", tri.stats());
+            assert!(tri.stats().laguerre_steps < 60, "{:?}", tri.stats());
         }
     }
 }
@@ -142,7 +142,11 @@ fn repeated_and_clustered_top_eigenvalues_are_found() {
             (got - want).abs() <= 64.0 * f64::EPSILON * want,
             "{spec:?}: {got} vs {want}"
         );
-        assert!(tri.stats().newton_steps < 90, "{spec:?}: {:?}", tri.stats());
+        assert!(
+            tri.stats().laguerre_steps < 90,
+            "{spec:?}: {:?}",
+            tri.stats()
+        );
     }
 }
 
@@ -286,8 +290,9 @@ fn warm_start_is_cheap_accurate_and_restorable() {
         }
     }
     let (w, c) = (warm.stats(), cold.stats());
-    let per =
-        |s: gpebo::estimation::TridiagonalStats| s.newton_steps as f64 / s.eigenvalue_calls as f64;
+    let per = |s: gpebo::estimation::TridiagonalStats| {
+        s.laguerre_steps as f64 / s.eigenvalue_calls as f64
+    };
     assert!(per(w) < 3.5, "warm {w:?}");
     assert!(per(w) < per(c), "warm {w:?} vs cold {c:?}");
     assert_eq!(w.cold_starts, 1, "{w:?}");
