@@ -222,3 +222,67 @@ fn exponent_limits() {
     let r = parse_expr("1e999999", &mut |n, _| Ok(t.get(n).unwrap()));
     assert!(r.unwrap_err().message.contains("out of range"));
 }
+
+/// Number literals become exact rationals, with the span of the literal: a fraction part, an
+/// exponent of either sign and case, a leading dot; `2e` is the number 2 followed by the name
+/// `e`, not an exponent.
+#[test]
+fn number_literals_are_exact_rationals() {
+    use gpebo::expr::Rat;
+    let r = |n: i64, d: i64| Rat::new(n.into(), d.into());
+    for (src, want) in [
+        ("6.404e-3", r(6404, 1_000_000)),
+        ("2.5", r(5, 2)),
+        (".5", r(1, 2)),
+        ("1.50", r(3, 2)),
+        ("10", r(10, 1)),
+        ("0.001", r(1, 1000)),
+        ("3e2", r(300, 1)),
+        ("3E+2", r(300, 1)),
+        ("1.5e3", r(1500, 1)),
+        ("25e-1", r(5, 2)),
+        ("7.25E-2", r(29, 400)),
+        ("12.", r(12, 1)),
+    ] {
+        match parse(src).unwrap() {
+            Ast::Num(v, span) => {
+                assert_eq!(v, want, "{src}");
+                assert_eq!(span, 0..src.len(), "{src}");
+            }
+            other => panic!("{src}: {other:?}"),
+        }
+    }
+    // In context: the span is the literal's.
+    let Ast::Bin(BinOp::Add, _, rhs, _) = parse("a + 6.404e-3").unwrap() else {
+        panic!()
+    };
+    assert!(
+        matches!(*rhs, Ast::Num(_, ref s) if *s == (4..12)),
+        "{rhs:?}"
+    );
+    // `2e`, `2e+`: the `e` is a name after a complete expression.
+    for src in ["2e", "2e+", "2ex"] {
+        let err = parse(src).unwrap_err();
+        assert!(
+            err.message.starts_with("unexpected `e"),
+            "{src}: {}",
+            err.message
+        );
+        assert_eq!(err.span.start, 1, "{src}");
+    }
+    assert_eq!(
+        parse("1.2.3").unwrap_err().message,
+        "unexpected number after a complete expression"
+    );
+    // The exponent's limit is ±400 and its error spans the whole literal.
+    let err = parse("x + 1.5e-401").unwrap_err();
+    assert_eq!(err.span, 4..12);
+    assert_eq!(err.message, "number exponent `401` is out of range");
+    let Ast::Num(v, _) = parse("1e-400").unwrap() else {
+        panic!()
+    };
+    assert_eq!(
+        v,
+        Rat::new(1.into(), num_bigint::BigInt::from(10u8).pow(400))
+    );
+}

@@ -344,3 +344,91 @@ fn a_state_measured_through_a_parameter_goes_to_w() {
     assert_eq!(w, [["0", "1"], ["-1", "a"]]);
     assert_eq!(l, ["0", "0"]);
 }
+
+/// The rewriter, output by output: a state singled out linearly is substituted (with its
+/// scale when it is a constant multiple of the output), a polynomial output gives a rule whose
+/// lead is the transcendental atom or else the monomial of highest degree, and an output that
+/// cannot be used is kept with its reason (a signal in the lead's coefficient, the states only
+/// in negative powers, no state left after the substitutions).
+#[test]
+fn the_rewriter_substitutes_rules_and_explains_the_outputs_it_cannot_use() {
+    use gpebo::immersion::rewrite::{direct_scale, Kinds, Rewriter};
+    let m = inline(
+        "name='rw'\nstates=['x1','x2','x3','x4']\ninputs=['u']\noutputs=['y1','y2','y3','y4','y5','y6']\n\
+         [parameters]\na=2.0\n[dynamics]\nx1='0'\nx2='0'\nx3='0'\nx4='0'\n[output]\n\
+         y1='a*x1'\ny2='x1*x4'\ny3='1/x4'\ny4='x1 + 1'\ny5='sin(x2) + x3^3'\ny6='x3^2 + x4'\n",
+    );
+    let e = |s: &str| m.parse_expr(s).unwrap();
+    let sym = |s: &str| m.symbols.get(s).unwrap();
+    let rw = Rewriter::from_outputs(&m.symbols, &m.outputs, &m.output_maps).unwrap();
+    let text = |x: &gpebo::expr::Expr| x.to_text(&m.symbols);
+
+    assert_eq!(rw.substitutions.len(), 1);
+    let s = &rw.substitutions[0];
+    assert_eq!((s.output, s.state), (0, sym("x1")));
+    assert_eq!(s.value, e("y1/a"));
+    assert_eq!(s.direct_scale, Some(e("1/a")));
+    assert!(rw.is_substituted(sym("x1")));
+    assert!(!rw.is_substituted(sym("x2")));
+
+    let rules: Vec<(usize, String, String)> = rw
+        .rules
+        .iter()
+        .map(|r| (r.output, text(&r.lead.to_expr()), text(&r.replacement)))
+        .collect();
+    assert_eq!(
+        rules,
+        [
+            (4, text(&e("sin(x2)")), text(&e("y5 - x3^3"))),
+            (5, text(&e("x3^2")), text(&e("y6 - x4"))),
+        ]
+    );
+    let unused: Vec<(usize, &str)> = rw.unused.iter().map(|(j, w)| (*j, w.as_str())).collect();
+    assert_eq!(
+        unused,
+        [
+            (
+                1,
+                "its leading term has a signal-dependent coefficient (y1/a)"
+            ),
+            (2, "it depends on the states only through negative powers"),
+            (
+                3,
+                "after rewriting with the other outputs it no longer depends on the states"
+            ),
+        ]
+    );
+
+    // Rewriting substitutes first, then applies the rules until none applies.
+    assert_eq!(
+        rw.rewrite(&e("x1 + x3^3 + sin(x2)*u")).unwrap(),
+        e("y1/a + x3*y6 - x3*x4 + u*y5 - u*x3*y6 + u*x3*x4")
+    );
+    assert_eq!(rw.rewrite(&e("x4 + u")).unwrap(), e("x4 + u"));
+
+    // The symbol classes and the scale of a substitution.
+    let k = Kinds::new(&m.symbols);
+    assert!(k.is_state(sym("x2")) && !k.is_state(sym("y1")) && !k.is_state(sym("a")));
+    assert!(k.is_signal(sym("y1")) && k.is_signal(sym("u")) && !k.is_signal(sym("x1")));
+    assert!(!k.is_signal(sym("a")));
+    assert!(k.has_state(&e("a + sin(x2)")) && !k.has_state(&e("a*y1 + u")));
+    assert!(k.has_signal(&e("a + sin(u)")) && !k.has_signal(&e("a*x1")));
+    let y1 = sym("y1");
+    for (value, want) in [
+        ("y1", Some("1")),
+        ("-3*y1", Some("-3")),
+        ("a*y1", Some("a")),
+        ("y1 + 1", None),
+        ("y1^2", None),
+        ("y1*u", None),
+        ("y1*x2", None),
+        ("y2", None),
+        ("0", None),
+    ] {
+        assert_eq!(
+            direct_scale(&e(value), y1, &k).map(|x| text(&x)),
+            want.map(|w| text(&e(w))),
+            "{value}"
+        );
+    }
+}
