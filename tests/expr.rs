@@ -286,3 +286,42 @@ fn number_literals_are_exact_rationals() {
         Rat::new(1.into(), num_bigint::BigInt::from(10u8).pow(400))
     );
 }
+
+/// The lexer: whitespace of any kind is skipped, names take letters, digits and `_`, and an
+/// unexpected character is reported whole (its UTF-8 bytes), with advice for the usual ones.
+#[test]
+fn tokens_and_unexpected_characters_are_located() {
+    for (src, name, span) in [
+        ("\t a \n", "a", 2..3),
+        ("lambda_m2", "lambda_m2", 0..9),
+        ("_x", "_x", 0..2),
+        ("  x1", "x1", 2..4),
+    ] {
+        match parse(src).unwrap() {
+            Ast::Ident(n, s) => assert_eq!((n.as_str(), s), (name, span), "{src:?}"),
+            other => panic!("{src:?}: {other:?}"),
+        }
+    }
+    let mul = "write multiplication as `*`";
+    let minus = "write minus as the ASCII `-`";
+    let other = "expressions use numbers, identifiers, + - * / ^, parentheses and function calls";
+    for (src, ch, span, help) in [
+        ("a · b", "·", 2..4, mul),
+        ("a × b", "×", 2..4, mul),
+        ("a − b", "−", 2..5, minus),
+        ("a – b", "–", 2..5, minus),
+        (
+            "λm + 1",
+            "λ",
+            0..2,
+            "identifiers are ASCII: write `lambda_m`, not `λm`",
+        ),
+        ("a $ b", "$", 2..3, other),
+        ("a . b", ".", 2..3, other),
+    ] {
+        let err = parse(src).unwrap_err();
+        assert_eq!(err.message, format!("unexpected character `{ch}`"), "{src}");
+        assert_eq!(err.span, span, "{src}");
+        assert_eq!(err.help.as_deref(), Some(help), "{src}");
+    }
+}
