@@ -171,4 +171,14 @@ impl Estimator for FiniteTime {
     fn name(&self) -> &'static str {
         "finite-time"
     }
+
+    fn entry_name(&self, k: usize) -> String {
+        let np = packed_len(self.m);
+        if k < np {
+            let (i, j) = super::packed_pair(self.m, k);
+            format!("Ω[{i},{j}] (an entry of the Gramian ∫ψᵀψ over the window)")
+        } else {
+            format!("b{} (an entry of ∫ψᵀY over the window)", k - np + 1)
+        }
+    }
 }

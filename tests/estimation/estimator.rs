@@ -38,7 +38,12 @@ fn the_default_entry_name_is_the_one_based_index() {
         },
     )
     .unwrap();
-    assert_eq!(ft.entry_name(4), "state entry 5");
+    // The finite-time estimator names its own entries: Ω packed (3), then b (2).
+    assert_eq!(
+        ft.entry_name(1),
+        "Ω[1,2] (an entry of the Gramian ∫ψᵀψ over the window)"
+    );
+    assert_eq!(ft.entry_name(4), "b2 (an entry of ∫ψᵀY over the window)");
     // The default memory is empty and restoring it changes nothing.
     let mut out = vec![7.0];
     Bare.memory(&mut out);
