@@ -56,10 +56,15 @@ pub(crate) fn reduce(em: &mut Em, m: usize, f: &dyn Fn(usize, usize) -> V) -> Tr
     // The runtime's exact power-of-two scaling of inputs far from 1.
     em.decl_mut("tup", &em.lit(1.0));
     let fin = em.isfinite("tam");
+    // f32 has its own range: 2^±40 leaves room for the squares of a column.
+    let (lo, hi) = match em.float {
+        super::Float::F64 => (SCALE_LOW, SCALE_HIGH),
+        super::Float::F32 => (2f64.powi(-40), 2f64.powi(40)),
+    };
     em.if_(&format!(
         "{fin} && tam > {zero} && (tam < {} || tam > {})",
-        em.lit(SCALE_LOW),
-        em.lit(SCALE_HIGH)
+        em.lit(lo),
+        em.lit(hi)
     ));
     pow2_above(em, "tam", "tsu");
     em.set("tup", "tsu");
@@ -225,7 +230,13 @@ pub(crate) fn max_eigenvalue(em: &mut Em, tri: &Tri) -> String {
         em.decl(&format!("tb2{i}"), &format!("tbe{i} * tbe{i}"));
     }
     em.decl("tsn", "tn * tinv");
-    em.decl("ttol", &format!("{} * tsn", em.lit(4.0 * f64::EPSILON)));
+    // 4ε of the float type (f32 code cannot get closer than its own ε and would otherwise
+    // run to the step limit); in f64 the runtime's (4ε)·‖T‖∞, folded the same way.
+    let tol = match em.float {
+        super::Float::F64 => em.lit(4.0 * f64::EPSILON),
+        super::Float::F32 => em.lit(4.0 * f32::EPSILON as f64),
+    };
+    em.decl("ttol", &format!("{tol} * tsn"));
     em.decl("tgs", "tg * tinv");
     em.decl("tlast", &format!("{last_st} * tinv"));
     em.decl_mut("tmar", &em.call("fmax", &[&margin_st, &em.lit(MIN_MARGIN)]));
