@@ -656,3 +656,40 @@ fn a_product_of_two_unknown_states_delivers_neither() {
         r.states[0].note
     );
 }
+
+/// An error that dips under 1 % and rises again is "not settled", with its longest stretch
+/// under: neither "converged" nor a bare "not reached".
+#[test]
+fn an_error_that_dips_and_rises_again_is_not_settled() {
+    use gpebo::simulation::summary::Convergence;
+    let t = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+    // Under 1 % at 1 (a crossing), then from 3 to 5; under 0.1 % at 4 only.
+    let c = Convergence::of(&t, &[1.0, 0.005, 0.02, 0.005, 0.0005, 0.02, 0.03], 1.0);
+    assert_eq!(c.t_1pct, None);
+    assert_eq!(c.longest_dip_1pct, Some([3.0, 5.0]));
+    assert_eq!(c.longest_dip_01pct, Some([4.0, 5.0]));
+    assert_eq!(
+        c.text_1pct(),
+        "not settled (under from 3.0000 s to 5.0000 s at most)"
+    );
+    assert_eq!(
+        c.text_01pct(),
+        "not settled (under from 4.0000 s to 5.0000 s at most)"
+    );
+    // Of two stretches of equal length the first is kept.
+    let c = Convergence::of(&t, &[1.0, 0.005, 0.02, 0.005, 0.02, 0.5, 0.5], 1.0);
+    assert_eq!(c.longest_dip_1pct, Some([1.0, 2.0]));
+    // Settles at the last stretch: the settling time, whatever came before.
+    let c = Convergence::of(&t, &[1.0, 0.005, 0.02, 0.005, 0.004, 0.003, 0.002], 1.0);
+    assert_eq!(c.t_1pct, Some(3.0));
+    assert_eq!(c.longest_dip_1pct, Some([1.0, 2.0]));
+    assert_eq!(c.text_1pct(), "3.0000 s");
+    // Never under: "not reached". A NaN counts as above.
+    let c = Convergence::of(&t, &[1.0, 0.5, 0.2, 0.1, 0.05, 0.04, 0.03], 1.0);
+    assert_eq!(
+        (c.longest_dip_1pct, c.text_1pct().as_str()),
+        (None, "not reached")
+    );
+    let c = Convergence::of(&t, &[1.0, 0.005, 0.005, f64::NAN, 0.005, 0.5, 0.5], 1.0);
+    assert_eq!(c.longest_dip_1pct, Some([1.0, 3.0]));
+}

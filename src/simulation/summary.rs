@@ -36,6 +36,12 @@ pub struct Convergence {
     pub t_1pct: Option<f64>,
     /// The same for 0.1 %.
     pub t_01pct: Option<f64>,
+    /// The longest stretch under 1 % that ends above it again, as `[start, end]` (`end`:
+    /// the first sample above again); `None` when there is none. Tells a user how close an
+    /// error that did not settle came.
+    pub longest_dip_1pct: Option<[f64; 2]>,
+    /// The same for 0.1 %.
+    pub longest_dip_01pct: Option<[f64; 2]>,
 }
 
 impl Convergence {
@@ -68,6 +74,30 @@ impl Convergence {
                 Some(_) => None,
             }
         };
+        // The longest stretch under the threshold that rises above it again.
+        let dip = |frac: f64| -> Option<[f64; 2]> {
+            let thr = (frac * reference).max(zero);
+            let mut best: Option<[f64; 2]> = None;
+            let mut start = None;
+            for (i, v) in e.iter().enumerate() {
+                let below = *v <= thr;
+                match (below, start) {
+                    (true, None) => start = Some(t[i]),
+                    (false, Some(s0)) => {
+                        let longer = match best {
+                            None => true,
+                            Some([a, b]) => t[i] - s0 > b - a,
+                        };
+                        if longer {
+                            best = Some([s0, t[i]]);
+                        }
+                        start = None;
+                    }
+                    _ => {}
+                }
+            }
+            best
+        };
         Convergence {
             initial,
             last,
@@ -75,7 +105,31 @@ impl Convergence {
             reference_kind,
             t_1pct: settle(0.01),
             t_01pct: settle(0.001),
+            longest_dip_1pct: dip(0.01),
+            longest_dip_01pct: dip(0.001),
         }
+    }
+}
+
+impl Convergence {
+    /// When the norm settled under 1 %: `"0.9312 s"`, `"not reached"`, or, when it was
+    /// under and rose again, `"not settled (under from 0.6485 s to 1.9574 s at most)"`
+    /// (the longest such stretch).
+    pub fn text_1pct(&self) -> String {
+        settling_text(self.t_1pct, self.longest_dip_1pct)
+    }
+
+    /// The same for 0.1 %.
+    pub fn text_01pct(&self) -> String {
+        settling_text(self.t_01pct, self.longest_dip_01pct)
+    }
+}
+
+fn settling_text(settled: Option<f64>, dip: Option<[f64; 2]>) -> String {
+    match (settled, dip) {
+        (Some(t), _) => format!("{t:.4} s"),
+        (None, Some([a, b])) => format!("not settled (under from {a:.4} s to {b:.4} s at most)"),
+        (None, None) => "not reached".to_string(),
     }
 }
 
@@ -280,7 +334,6 @@ impl Summary {
 
     /// A few lines for the terminal.
     pub fn text(&self) -> String {
-        let fmt_t = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.4} s"));
         let mut s = match self.observer {
             super::ObserverKind::Gpebo => format!(
                 "{}  ({}, {}, {})\n",
@@ -320,8 +373,8 @@ impl Summary {
                 "{name:<9} initial {:.4e}, final {:.4e}; below 1%: {}, below 0.1%: {}{of}\n",
                 c.initial,
                 c.last,
-                fmt_t(c.t_1pct),
-                fmt_t(c.t_01pct)
+                c.text_1pct(),
+                c.text_01pct()
             )
         };
         if let Some(c) = &self.theta_error {
@@ -343,7 +396,7 @@ impl Summary {
                     st.name,
                     st.via,
                     c.last,
-                    fmt_t(c.t_1pct)
+                    c.text_1pct()
                 )),
                 (None, Some(r)) => s.push_str(&format!(
                     "  {:<8} NOT DELIVERED, left out of |x~|: {r}\n",
