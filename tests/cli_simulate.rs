@@ -120,6 +120,28 @@ fn bad_scenarios_are_located() {
         ),
         ("dt = 1e-3", "dt = -1e-3", "dt must be a positive number"),
         ("f0 = 20.0", "f0 = 20.0\nk = 0.01", "estimator"),
+        // A key the kind does not read is named, all of them at once, at the first one
+        // (line 18, column 9: the value of `gamma`), never silently ignored.
+        (
+            "kind = \"ls+drem\"",
+            "kind = \"finite-time\"",
+            "`gamma`, `chi0`, `f0`, `gamma_i` are not used by estimator `finite-time`",
+        ),
+        (
+            "kind = \"ls+drem\"",
+            "kind = \"finite-time\"",
+            "s.toml:18:9",
+        ),
+        (
+            "gamma_i = 1100.0",
+            "gamma_i = 1100.0\nweighting = \"none\"",
+            "`weighting` is not used by estimator `ls+drem`",
+        ),
+        (
+            "kind = \"ls+drem\"",
+            "kind = \"ls\"",
+            "`gamma_i` is not used by estimator `ls`",
+        ),
     ];
     for (from, to, msg) in cases {
         let p = dir.path().join("s.toml");
@@ -164,4 +186,77 @@ fn excitation_reports_ie_and_rank() {
     assert!(v["rank"].as_u64().unwrap() < 14);
     assert!(v["ie_time"].is_null());
     assert!(dir.path().join("excitation.png").exists());
+}
+
+/// A textbook model whose W is constant and unstable (the double-well Duffing oscillator,
+/// W = [[0, 1], [1, -0.3]], eigenvalue (-0.3 + sqrt(4.09))/2 = 0.861): Φ = e^{Wt} grows, and
+/// the run that fails says so, with the rate, whatever signal blew up last.
+#[test]
+fn a_failure_from_an_unstable_w_blames_the_growth_of_phi() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("duffing.toml"),
+        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
+         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
+         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    let scenario = |t_end: f64| {
+        format!(
+            "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nx0_hat = [0.0, 0.0]\n\
+             [estimator]\nkind = \"ls+drem\"\ngamma = 10.0\nchi0 = 1.0\nf0 = 1.0\nk = 10.0\n\
+             eta0 = 0.0\ngamma_i = 100.0\n[controller]\nu = 'sin(t) + 0.5*sin(2.3*t)'\n\
+             [simulation]\nt_end = {t_end}\nmethod = \"rk4\"\ndt = 1e-3\nsample = 1e-2\n"
+        )
+    };
+    let run = |t_end: f64| {
+        let p = dir.path().join("s.toml");
+        std::fs::write(&p, scenario(t_end)).unwrap();
+        let o = gpebo()
+            .args(["simulate", p.to_str().unwrap(), "--no-plots", "--out"])
+            .arg(dir.path().join(format!("o{t_end}")))
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let (code, err) = run(40.0);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("Φ had grown to max |Φ_ij| = "), "{err}");
+    assert!(
+        err.contains("not stable along this run (the paper's condition D5)"),
+        "{err}"
+    );
+    let rate: f64 = err
+        .split("about e^(")
+        .nth(1)
+        .and_then(|r| r.split(" t)").next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {err}"));
+    assert!((0.75..0.9).contains(&rate), "rate {rate}: {err}");
+    let failure: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("o40").join("failure.json")).unwrap(),
+    )
+    .unwrap();
+    let cause = failure["likely_cause"].as_str().unwrap_or_default();
+    assert!(cause.starts_with("Φ had grown to max |Φ_ij|"), "{failure}");
+    // A short run of the same loop succeeds, and a failure of a stable loop blames nothing
+    // of the kind (the bundled maglev_paper diverges for another reason).
+    let (code, err) = run(2.0);
+    assert_eq!(code, Some(0), "{err}");
+    let o = gpebo()
+        .args([
+            "simulate",
+            "scenarios/maglev_paper.toml",
+            "--no-plots",
+            "--out",
+        ])
+        .arg(dir.path().join("mp"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("Φ had grown"), "{err}");
 }

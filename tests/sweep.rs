@@ -215,6 +215,48 @@ fn failed_runs_are_rows_with_their_reason() {
     assert!(csv.lines().nth(1).unwrap().contains("at t = 0.01"));
 }
 
+/// A GPEBO run that fails because W is constant and unstable (the double-well Duffing
+/// oscillator: Φ = e^{Wt}, rate 0.861) says so in its row; a UKF run of the same loop, which
+/// has no Φ, does not.
+#[test]
+fn a_run_failed_by_the_growth_of_phi_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("duffing.toml"),
+        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
+         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
+         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    let text = |kind: &str| {
+        format!(
+            "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nkind = \"{kind}\"\n\
+             x0_hat = [0.0, 0.0]\nP0 = 1.0\nQ = 1e-6\nR = 1e-4\n\
+             [estimator]\nkind = \"ls+drem\"\ngamma = 10.0\nchi0 = 1.0\nf0 = 1.0\nk = 10.0\n\
+             eta0 = 0.0\ngamma_i = 100.0\n[controller]\nu = 'sin(t) + 0.5*sin(2.3*t)'\n\
+             [simulation]\nt_end = 40.0\nmethod = \"rk4\"\ndt = 1e-3\nsample = 1e-2\n"
+        )
+    };
+    let resolve = |kind: &str| {
+        let file = ScenarioFile::parse("d.toml", Arc::new(text(kind)), Some(dir.path())).unwrap();
+        match Scenario::resolve(file) {
+            Ok(s) => s,
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let cfg = SweepConfig::new(1);
+    let runs = sweep::sweep(&resolve("gpebo"), &cfg, Some(1), &|_| {}).unwrap();
+    let why = runs[0].failure.as_deref().expect("the GPEBO run fails");
+    assert!(why.contains("; Φ had grown to "), "{why}");
+    assert!(why.ends_with("W(y, u) not stable (D5)"), "{why}");
+    let runs = sweep::sweep(&resolve("ukf"), &cfg, Some(1), &|_| {}).unwrap();
+    assert!(
+        !runs[0].failure.as_deref().unwrap_or("").contains("Φ"),
+        "{:?}",
+        runs[0].failure
+    );
+}
+
 /// The robot comparison scenario shortened to 0.3 s, written into `dir` (its model by an
 /// absolute path).
 fn short_robot_file(dir: &Path) -> std::path::PathBuf {

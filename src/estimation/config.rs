@@ -66,6 +66,19 @@ impl EstimatorKind {
         }
     }
 
+    /// The keys of an `[estimator]` table (besides `kind`) this kind reads. A key it does
+    /// not read is an error, not silently ignored.
+    pub fn keys(self) -> &'static [&'static str] {
+        match self {
+            EstimatorKind::Gradient => &["gamma", "eta0"],
+            EstimatorKind::LeastSquares => &["gamma", "chi0", "f0", "k", "eta0", "norm"],
+            EstimatorKind::LsDrem => &["gamma", "chi0", "f0", "k", "eta0", "norm", "gamma_i"],
+            EstimatorKind::KreisselmeierDrem => &["a", "gamma_i", "eta0"],
+            EstimatorKind::FiniteTime => &["delta", "eta0", "weighting"],
+            EstimatorKind::Fixed => &[],
+        }
+    }
+
     /// The kind of a name (`"drem"` is `"ls+drem"`).
     pub fn parse(name: &str) -> Option<EstimatorKind> {
         match name {

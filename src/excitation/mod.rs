@@ -3,6 +3,9 @@
 //! holds for a given δ, the rank of the stacked `ψ(tᵢ)` (identifiability), the directions of
 //! `G(θ)` that are not excited, and whether `Φ` grows (D5).
 
+mod growth;
+pub use growth::{PhiGrowth, PHI_GROWTH_BLAME};
+
 use crate::estimation::JacobiEigen;
 use crate::simulation::system::ClosedLoop;
 use crate::simulation::Monitor;

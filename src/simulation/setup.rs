@@ -910,6 +910,40 @@ fn estimator_spec(
             )
             .with_help(EstimatorKind::names_help()));
     };
+    // A key the chosen kind does not read would otherwise be ignored without a word.
+    let present: [(&str, Option<std::ops::Range<usize>>); 10] = [
+        ("gamma", e.gamma.as_ref().map(|v| v.span())),
+        ("chi0", e.chi0.as_ref().map(|v| v.span())),
+        ("f0", e.f0.as_ref().map(|v| v.span())),
+        ("k", e.k.as_ref().map(|v| v.span())),
+        ("norm", e.norm.as_ref().map(|v| v.span())),
+        ("eta0", e.eta0.as_ref().map(|v| v.span())),
+        ("gamma_i", e.gamma_i.as_ref().map(|v| v.span())),
+        ("a", e.a.as_ref().map(|v| v.span())),
+        ("delta", e.delta.as_ref().map(|v| v.span())),
+        ("weighting", e.weighting.as_ref().map(|v| v.span())),
+    ];
+    let unused: Vec<_> = present
+        .into_iter()
+        .filter_map(|(key, at)| at.filter(|_| !kind.keys().contains(&key)).map(|a| (key, a)))
+        .collect();
+    if let Some((_, at)) = unused.first() {
+        let names: Vec<String> = unused.iter().map(|(k, _)| format!("`{k}`")).collect();
+        let (what, verb) = if names.len() == 1 {
+            (names[0].clone(), "is")
+        } else {
+            (names.join(", "), "are")
+        };
+        return Err(file
+            .at(
+                at.clone(),
+                format!("{what} {verb} not used by estimator `{}`", e.kind.get_ref()),
+            )
+            .with_help(format!(
+                "{}; remove what it does not read, or choose the estimator that reads it",
+                kind.help()
+            )));
+    }
     let drem_indices = || {
         if indices.is_empty() {
             Err(file.at(

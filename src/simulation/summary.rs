@@ -170,6 +170,9 @@ pub struct Summary {
     pub failure_signal: Option<String>,
     /// When.
     pub failure_time: Option<f64>,
+    /// The likely cause of the failure, when something that watched the run knows it
+    /// (e.g. [`crate::excitation::PhiGrowth::blame`]); set by the caller, `None` here.
+    pub likely_cause: Option<String>,
     /// True θ = ξ(0) − z(0).
     pub theta: Vec<f64>,
     /// θ̂ at the end.
@@ -310,6 +313,7 @@ impl Summary {
             failure,
             failure_signal,
             failure_time,
+            likely_cause: None,
             theta: if gpebo { sc.theta.clone() } else { Vec::new() },
             theta_hat,
             estimated_theta_names: estimated

@@ -314,10 +314,11 @@ pub fn run_one(sc: &Scenario, cfg: &SweepConfig, k: usize) -> RunOutcome {
     let mut tracker =
         ErrorTracker::new(&cols, &states, sc.design.model.inputs.len(), initial_error);
     let mut rec = crate::simulation::Recorder::default();
+    let mut growth = crate::excitation::PhiGrowth::new();
     let (stats, result) = if cfg.keep_trajectories {
-        run(&run_sc, &mut [&mut tracker, &mut rec])
+        run(&run_sc, &mut [&mut tracker, &mut growth, &mut rec])
     } else {
-        run(&run_sc, &mut [&mut tracker])
+        run(&run_sc, &mut [&mut tracker, &mut growth])
     };
     let ok = result.is_ok();
     RunOutcome {
@@ -328,7 +329,11 @@ pub fn run_one(sc: &Scenario, cfg: &SweepConfig, k: usize) -> RunOutcome {
         t_01pct: if ok { tracker.below_01 } else { None },
         final_error: tracker.last,
         max_abs_u: tracker.max_u,
-        failure: result.as_ref().err().map(|e| e.to_string()),
+        // A failure caused by the growth of Φ says so, whatever signal blew up last.
+        failure: result.as_ref().err().map(|e| match growth.short_blame() {
+            Some(b) => format!("{e}; {b}"),
+            None => e.to_string(),
+        }),
         failure_time: result.as_ref().err().and_then(|e| e.time()),
         steps: stats.steps,
         wall_time: stats.wall_time,

@@ -4,7 +4,7 @@ use crate::cli::{say, Output, EXIT_FAILED, EXIT_INPUT, EXIT_OK};
 use clap::{Args, ValueEnum};
 use gpebo::codegen::{self, CodegenError, CodegenOptions, Float, Lang};
 use gpebo::estimation::{
-    DremConfig, EstimatorConfig, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
+    DremConfig, EstimatorConfig, EstimatorKind, FiniteTimeConfig, Gain, KreisselmeierDremConfig,
     LeastSquaresConfig, MatrixNorm, Weighting, FINITE_TIME_DELTA,
 };
 use gpebo::observer::StepMethod;
@@ -88,15 +88,11 @@ pub struct CodegenArgs {
 /// An estimator from `KIND[:key=value,...]` for `m` unknowns.
 fn parse_estimator(text: &str, m: usize) -> Result<EstimatorConfig, String> {
     let (kind, rest) = text.split_once(':').unwrap_or((text, ""));
-    let allowed: &[&str] = match kind {
-        "ls+drem" | "drem" => &["gamma", "chi0", "f0", "k", "eta0", "gamma_i", "norm"],
-        "ls" => &["gamma", "chi0", "f0", "k", "eta0", "norm"],
-        "gradient" => &["gamma", "eta0"],
-        "finite-time" => &["delta", "eta0", "weighting"],
-        "kreisselmeier+drem" => &["a", "gamma_i", "eta0"],
-        other => {
+    let allowed: &[&str] = match EstimatorKind::parse(kind) {
+        Some(k) if k != EstimatorKind::Fixed => k.keys(),
+        _ => {
             return Err(format!(
-                "--estimator {other}: code generation supports ls+drem, ls, gradient, finite-time and kreisselmeier+drem"
+                "--estimator {kind}: code generation supports ls+drem, ls, gradient, finite-time and kreisselmeier+drem"
             ))
         }
     };

@@ -193,9 +193,18 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
         bar,
         t_end: sc.t_end,
     };
-    let (stats, result) =
-        gpebo::simulation::run(&sc, &mut [&mut rec as &mut dyn Monitor, &mut progress]);
-    let summary = Summary::new(&sc, &rec, stats, &result);
+    let mut growth = gpebo::excitation::PhiGrowth::new();
+    let (stats, result) = gpebo::simulation::run(
+        &sc,
+        &mut [&mut rec as &mut dyn Monitor, &mut progress, &mut growth],
+    );
+    let mut summary = Summary::new(&sc, &rec, stats, &result);
+    if let Err(e) = &result {
+        // The growth of Φ explains a failure whatever signal blew up last.
+        summary.likely_cause = growth
+            .blame()
+            .or_else(|| failure_hint(e).map(str::to_string));
+    }
     let cols = sc.columns();
     let written = match &result {
         Ok(()) => write_results(&set, &cols, &rec, &summary, !a.output.no_plots),
@@ -244,8 +253,8 @@ pub(crate) fn run(out: &Output, a: &SimulateArgs) -> u8 {
     }
     if let Err(e) = &result {
         say!("error: the simulation failed: {e}");
-        if let Some(h) = failure_hint(e) {
-            say!("note: {h}");
+        if let Some(c) = &summary.likely_cause {
+            say!("note: {c}");
         }
         return EXIT_FAILED;
     }
