@@ -62,7 +62,9 @@
 use crate::data::LogReader;
 use crate::design::Design;
 use crate::diagnostics::InputError;
-use crate::estimation::{BatchError, BatchFit, BatchOptions, EstimatorConfig, NormalEquations};
+use crate::estimation::{
+    BatchError, BatchFit, BatchOptions, EstimatorConfig, NormalEquations, ResidualPass,
+};
 use crate::observer::{Gpebo, Observer, ObserverError, OnlineConfig, StateObserver, UpdateError};
 use crate::regression::Kind;
 
@@ -314,6 +316,11 @@ pub struct Reconstructor {
     sx_current: bool,
     /// `cov(θ̂)` (`n_z × n_z`), for the affine case, once known.
     cov_theta: Option<Vec<f64>>,
+    /// The residuals `Y − ψ η̂` of the fit's samples, in time order (their correlation).
+    residuals: ResidualPass,
+    window: Option<(f64, f64)>,
+    y_reg: Vec<f64>,
+    psi_reg: Vec<f64>,
 }
 
 impl Reconstructor {
@@ -337,7 +344,12 @@ impl Reconstructor {
             undetermined[k] = true;
         }
         let step = fit.eta.iter().map(|e| 1e-6 * e.abs().max(1.0)).collect();
+        let (p, _) = gpebo_of(&mut obs).regression_size();
         Ok(Reconstructor {
+            residuals: fit.residual_pass(),
+            window: cfg.window,
+            y_reg: vec![0.0; p],
+            psi_reg: vec![0.0; p * m],
             n,
             nz,
             m,
@@ -406,6 +418,12 @@ impl Reconstructor {
     }
 
     fn after_update(&mut self, t: f64, u: &[f64], y: &[f64]) -> Result<(), OfflineError> {
+        if self.window.map_or(true, |(a, b)| a <= t && t <= b) {
+            // The regression at this sample (before η is perturbed below), as the fit saw it.
+            let g = gpebo_of(&mut self.obs);
+            g.regression(&mut self.y_reg, &mut self.psi_reg);
+            self.residuals.add(&self.y_reg, &self.psi_reg, 1.0)?;
+        }
         self.x0.copy_from_slice(self.obs.x_hat());
         self.theta0.copy_from_slice(self.obs.theta_hat());
         let (n, m, nz) = (self.n, self.m, self.nz);
@@ -492,6 +510,13 @@ impl Reconstructor {
                 }
             };
         }
+    }
+
+    /// The residuals of the fit's samples seen so far, in time order: their lag-1
+    /// autocorrelation says whether the bands' assumption of independent residuals holds
+    /// ([`ResidualPass::lag1_autocorrelation`], [`ResidualPass::band_inflation`]).
+    pub fn residuals(&self) -> &ResidualPass {
+        &self.residuals
     }
 
     /// `x̂` at the last sample.

@@ -862,3 +862,141 @@ fn batch_of_a_separable_log_runs_gauss_newton() {
         );
     }
 }
+
+/// The lag-1 autocorrelation of the batch residuals over one noisy log, run through the
+/// Reconstructor (pass 2), with the threshold the CLI warns above.
+fn residual_lag1(sc: &Scenario, hold: gpebo::observer::Hold) -> (f64, f64) {
+    use gpebo::offline::{fit, BatchConfig, Reconstructor, SampleSource, Samples};
+    let d = &sc.design;
+    let cols = gpebo::Columns::of(d);
+    let mut rec = gpebo::simulation::Recorder::default();
+    let (_, r) = gpebo::simulation::run(sc, &mut [&mut rec]);
+    r.unwrap();
+    let t = rec.column(0);
+    let nu = d.model.inputs.len();
+    let u: Vec<f64> = (0..t.len())
+        .flat_map(|k| (0..nu).map(move |j| (k, j)))
+        .map(|(k, j)| rec.data[k * rec.width + cols.u(j)])
+        .collect();
+    let y = rec.column(cols.y(0));
+    let cfg = BatchConfig::default().online(gpebo::OnlineConfig::default().hold(hold));
+    let f = fit(d, &sc.xi0, &cfg, &mut Samples::new(&t, &u, &y)).unwrap();
+    let mut recon = Reconstructor::new(d, &sc.xi0, &cfg, &f.fit).unwrap();
+    let mut src = Samples::new(&t, &u, &y);
+    let (mut uk, mut yk) = (vec![0.0; nu], vec![0.0]);
+    while let Some(tk) = src.next_sample(&mut uk, &mut yk).unwrap() {
+        recon.update(tk, &uk, &yk).unwrap();
+    }
+    let rho = recon.residuals().lag1_autocorrelation().unwrap();
+    let n = t.len() as f64;
+    // White noise: rho ~ N(0, 1/N); the warning needs 4/sqrt(N) and the practical floor.
+    let threshold = gpebo::estimation::CORRELATED_RESIDUALS.max(4.0 / n.sqrt());
+    // The AR(1) factor is 1 at rho <= 0 and grows with rho.
+    let k = recon.residuals().band_inflation().unwrap();
+    assert!(k >= 1.0 && (rho <= 0.0 || (k * k - (1.0 + rho) / (1.0 - rho)).abs() < 1e-12));
+    (rho, threshold)
+}
+
+/// The residuals' dependence, the assumption behind every ±2σ band of `--batch`, is measured
+/// and tells the honest logs from the dishonest one: the Levine–Marino logs of the coverage
+/// test (noise only in the residual: coverage 90–99 %) have independent residuals, the noisy
+/// maglev logs (y in W and L, the noise integrated into ξ and Φ: coverage 7 %, above) do not.
+#[test]
+fn the_residual_correlation_tells_an_honest_band_from_a_dishonest_one() {
+    use gpebo::observer::Hold;
+    let base =
+        Scenario::resolve(ScenarioFile::read(Path::new("scenarios/levine_marino.toml")).unwrap())
+            .unwrap();
+    for seed in 0..3 {
+        let sc = Scenario::builder(base.design.clone())
+            .x0(&base.x0)
+            .xi0(&base.xi0)
+            .t_end(3.0)
+            .sample(1e-3)
+            .noise("y", 1e-3)
+            .seed(seed)
+            .build()
+            .unwrap();
+        let (rho, thr) = residual_lag1(&sc, Hold::Linear);
+        eprintln!(
+            "levine_marino seed {seed}: lag-1 autocorrelation {rho:.4} (warning above {thr:.4})"
+        );
+        assert!(
+            rho.abs() < thr,
+            "levine_marino seed {seed}: rho {rho} (threshold {thr})"
+        );
+    }
+    for seed in 0..3 {
+        let (rho, thr) = residual_lag1(&maglev_noisy(0.5, 1e-4, 1e-2, seed), Hold::Linear);
+        eprintln!("maglev seed {seed}: lag-1 autocorrelation {rho:.4} (warning above {thr:.4})");
+        assert!(rho > thr, "maglev seed {seed}: rho {rho} (threshold {thr})");
+    }
+}
+
+/// A textbook model a user writes (the double-well Duffing oscillator, position measured
+/// with noise every 10 ms): with the default zero-order hold the batch residuals drift
+/// (lag-1 autocorrelation above 0.9) and the report says the bands are then too narrow; with
+/// `--interp linear` they are independent and it says nothing.
+#[test]
+fn a_coarse_hold_is_reported_as_correlated_residuals() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("duffing.toml"),
+        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
+         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
+         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("s.toml"),
+        "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nx0_hat = [0.0, 0.0]\n\
+         [estimator]\nkind = \"finite-time\"\n[controller]\nu = 'sin(t) + 0.5*sin(2.3*t)'\n\
+         [noise]\nseed = 3\ny = 1e-3\n\
+         [simulation]\nt_end = 10.0\nmethod = \"rk4\"\ndt = 1e-3\nsample = 1e-2\n",
+    )
+    .unwrap();
+    let log = dir.path().join("log.csv");
+    let o = gpebo()
+        .args(["simulate", "--no-plots", "--out"])
+        .arg(dir.path().join("sim"))
+        .arg(dir.path().join("s.toml"))
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "estimate".to_string(),
+            dir.path().join("duffing.toml").display().to_string(),
+            "--data".into(),
+            log.display().to_string(),
+            "--batch".into(),
+            "--no-plots".into(),
+            "--out".into(),
+            dir.path().join(out).display().to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = gpebo().args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        (text, json)
+    };
+    let (text, json) = run(&[], "zoh");
+    let rho = json["residual_lag1_autocorrelation"].as_f64().unwrap();
+    assert!(rho > 0.9, "{rho}");
+    assert_eq!(json["bands_assume_independent_residuals"], false);
+    assert!(
+        text.contains("warning: the residuals are correlated from sample to sample"),
+        "{text}"
+    );
+    let (text, json) = run(&["--interp", "linear"], "linear");
+    let rho = json["residual_lag1_autocorrelation"].as_f64().unwrap();
+    assert!(rho.abs() < 0.126, "{rho}"); // 4/sqrt(1001)
+    assert_eq!(json["bands_assume_independent_residuals"], true);
+    assert!(!text.contains("correlated"), "{text}");
+}

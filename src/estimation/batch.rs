@@ -720,6 +720,9 @@ impl BatchFit {
             w_sum: 0.0,
             equations: 0,
             calls: 0,
+            prev: Vec::new(),
+            lag: 0.0,
+            lag_comp: 0.0,
         }
     }
 
@@ -751,7 +754,19 @@ pub struct ResidualPass {
     w_sum: f64,
     equations: u64,
     calls: u64,
+    /// The last sample's weighted residuals, one per equation (empty before the first).
+    prev: Vec<f64>,
+    /// `Σ ẽ_t ẽ_{t−1}` over consecutive samples, per equation (`ẽ = √w e`).
+    lag: f64,
+    lag_comp: f64,
 }
+
+/// The smallest lag-1 autocorrelation of the residuals that is reported as a failed
+/// assumption of the ±2σ bands (they assume independent residuals), whatever the log's
+/// length: below it an AR(1) model puts the bands' width off by under 2.6 %. A caller also
+/// requires significance: above about `4/√N` for `N` samples, where independent noise gives
+/// `±2/√N`.
+pub const CORRELATED_RESIDUALS: f64 = 0.05;
 
 impl ResidualPass {
     /// Adds one sample (as in [`NormalEquations::add`]).
@@ -767,15 +782,49 @@ impl ResidualPass {
         if weight == 0.0 {
             return Ok(());
         }
+        let consecutive = self.prev.len() == p;
+        if !consecutive {
+            self.prev.clear();
+            self.prev.resize(p, f64::NAN);
+        }
         for (r, &yr) in y.iter().enumerate() {
             let row = &psi[r * m..(r + 1) * m];
             let fit: f64 = row.iter().zip(&self.eta).map(|(a, e)| a * e).sum();
             let e = yr - fit;
             nadd(&mut self.sum, &mut self.comp, weight * e * e);
             self.w_sum += weight;
+            let we = weight.sqrt() * e;
+            if consecutive {
+                nadd(&mut self.lag, &mut self.lag_comp, we * self.prev[r]);
+            }
+            self.prev[r] = we;
         }
         self.equations += p as u64;
         Ok(())
+    }
+
+    /// The lag-1 autocorrelation of the (weighted) residuals, `Σ ẽ_t ẽ_{t−1} / Σ ẽ_t²`
+    /// over consecutive samples and each equation: near 0 (within about `±2/√N`) for
+    /// independent noise, near 1 when the residuals drift slowly (a model error, a coarse
+    /// hold of the inputs, or noise integrated into `ξ` and `Φ`). `None` before two samples
+    /// or with a zero residual.
+    pub fn lag1_autocorrelation(&self) -> Option<f64> {
+        let rss = self.rss();
+        (self.calls >= 2 && rss > 0.0).then(|| (self.lag + self.lag_comp) / rss)
+    }
+
+    /// How much too narrow a ±2σ band is when the residuals are an AR(1) process with this
+    /// pass's lag-1 autocorrelation ρ and the regressor varies slowly: `√((1+ρ)/(1−ρ))`
+    /// (1 for ρ ≤ 0; infinite for ρ ≥ 1). An approximation to say how far off the band
+    /// is, not a corrected band.
+    pub fn band_inflation(&self) -> Option<f64> {
+        self.lag1_autocorrelation().map(|rho| {
+            if rho >= 1.0 {
+                f64::INFINITY
+            } else {
+                ((1.0 + rho.max(0.0)) / (1.0 - rho.max(0.0))).sqrt()
+            }
+        })
     }
 
     /// The residual sum so far.

@@ -42,7 +42,7 @@ pub(crate) mod tridiagonal;
 
 pub use batch::{
     BatchError, BatchFit, BatchOptions, NormalEquations, ResidualPass, RssSource,
-    UnexcitedDirection,
+    UnexcitedDirection, CORRELATED_RESIDUALS,
 };
 pub use config::{EstimatorConfig, EstimatorKind, FINITE_TIME_DELTA};
 pub use drem::{Drem, DremConfig};

@@ -561,6 +561,20 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
     };
     let fit = &f.fit;
     let statements = offline::undetermined_statements(d, &rec_fit, &rec.undetermined_dependence());
+    // The bands assume independent residuals; say so when the log contradicts it.
+    let correlated = rec
+        .residuals()
+        .lag1_autocorrelation()
+        .filter(|rho| *rho > gpebo::estimation::CORRELATED_RESIDUALS.max(4.0 / (f.used.max(1) as f64).sqrt()))
+        .map(|rho| {
+            let k = rec.residuals().band_inflation().unwrap_or(f64::INFINITY);
+            format!(
+                "warning: the residuals are correlated from sample to sample (lag-1 autocorrelation {:.3}; independent noise gives about ±{:.3} here), so the ±2σ bands, which assume independent residuals, are too narrow: by about {:.2}× if the residuals are an AR(1) process, by more if they carry a systematic error. Usual causes: a zero-order hold too coarse for the signals (try --interp linear or a finer log), noise of y entering W(y,u) and L(y,u) (it is integrated into ξ and Φ), or a model that does not fit the data",
+                rho,
+                2.0 / (f.used.max(1) as f64).sqrt(),
+                k
+            )
+        });
     let theta_cov = rec.theta_covariance();
     let reg = &d.regression;
     let m = &d.model;
@@ -639,6 +653,9 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
             "entries": u.direction.iter().enumerate().filter(|(_, x)| x.abs() > 1e-6).map(|(k, _)| offline::g_entry_name(d, k)).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
         "undetermined": statements,
+        "residual_lag1_autocorrelation": rec.residuals().lag1_autocorrelation(),
+        "band_inflation_ar1": rec.residuals().band_inflation().map(finite_or_null),
+        "bands_assume_independent_residuals": correlated.is_none(),
         "x_hat_half_width_max": delivered.iter().map(|&i| json!({"state": states[i], "max_2sigma": finite_or_null(widest[i])})).collect::<Vec<_>>(),
     });
     lines.push(format!(
@@ -678,6 +695,9 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
     }
     for s in &statements {
         lines.push(format!("  {s}"));
+    }
+    if let Some(w) = &correlated {
+        lines.push(format!("  {w}"));
     }
     let mut files = vec![csv];
     finish(out, a, d, set, summary, thin, Some(()), lines, &mut files)
