@@ -1,5 +1,7 @@
 //! `gpebo simulate` and `gpebo excitation` as a user runs them.
 
+mod common;
+
 use assert_cmd::Command;
 use predicates::prelude::*;
 
@@ -194,13 +196,7 @@ fn excitation_reports_ie_and_rank() {
 #[test]
 fn a_failure_from_an_unstable_w_blames_the_growth_of_phi() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(
-        dir.path().join("duffing.toml"),
-        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
-         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
-         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
-    )
-    .unwrap();
+    common::write_duffing(dir.path());
     let scenario = |t_end: f64| {
         format!(
             "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nx0_hat = [0.0, 0.0]\n\

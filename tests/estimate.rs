@@ -1,6 +1,8 @@
 //! `gpebo estimate` and `gpebo simulate --log` as a user runs them, and the library's
 //! batch fit (`gpebo::offline`) where many runs are needed.
 
+mod common;
+
 use assert_cmd::Command;
 use gpebo::data::{LogReader, LogSpec};
 use gpebo::simulation::{Scenario, ScenarioFile};
@@ -313,6 +315,20 @@ fn simulate_log_has_measured_signals_and_true_states() {
 }
 
 /// Over many seeds, the true θ lies inside the ±2σ band in a plausible fraction of runs.
+/// The Levine–Marino scenario for 3 s, sampled every 1 ms with noise σ = 1e-3 on `y`: the
+/// noise stays in the residual, so the ±2σ band is honest.
+fn levine_marino_noisy(base: &Scenario, seed: u64) -> Scenario {
+    Scenario::builder(base.design.clone())
+        .x0(&base.x0)
+        .xi0(&base.xi0)
+        .t_end(3.0)
+        .sample(1e-3)
+        .noise("y", 1e-3)
+        .seed(seed)
+        .build()
+        .unwrap()
+}
+
 #[test]
 fn batch_band_covers_the_true_theta() {
     use gpebo::offline::{fit, BatchConfig, Reconstructor, SampleSource, Samples};
@@ -323,15 +339,7 @@ fn batch_band_covers_the_true_theta() {
     let (mut inside, mut total) = (0, 0);
     let seeds = 50;
     for seed in 0..seeds {
-        let sc = Scenario::builder(d.clone())
-            .x0(&base.x0)
-            .xi0(&base.xi0)
-            .t_end(3.0)
-            .sample(1e-3)
-            .noise("y", 1e-3)
-            .seed(seed)
-            .build()
-            .unwrap();
+        let sc = levine_marino_noisy(&base, seed);
         let mut rec = gpebo::simulation::Recorder::default();
         let (_, r) = gpebo::simulation::run(&sc, &mut [&mut rec]);
         r.unwrap();
@@ -908,15 +916,7 @@ fn the_residual_correlation_tells_an_honest_band_from_a_dishonest_one() {
         Scenario::resolve(ScenarioFile::read(Path::new("scenarios/levine_marino.toml")).unwrap())
             .unwrap();
     for seed in 0..3 {
-        let sc = Scenario::builder(base.design.clone())
-            .x0(&base.x0)
-            .xi0(&base.xi0)
-            .t_end(3.0)
-            .sample(1e-3)
-            .noise("y", 1e-3)
-            .seed(seed)
-            .build()
-            .unwrap();
+        let sc = levine_marino_noisy(&base, seed);
         let (rho, thr) = residual_lag1(&sc, Hold::Linear);
         eprintln!(
             "levine_marino seed {seed}: lag-1 autocorrelation {rho:.4} (warning above {thr:.4})"
@@ -940,13 +940,7 @@ fn the_residual_correlation_tells_an_honest_band_from_a_dishonest_one() {
 #[test]
 fn a_coarse_hold_is_reported_as_correlated_residuals() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(
-        dir.path().join("duffing.toml"),
-        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
-         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
-         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
-    )
-    .unwrap();
+    common::write_duffing(dir.path());
     std::fs::write(
         dir.path().join("s.toml"),
         "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nx0_hat = [0.0, 0.0]\n\

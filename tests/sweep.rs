@@ -2,6 +2,8 @@
 //! and the run index (the same rows on 1 or 2 threads, and from shards), failed runs counted
 //! as rows, bad specifications refused with the reason.
 
+mod common;
+
 use assert_cmd::Command;
 use gpebo::simulation::{ObserverKind, Scenario, ScenarioFile};
 use gpebo::sweep::{self, Shard, SweepConfig, SweepSummary, Vary};
@@ -221,13 +223,7 @@ fn failed_runs_are_rows_with_their_reason() {
 #[test]
 fn a_run_failed_by_the_growth_of_phi_says_so() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(
-        dir.path().join("duffing.toml"),
-        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
-         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
-         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
-    )
-    .unwrap();
+    common::write_duffing(dir.path());
     let text = |kind: &str| {
         format!(
             "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\nkind = \"{kind}\"\n\

@@ -130,3 +130,17 @@ impl Drop for Tmpfs {
         let _ = std::process::Command::new("umount").arg(&self.0).status();
     }
 }
+
+/// The double-well Duffing oscillator measured in position (Guckenheimer & Holmes, Sec. 2.2):
+/// `W = [[0, 1], [1, −0.3]]` is constant with the eigenvalue `(−0.3 + √4.09)/2 = 0.861`, so
+/// `Φ = e^{Wt}` grows. A textbook model of the kind users bring, written into `dir` as
+/// `duffing.toml`.
+pub fn write_duffing(dir: &std::path::Path) {
+    std::fs::write(
+        dir.join("duffing.toml"),
+        "name = \"Duffing\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\noutputs = [\"y\"]\n\
+         [parameters]\ndelta = 0.3\nalpha = -1.0\nbeta = 1.0\n\
+         [dynamics]\nx1 = 'x2'\nx2 = '-delta*x2 - alpha*x1 - beta*x1^3 + u'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+}
