@@ -615,6 +615,22 @@ fn maglev_noisy(t_end: f64, sample: f64, noise: f64, seed: u64) -> Scenario {
     Scenario::resolve(file).unwrap()
 }
 
+/// A simulation of `sc` as a log: the sample times, the inputs (row-major) and the first
+/// output, as measured.
+fn simulated_log(sc: &Scenario) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let cols = gpebo::Columns::of(&sc.design);
+    let mut rec = gpebo::simulation::Recorder::default();
+    let (_, r) = gpebo::simulation::run(sc, &mut [&mut rec]);
+    r.unwrap();
+    let t = rec.column(0);
+    let nu = sc.design.model.inputs.len();
+    let u = (0..t.len())
+        .flat_map(|k| (0..nu).map(move |j| (k, j)))
+        .map(|(k, j)| rec.data[k * rec.width + cols.u(j)])
+        .collect();
+    (t, u, rec.column(cols.y(0)))
+}
+
 /// One noisy log of a separable design through the batch fit: `(θ from the over-parameterised
 /// least squares, the Gauss–Newton result, the θ̂ and 2σ per entry the Reconstructor delivers
 /// from the refined fit)`.
@@ -625,19 +641,8 @@ fn ls_and_gauss_newton(
     use gpebo::offline::{fit, gauss_newton, theta_of_eta, BatchConfig, Reconstructor};
     use gpebo::offline::{SampleSource, Samples};
     let d = &sc.design;
-    let cols = gpebo::Columns::of(d);
-    let mut rec = gpebo::simulation::Recorder::default();
-    let (_, r) = gpebo::simulation::run(sc, &mut [&mut rec]);
-    r.unwrap();
-    let t = rec.column(0);
+    let (t, u, y) = simulated_log(sc);
     let nu = d.model.inputs.len();
-    let mut u = Vec::new();
-    for k in 0..t.len() {
-        for j in 0..nu {
-            u.push(rec.data[k * rec.width + cols.u(j)]);
-        }
-    }
-    let y = rec.column(cols.y(0));
     let cfg = BatchConfig::default().online(gpebo::OnlineConfig::default().hold(hold));
     let f = fit(d, &sc.xi0, &cfg, &mut Samples::new(&t, &u, &y)).unwrap();
     let th_ls = theta_of_eta(d, &sc.xi0, &f.fit.eta).unwrap();
@@ -876,17 +881,8 @@ fn batch_of_a_separable_log_runs_gauss_newton() {
 fn residual_lag1(sc: &Scenario, hold: gpebo::observer::Hold) -> (f64, f64) {
     use gpebo::offline::{fit, BatchConfig, Reconstructor, SampleSource, Samples};
     let d = &sc.design;
-    let cols = gpebo::Columns::of(d);
-    let mut rec = gpebo::simulation::Recorder::default();
-    let (_, r) = gpebo::simulation::run(sc, &mut [&mut rec]);
-    r.unwrap();
-    let t = rec.column(0);
+    let (t, u, y) = simulated_log(sc);
     let nu = d.model.inputs.len();
-    let u: Vec<f64> = (0..t.len())
-        .flat_map(|k| (0..nu).map(move |j| (k, j)))
-        .map(|(k, j)| rec.data[k * rec.width + cols.u(j)])
-        .collect();
-    let y = rec.column(cols.y(0));
     let cfg = BatchConfig::default().online(gpebo::OnlineConfig::default().hold(hold));
     let f = fit(d, &sc.xi0, &cfg, &mut Samples::new(&t, &u, &y)).unwrap();
     let mut recon = Reconstructor::new(d, &sc.xi0, &cfg, &f.fit).unwrap();
