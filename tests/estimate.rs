@@ -990,3 +990,71 @@ fn a_coarse_hold_is_reported_as_correlated_residuals() {
     assert_eq!(json["bands_assume_independent_residuals"], true);
     assert!(!text.contains("correlated"), "{text}");
 }
+
+/// Online over a log of the double-well Duffing oscillator (simulated with an EKF in the loop,
+/// which has no Φ): the GPEBO's Φ = e^{Wt} grows until LS+DREM fails near 20 s, and the error
+/// is followed by the note that blames the growth, with its rate (0.861 in theory).
+#[test]
+fn an_online_failure_from_an_unstable_w_blames_the_growth_of_phi() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_duffing(dir.path());
+    let scenario = |observer: &str, estimator: &str| {
+        format!(
+            "model = \"duffing.toml\"\n[plant]\nx0 = [1.0, 0.0]\n[observer]\n{observer}\
+             x0_hat = [0.0, 0.0]\n[estimator]\n{estimator}\n\
+             [controller]\nu = 'sin(t) + 0.5*sin(2.3*t)'\n[noise]\nseed = 3\ny = 1e-3\n\
+             [simulation]\nt_end = 30.0\nmethod = \"rk4\"\ndt = 1e-3\nsample = 1e-2\n"
+        )
+    };
+    let sim = dir.path().join("ekf.toml");
+    std::fs::write(
+        &sim,
+        scenario(
+            "kind = \"ekf\"\nP0 = 1.0\nQ = 1e-6\nR = 1e-6\n",
+            "kind = \"finite-time\"",
+        ),
+    )
+    .unwrap();
+    let config = dir.path().join("ls.toml");
+    std::fs::write(
+        &config,
+        scenario(
+            "",
+            "kind = \"ls+drem\"\ngamma = 10.0\nchi0 = 1.0\nf0 = 1.0\nk = 10.0\neta0 = 0.0\ngamma_i = 100.0",
+        ),
+    )
+    .unwrap();
+    let log = dir.path().join("log.csv");
+    let o = gpebo()
+        .args(["simulate", "--no-plots", "--out"])
+        .arg(dir.path().join("sim"))
+        .arg(&sim)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = gpebo()
+        .arg("estimate")
+        .arg(dir.path().join("duffing.toml"))
+        .arg("--data")
+        .arg(&log)
+        .arg("--config")
+        .arg(&config)
+        .args(["--no-plots", "--out"])
+        .arg(dir.path().join("est"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("note: nothing was written"), "{err}");
+    assert!(err.contains("note: Φ had grown to max |Φ_ij| = "), "{err}");
+    let rate: f64 = err
+        .split("about e^(")
+        .nth(1)
+        .and_then(|r| r.split(" t)").next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {err}"));
+    assert!((0.75..0.9).contains(&rate), "rate {rate}: {err}");
+    assert!(!dir.path().join("est").join("estimate.csv").exists());
+}

@@ -25,6 +25,20 @@ impl PhiGrowth {
         Self::default()
     }
 
+    /// Takes in `Φ` (row-major, any shape) at time `t`.
+    pub fn observe(&mut self, t: f64, phi: &[f64]) {
+        self.seen = true;
+        self.last_t = t;
+        // A NaN entry counts as unbounded growth.
+        self.last_max = phi.iter().fold(0.0_f64, |a, v| {
+            if v.is_nan() {
+                f64::INFINITY
+            } else {
+                a.max(v.abs())
+            }
+        });
+    }
+
     /// The average exponential rate `ln(max |Φ_ij|) / t` up to the last sample (1/s).
     pub fn rate(&self) -> Option<f64> {
         (self.seen && self.last_t > 0.0 && self.last_max > 1.0)
@@ -68,18 +82,8 @@ impl Monitor for PhiGrowth {
     fn sample(&mut self, _t: f64, _row: &[f64]) {}
 
     fn state(&mut self, t: f64, _s: &[f64], sys: &mut ClosedLoop) {
-        let Some(g) = sys.observer().as_gpebo() else {
-            return;
-        };
-        self.seen = true;
-        self.last_t = t;
-        // NaN counts as growth too (max of a NaN propagates through f64::max only one way).
-        self.last_max = g.phi().iter().fold(0.0_f64, |a, v| {
-            if v.is_nan() {
-                f64::INFINITY
-            } else {
-                a.max(v.abs())
-            }
-        });
+        if let Some(g) = sys.observer().as_gpebo() {
+            self.observe(t, g.phi());
+        }
     }
 }

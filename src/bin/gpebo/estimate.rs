@@ -366,6 +366,7 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
         cols.extend(inputs.iter().cloned());
         thin = Thin::new(delivered.len());
         let mut stop = None;
+        let mut growth = gpebo::excitation::PhiGrowth::new();
         let mut row = vec![0.0; cols.len()];
         let written = set.write("estimate.csv", |w| {
             let refs: Vec<&str> = cols.iter().map(String::as_str).collect();
@@ -380,6 +381,11 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
                     }
                 };
                 if let Err(source) = obs.update(t, &u, &y) {
+                    // Φ at the last good sample explains the failure when it has grown.
+                    let t0 = obs.time();
+                    if let (Some(g), Some(t0)) = (obs.inner().as_gpebo(), t0) {
+                        growth.observe(t0, g.phi());
+                    }
                     stop = Some(Stop::Offline(OfflineError::Update { t, source }));
                     return Err(std::io::Error::other("stopped"));
                 }
@@ -399,7 +405,11 @@ fn estimate(out: &Output, a: &EstimateArgs, d: &Design) -> u8 {
             lw.finish().map(drop)
         });
         if let Some(s) = stop {
-            return stop_code(out, s);
+            let code = stop_code(out, s);
+            if let Some(b) = growth.blame() {
+                say!("note: {b}");
+            }
+            return code;
         }
         let csv = match written {
             Ok(p) => p,
