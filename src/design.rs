@@ -25,6 +25,35 @@ pub struct Design {
 }
 
 impl Design {
+    /// When `W` is constant (its entries depend on the model's parameters only, not on `y`
+    /// or `u`): the largest real part of its eigenvalues, i.e. the exponential rate at which
+    /// `Φ = e^{Wt}` grows (positive) or decays. `None` when `W` depends on a signal, so its
+    /// stability depends on the run (the paper's D5; `gpebo excitation` measures it).
+    pub fn constant_w_rate(&self) -> Option<f64> {
+        let m = &self.model;
+        let w = &self.immersion.w;
+        let nz = w.len();
+        let params: Vec<_> = m.parameters.iter().map(|(s, _)| *s).collect();
+        let constant = w
+            .iter()
+            .flatten()
+            .all(|e| e.symbols().iter().all(|s| params.contains(s)));
+        if !constant || nz == 0 {
+            return None;
+        }
+        let values = m.parameter_values();
+        let mat = nalgebra::DMatrix::from_fn(nz, nz, |i, j| w[i][j].eval(&values));
+        if mat.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let rate = mat
+            .complex_eigenvalues()
+            .iter()
+            .map(|l| l.re)
+            .fold(f64::NEG_INFINITY, f64::max);
+        rate.is_finite().then_some(rate)
+    }
+
     /// True when the immersion and the regression passed verification.
     pub fn verified(&self) -> bool {
         self.immersion.verification.verified

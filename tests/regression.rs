@@ -351,3 +351,43 @@ fn kind_names_are_the_json_names() {
         assert_eq!(serde_json::to_value(kind).unwrap(), name);
     }
 }
+
+/// A constant `W` is checked for growth at design time, by its eigenvalues (nalgebra's Schur
+/// form, compared here with the eigenvalues worked by hand): the double-well Duffing
+/// oscillator's `W = [[0, 1], [1, −0.3]]` has `(−0.3 ± √4.09)/2`, Levine–Marino's upper
+/// triangular `W` has its diagonal `0, 1, 2`; both reports warn, with the rate. A damped
+/// pendulum measured in velocity has a `W` that depends on `y`: no verdict. The harmonic
+/// oscillator's constant `W` has eigenvalues `±i`: no growth, no warning.
+#[test]
+fn a_constant_unstable_w_is_reported_at_design_time() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_duffing(dir.path());
+    let duffing = gpebo::model::resolve(dir.path().join("duffing.toml").to_str().unwrap()).unwrap();
+    let opts = Options::default();
+    let d = design(&duffing, &opts).unwrap();
+    let rate = d.constant_w_rate().unwrap();
+    assert!(
+        (rate - (-0.3 + 4.09f64.sqrt()) / 2.0).abs() < 1e-12,
+        "{rate}"
+    );
+    let text = gpebo::report::design_text(&d, true);
+    assert!(
+        text.contains("warning: W is constant with an eigenvalue of real part 0.8612 > 0"),
+        "{text}"
+    );
+    let lm = design(&common::model("levine_marino"), &opts).unwrap();
+    assert!((lm.constant_w_rate().unwrap() - 2.0).abs() < 1e-12);
+    let pend = design(&common::model("pendulum_velocity"), &opts).unwrap();
+    assert_eq!(pend.constant_w_rate(), None);
+    assert!(!gpebo::report::design_text(&pend, true).contains("warning: W is constant"));
+    std::fs::write(
+        dir.path().join("osc.toml"),
+        "name = \"oscillator\"\nstates = [\"x1\", \"x2\"]\noutputs = [\"y\"]\n\
+         [dynamics]\nx1 = 'x2'\nx2 = '-x1'\n[output]\ny = 'x1'\n",
+    )
+    .unwrap();
+    let osc = gpebo::model::resolve(dir.path().join("osc.toml").to_str().unwrap()).unwrap();
+    let d = design(&osc, &opts).unwrap();
+    assert!(d.constant_w_rate().unwrap().abs() < 1e-12);
+    assert!(!gpebo::report::design_text(&d, true).contains("warning: W is constant"));
+}

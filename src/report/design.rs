@@ -166,6 +166,9 @@ pub fn design_text(d: &Design, full: bool) -> String {
         st.nz * st.nz
     );
     let _ = writeln!(s, "  theta entries x_hat needs: {}", list(&rc.theta_needed));
+    if let Some(w) = growth_warning(d) {
+        let _ = writeln!(s, "  {w}");
+    }
 
     let _ = writeln!(s, "\nRegression ({})", reg.kind.as_str());
     for r in &reg.rejected {
@@ -279,6 +282,26 @@ fn reconstruction_text(d: &Design, s: &mut String) {
 }
 
 /// The reconstruction as JSON: one object per state.
+/// A constant `W` with an eigenvalue in the right half plane makes `Φ = e^{Wt}` grow: the
+/// paper's D5 fails whatever the run. Round-off of a zero eigenvalue is not growth.
+fn growth_warning(d: &Design) -> Option<String> {
+    let rate = d.constant_w_rate()?;
+    let scale = d
+        .immersion
+        .w
+        .iter()
+        .flatten()
+        .map(|e| e.eval(&d.model.parameter_values()).abs())
+        .fold(0.0, f64::max);
+    (rate > 1e-9 * scale.max(1e-300)).then(|| {
+        format!(
+            "warning: W is constant with an eigenvalue of real part {rate:.4} > 0: Phi = e^(W t) grows like e^({rate:.4} t), so psi is unbounded (the paper's condition D5 fails on every run); runs much longer than 1/{rate:.4} = {:.3} s risk a numerical failure (Phi passes 1e6 near t = {:.3} s)",
+            1.0 / rate,
+            (1e6f64).ln() / rate
+        )
+    })
+}
+
 fn reconstruction_json(d: &Design) -> Value {
     let m = &d.model;
     let reg = &d.regression;
@@ -364,6 +387,8 @@ pub fn design_json(d: &Design, full: bool) -> Value {
             "phi_one": st.phi_one,
             "theta_for_state": d.reconstruction.theta_needed,
             "estimated_coordinates": d.reconstruction.estimated_coordinates,
+            "constant_w_rate": d.constant_w_rate(),
+            "growth_warning": growth_warning(d),
         },
         "reconstruction": reconstruction_json(d),
         "regression": {
