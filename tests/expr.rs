@@ -325,3 +325,234 @@ fn tokens_and_unexpected_characters_are_located() {
         assert_eq!(err.help.as_deref(), Some(help), "{src}");
     }
 }
+
+/// `clamp(v, lo, hi)` on floats: the value limited to `[lo, hi]`, and NaN (not a panic as
+/// `f64::clamp` would) when the bounds are crossed or either bound is NaN.
+#[test]
+fn clamp_on_floats_limits_and_propagates_bad_bounds() {
+    use gpebo::expr::Func;
+    let c = |v: f64, lo: f64, hi: f64| Func::Clamp.apply(&[v, lo, hi]);
+    assert_eq!(c(5.0, 0.0, 1.0), 1.0);
+    assert_eq!(c(-1.0, 0.0, 1.0), 0.0);
+    assert_eq!(c(0.5, 0.0, 1.0), 0.5);
+    // Equal bounds are allowed: the only value is the bound.
+    assert_eq!(c(0.3, 1.0, 1.0), 1.0);
+    assert_eq!(c(7.0, -2.0, -2.0), -2.0);
+    // Crossed bounds, NaN bounds: NaN.
+    assert!(c(0.5, 1.0, 0.0).is_nan());
+    assert!(c(0.5, f64::NAN, 1.0).is_nan());
+    assert!(c(0.5, 0.0, f64::NAN).is_nan());
+    assert!(c(0.5, f64::NAN, f64::NAN).is_nan());
+    // The same through a parsed expression.
+    let t = table();
+    let e = p(&t, "clamp(a, b, c)");
+    assert_eq!(e.eval(&[2.0, -1.0, 1.5, 0.0]), 1.5);
+    assert_eq!(e.eval(&[0.25, 0.25, 0.25, 0.0]), 0.25);
+    assert!(e.eval(&[0.0, 1.0, -1.0, 0.0]).is_nan());
+}
+
+/// `Monomial::from_factors` sorts, adds the exponents of equal atoms and drops the atoms whose
+/// exponents cancel; the result equals the product built one factor at a time.
+#[test]
+fn monomial_from_factors_combines_equal_atoms() {
+    use gpebo::expr::{Atom, Monomial};
+    let t = table();
+    let (a, b) = (t.get("a").unwrap(), t.get("b").unwrap());
+    let m = Monomial::from_factors(vec![
+        (Atom::Sym(b), 1),
+        (Atom::Sym(a), 2),
+        (Atom::Sym(b), 3),
+        (Atom::Sym(a), -2),
+        (Atom::Sym(a), 1),
+    ]);
+    // a^(2-2+1) b^(1+3) = a b^4.
+    assert_eq!(m.factors(), &[(Atom::Sym(a), 1), (Atom::Sym(b), 4)]);
+    assert_eq!(m.to_expr(), p(&t, "a*b^4"));
+    assert_eq!(m.degree(), 5);
+    let cancel = Monomial::from_factors(vec![(Atom::Sym(a), 3), (Atom::Sym(a), -3)]);
+    assert!(cancel.is_one());
+}
+
+/// Monomial algebra worked by hand on `a^3 b^2`: products add exponents (and drop the atoms
+/// that cancel), inverses and powers act on every exponent, division succeeds only by a
+/// monomial with positive exponents no larger than the dividend's, and `split` partitions.
+#[test]
+fn monomial_algebra_by_hand() {
+    use gpebo::expr::{Atom, Monomial, SymId};
+    let t = table();
+    let (a, b, c) = (
+        t.get("a").unwrap(),
+        t.get("b").unwrap(),
+        t.get("c").unwrap(),
+    );
+    let m = |f: &[(SymId, i32)]| {
+        Monomial::from_factors(f.iter().map(|&(s, e)| (Atom::Sym(s), e)).collect())
+    };
+    let (sa, sb) = (Atom::Sym(a), Atom::Sym(b));
+    let a3b2 = m(&[(a, 3), (b, 2)]);
+    assert_eq!(a3b2.factors(), &[(sa.clone(), 3), (sb.clone(), 2)]);
+    // Products.
+    assert_eq!(a3b2.mul(&m(&[(c, 1), (a, -3)])), m(&[(b, 2), (c, 1)]));
+    assert_eq!(
+        a3b2.mul(&m(&[(b, 1)])).factors(),
+        &[(sa.clone(), 3), (sb.clone(), 3)]
+    );
+    assert_eq!(
+        m(&[(b, 1)]).mul(&m(&[(a, 1)])).factors(),
+        &[(sa.clone(), 1), (sb.clone(), 1)]
+    );
+    assert_eq!(
+        m(&[(a, 1)]).mul(&m(&[(b, 1)])).factors(),
+        &[(sa.clone(), 1), (sb.clone(), 1)]
+    );
+    assert_eq!(a3b2.mul(&Monomial::one()), a3b2);
+    assert_eq!(Monomial::one().mul(&a3b2), a3b2);
+    // Inverse and powers.
+    assert_eq!(
+        a3b2.inverse().factors(),
+        &[(sa.clone(), -3), (sb.clone(), -2)]
+    );
+    assert!(a3b2.mul(&a3b2.inverse()).is_one());
+    assert_eq!(a3b2.pow(2).factors(), &[(sa.clone(), 6), (sb.clone(), 4)]);
+    assert_eq!(a3b2.pow(-1), a3b2.inverse());
+    assert!(a3b2.pow(0).is_one());
+    assert!(Monomial::atom(sa.clone(), 0).is_one());
+    assert!(!Monomial::atom(sa.clone(), 2).is_one());
+    assert_eq!(Monomial::atom(sa.clone(), 2).factors(), &[(sa.clone(), 2)]);
+    // Division.
+    assert_eq!(a3b2.divide(&m(&[(a, 1)])), Some(m(&[(a, 2), (b, 2)])));
+    assert_eq!(a3b2.divide(&m(&[(a, 3)])), Some(m(&[(b, 2)])));
+    assert_eq!(a3b2.divide(&m(&[(a, 1), (b, 2)])), Some(m(&[(a, 2)])));
+    assert_eq!(a3b2.divide(&Monomial::one()), Some(a3b2.clone()));
+    assert_eq!(a3b2.divide(&m(&[(a, 4)])), None);
+    assert_eq!(a3b2.divide(&m(&[(c, 1)])), None);
+    assert_eq!(a3b2.divide(&m(&[(a, -1)])), None);
+    // Split, degree (absolute exponents), as an expression.
+    let (with_a, rest) = a3b2.split(|x| *x == sa);
+    assert_eq!((with_a, rest), (m(&[(a, 3)]), m(&[(b, 2)])));
+    assert_eq!(m(&[(a, -2), (b, 1)]).degree(), 3);
+    assert_eq!(Monomial::one().degree(), 0);
+    assert_eq!(a3b2.to_expr(), p(&t, "a^3*b^2"));
+}
+
+/// The queries and the arithmetic of the canonical form, with the expected values worked by
+/// hand (term counts, exact constants, values at `a = 2, b = 3, c = 5`).
+#[test]
+fn expr_queries_and_arithmetic_by_hand() {
+    use gpebo::expr::{rat, Atom, Monomial, Rat, Term};
+    let t = table();
+    let (a, b, c, k) = (
+        t.get("a").unwrap(),
+        t.get("b").unwrap(),
+        t.get("c").unwrap(),
+        t.get("k").unwrap(),
+    );
+    let v = [2.0, 3.0, 5.0, 7.0];
+    let (ea, eb) = (Expr::sym(a), Expr::sym(b));
+    // Constants and queries.
+    assert!(Expr::zero().is_zero() && Expr::zero().is_empty());
+    assert_eq!(Expr::zero().len(), 0);
+    assert_eq!(Expr::zero().as_constant(), Some(Rat::zero()));
+    assert_eq!(Expr::int(3).as_constant(), Some(rat(3)));
+    assert_eq!(Expr::one().as_constant(), Some(Rat::one()));
+    assert_eq!(Expr::constant(Rat::zero()), Expr::zero());
+    assert!(!Expr::int(3).is_zero() && !Expr::int(3).is_empty());
+    assert_eq!(ea.as_constant(), None);
+    assert_eq!(ea.add(&Expr::int(1)).as_constant(), None);
+    assert_eq!(ea.as_symbol(), Some(a));
+    assert_eq!(ea.scale(&rat(2)).as_symbol(), None);
+    assert_eq!(ea.mul(&ea).unwrap().as_symbol(), None);
+    assert_eq!(ea.add(&eb).as_symbol(), None);
+    assert_eq!(Expr::int(1).as_symbol(), None);
+    assert_eq!(
+        Expr::term(rat(0), Monomial::atom(Atom::Sym(a), 1)),
+        Expr::zero()
+    );
+    // a + 2b + 1: three terms, the constant first.
+    let s = ea.add(&eb.scale(&rat(2))).add(&Expr::one());
+    assert_eq!(s.len(), 3);
+    assert_eq!(s.terms()[0].coeff, Rat::one());
+    assert!(s.terms()[0].mono.is_one());
+    assert_eq!(s.eval(&v), 9.0);
+    // (a + 2b + 1) + (3 - 2b) = a + 4: the b terms cancel.
+    let u = s.add(&Expr::int(3).sub(&eb.scale(&rat(2))));
+    assert_eq!(u.len(), 2);
+    assert_eq!(u.eval(&v), 6.0);
+    assert_eq!(u.sub(&ea).as_constant(), Some(rat(4)));
+    assert_eq!(s.sub(&s), Expr::zero());
+    assert_eq!(s.add(&s.neg()), Expr::zero());
+    assert_eq!(s.neg().eval(&v), -9.0);
+    assert_eq!(s.scale(&Rat::zero()), Expr::zero());
+    assert_eq!(s.scale(&Rat::new(1.into(), 2.into())).eval(&v), 4.5);
+    // Unsorted terms with repeats: a + 2b - a + 5 = 2b + 5.
+    let ma = Monomial::atom(Atom::Sym(a), 1);
+    let mb = Monomial::atom(Atom::Sym(b), 1);
+    let term = |coeff: i64, mono: &Monomial| Term {
+        mono: mono.clone(),
+        coeff: rat(coeff),
+    };
+    let f = Expr::from_terms(vec![
+        term(1, &ma),
+        term(2, &mb),
+        term(-1, &ma),
+        term(5, &Monomial::one()),
+    ]);
+    assert_eq!(f.len(), 2);
+    assert_eq!(f.eval(&v), 11.0);
+    assert_eq!(f, eb.scale(&rat(2)).add(&Expr::int(5)));
+    // Products: (a + 1)(a - 1) = a^2 - 1; 3a * (b + c) by a term.
+    let p1 = ea.add(&Expr::one()).mul(&ea.sub(&Expr::one())).unwrap();
+    assert_eq!(p1.len(), 2);
+    assert_eq!(p1.eval(&v), 3.0);
+    let q = eb.add(&Expr::sym(c)).mul_term(&rat(3), &ma);
+    assert_eq!(q.len(), 2);
+    assert_eq!(q.eval(&v), 48.0);
+    assert_eq!(q.mul_term(&Rat::zero(), &ma), Expr::zero());
+    // Powers: (a + b)^3 has four terms, 125 at (2, 3); (2a)^3 = 8 a^3 is one term.
+    let ab = ea.add(&eb);
+    let cube = ab.pow(3).unwrap();
+    assert_eq!(cube.len(), 4);
+    assert_eq!(cube.eval(&v), 125.0);
+    assert_eq!(ab.pow(1).unwrap(), ab);
+    assert_eq!(ab.pow(2).unwrap().len(), 3);
+    assert_eq!(ab.pow(5).unwrap().eval(&v), 3125.0);
+    assert_eq!(ab.pow(6).unwrap().len(), 7);
+    let a8 = ea.scale(&rat(2)).pow(3).unwrap();
+    assert_eq!(a8.len(), 1);
+    assert_eq!(a8.terms()[0].coeff, rat(8));
+    assert_eq!(a8.terms()[0].mono.factors(), &[(Atom::Sym(a), 3)]);
+    assert_eq!(ab.pow(0).unwrap(), Expr::one());
+    assert_eq!(Expr::zero().pow(0).unwrap(), Expr::one());
+    // Negative powers: (2a + 2b)^-1 = (1/2) (a + b)^-1, one term holding the sum.
+    let inv = ab.scale(&rat(2)).pow(-1).unwrap();
+    assert_eq!(inv.len(), 1);
+    assert_eq!(inv.terms()[0].coeff, Rat::new(1.into(), 2.into()));
+    assert_eq!(
+        inv.terms()[0].mono.factors(),
+        &[(Atom::Sum(ab.clone()), -1)]
+    );
+    assert_eq!(inv.eval(&v), 0.1);
+    assert_eq!(ea.scale(&rat(2)).pow(-2).unwrap().eval(&v), 1.0 / 16.0);
+    // Inverting (a + b)^-2 expands (a + b)^2 again.
+    let back = ab.pow(-2).unwrap().pow(-1).unwrap();
+    assert_eq!(back, ab.pow(2).unwrap());
+    // ... also beside another factor: (k (a + b)^-1)^-1 = (a + b)/k.
+    let kab = Expr::sym(k).mul(&ab.pow(-1).unwrap()).unwrap();
+    assert_eq!(kab.pow(-1).unwrap(), ab.div(&Expr::sym(k)).unwrap());
+    assert_eq!(kab.pow(-1).unwrap().len(), 2);
+    assert!(matches!(
+        Expr::zero().pow(-1),
+        Err(SymError::DivisionByZero)
+    ));
+    assert!(matches!(
+        ea.div(&Expr::zero()),
+        Err(SymError::DivisionByZero)
+    ));
+    // a / (a + b) at (2, 3) is 2/5; a / a is 1.
+    assert_eq!(ea.div(&ab).unwrap().eval(&v), 0.4);
+    assert_eq!(ea.div(&ea).unwrap(), Expr::one());
+    assert_eq!(
+        ea.scale(&rat(6)).div(&Expr::int(3)).unwrap(),
+        ea.scale(&rat(2))
+    );
+}

@@ -351,3 +351,107 @@ fn kind_names_are_the_json_names() {
         assert_eq!(serde_json::to_value(kind).unwrap(), name);
     }
 }
+
+/// An unforced oscillator `(x1, x2)` beside a decaying `x3`, with the output `OUTPUT`: every
+/// row of `Φ` is homogeneous (`L ≡ 0`).
+const OSCILLATOR_AND_DECAY: &str = "name='o'\nstates=['x1','x2','x3']\noutputs=['y']\n\
+    [dynamics]\nx1='x2'\nx2='-x1'\nx3='-x3'\n[output]\ny='OUTPUT'\n";
+
+fn initial_names(d: &Design) -> Vec<Option<String>> {
+    let r = &d.regression;
+    r.initial
+        .iter()
+        .map(|c| c.map(|c| r.symbols.name(c).to_string()))
+        .collect()
+}
+
+/// Homogeneous rows are written in their initial values `z_k(0)` only where a nonlinear
+/// equation (degree above 1, or a function: depth above 1) involves them. The linear output
+/// `y = x3` keeps `ξ − Φθ`: no initial values, `G = (θ3)`, linear.
+#[test]
+fn a_linear_output_keeps_homogeneous_rows_in_theta() {
+    let d = design(
+        &inline(&OSCILLATOR_AND_DECAY.replace("OUTPUT", "x3")),
+        &Options::default(),
+    )
+    .unwrap();
+    assert_eq!(d.structure.homogeneous, vec![0, 1, 2]);
+    assert_eq!(initial_names(&d), [None, None, None]);
+    assert_eq!(d.regression.kind, Kind::Linear);
+    assert_eq!(g_texts(&d), ["theta3"]);
+}
+
+/// `y = sin(x3)` has degree 1 but depth 2: a nonlinear equation, so the homogeneous rows are
+/// written in `z1_0, z2_0, z3_0` (the equation itself is rejected: `sin` of an unmeasured
+/// state is not separable).
+#[test]
+fn a_function_in_the_output_writes_homogeneous_rows_in_initial_values() {
+    let d = design(
+        &inline(&OSCILLATOR_AND_DECAY.replace("OUTPUT", "sin(x3)")),
+        &Options::default(),
+    )
+    .unwrap();
+    assert_eq!(d.structure.homogeneous, vec![0, 1, 2]);
+    let names = ["z1_0", "z2_0", "z3_0"].map(|n| Some(n.to_string()));
+    assert_eq!(initial_names(&d), names);
+    assert_eq!(d.regression.kind, Kind::NonSeparable);
+    assert_eq!(d.regression.rejected.len(), 1);
+}
+
+/// An implied relation is added when it determines an entry of `θ` (or `z_k(0)`) that the
+/// model's equations do not. In the model of the test above, the output `y = z5` gives `θ5`;
+/// `z4 = z1 z2` and `z6 = z1³` bring the new `z4_0` and `z6_0` and are added, while
+/// `z5 = z4²` only brings `θ5` again and is left out as not needed.
+#[test]
+fn implied_relations_that_determine_new_entries_are_added() {
+    let m = inline(
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+         x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
+         phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    let r = &d.regression;
+    let sources: Vec<&str> = r.equations.iter().map(|e| e.source.as_str()).collect();
+    assert_eq!(
+        sources,
+        ["output y", "implied z4 = z1*z2", "implied z6 = z1^3"]
+    );
+    assert_eq!(r.implied_left_out.len(), 1);
+    assert_eq!(r.implied_left_out[0].0, "z5 = z4^2");
+    assert!(r.implied_left_out[0].1.starts_with("not needed"));
+    let g = g_texts(&d);
+    for entry in ["theta5", "z4_0", "z6_0"] {
+        assert!(g.contains(&entry.to_string()), "{entry} in {g:?}");
+    }
+    assert!(d.verified());
+}
+
+/// An implied relation whose coordinates depend only on states no measurement depends on is
+/// left out, whatever the other coordinates: the angle `a` is driven by `u` alone and never
+/// reaches `y = v`, so `sin(a)^2 + cos(a)^2 = 1` cannot inform the regression (the first
+/// coordinate, `v`, is measured).
+#[test]
+fn an_implied_relation_in_uninformed_coordinates_is_left_out() {
+    let m = inline(
+        "name='p'\nstates=['v','a']\ninputs=['u']\noutputs=['y']\n[dynamics]\nv='-v'\n\
+         a='u'\n[output]\ny='v'\n[proposed]\nphi=['sin(a)','cos(a)']\n",
+    );
+    let d = design(&m, &Options::default()).unwrap();
+    let r = &d.regression;
+    let z: Vec<String> = d
+        .immersion
+        .z
+        .iter()
+        .map(|e| e.to_text(&r.symbols))
+        .collect();
+    assert_eq!(z, ["v", "a", "sin(a)", "cos(a)"]);
+    assert_eq!(
+        r.implied_left_out,
+        [(
+            "sin(a)^2 + cos(a)^2 = 1".to_string(),
+            "its coordinates depend on states that no measurement depends on".to_string()
+        )]
+    );
+    let sources: Vec<&str> = r.equations.iter().map(|e| e.source.as_str()).collect();
+    assert_eq!(sources, ["output y"]);
+}
