@@ -605,3 +605,215 @@ fn an_immersion_that_is_nowhere_finite_is_not_verified() {
     .unwrap();
     assert!(v.verified);
 }
+
+/// `Y − ψ G(θ)` of equation `k`, as one expression in the regression's symbols.
+fn regression_residual(reg: &regression::Regression, k: usize) -> Expr {
+    let eq = &reg.equations[k];
+    eq.psi
+        .iter()
+        .zip(&reg.g)
+        .fold(eq.y.clone(), |r, (p, g)| r.sub(&p.mul(g).unwrap()))
+}
+
+/// A correct design passes the identity check at exactly the number of points asked for
+/// (each with every quantity finite), and the report line says so with those numbers.
+#[test]
+fn the_identity_check_of_a_correct_design_says_yes_at_the_points_asked_for() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for points in [1, 2, 5, 16] {
+            let v = verify_identity(&m, &d.immersion, &d.regression, points, 5);
+            assert!(v.verified, "{name} at {points}: {}", v.summary());
+            assert_eq!(v.points, points, "{name}");
+            assert!(v.error.is_none() && v.failures.is_empty() && v.false_relations.is_empty());
+            assert!(v.relative_residual <= IDENTITY_TOLERANCE, "{name}");
+            assert!(v.state_residual <= IDENTITY_TOLERANCE, "{name}");
+            assert_eq!(
+                v.summary(),
+                format!(
+                    "yes (direct evaluation of the outputs and relations at D(xi - Phi theta), \
+                     integrated Phi: max relative residual {:.1e} at {points} points)",
+                    v.relative_residual
+                )
+            );
+        }
+    }
+}
+
+/// A wrong sign in ψ: the failure names the equation, and its report line gives both sides
+/// at the worst point.
+#[test]
+fn a_wrong_regression_entry_is_reported_with_both_sides() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut reg = d.regression.clone();
+    let col = reg.equations[0]
+        .psi
+        .iter()
+        .position(|e| !e.is_zero())
+        .unwrap();
+    reg.equations[0].psi[col] = reg.equations[0].psi[col].neg();
+    let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+    assert!(!v.verified);
+    assert_eq!(v.points, 16);
+    assert!(v.false_relations.is_empty());
+    assert_eq!(v.failures.len(), 1);
+    let f = &v.failures[0];
+    assert_eq!((f.equation, f.source.as_str()), (0, "output y"));
+    assert!(f.relative > IDENTITY_TOLERANCE);
+    assert!(v.relative_residual >= f.relative);
+    assert!(v.state_residual <= IDENTITY_TOLERANCE);
+    assert_eq!(
+        v.summary(),
+        format!(
+            "NO (from output y: Y - psi G = {:.6e} but the equation itself gives {:.6e})",
+            f.regression, f.direct
+        )
+    );
+}
+
+/// A regression that holds on `y = h(x,u)` but not off it: `Y` replaced by
+/// `Y + (Y − ψG)²`, so `Y − ψG` becomes `r + r²` with `r = c E` the correct residual (zero
+/// on the manifold, not a constant multiple of `E` off it). The points off the manifold
+/// reject it; at one point (on the manifold only) it cannot be told from the right one.
+#[test]
+fn a_regression_right_only_on_the_output_manifold_is_rejected() {
+    let mut relations = 0;
+    for name in ["maglev", "prismatic_robot", "pmsm"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for k in 0..d.regression.equations.len() {
+            relations += usize::from(d.regression.equations[k].source.starts_with("relation "));
+            let r = regression_residual(&d.regression, k);
+            let mut reg = d.regression.clone();
+            reg.equations[k].y = reg.equations[k].y.add(&r.mul(&r).unwrap());
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "{name}: equation {k} accepted");
+            assert_eq!(v.failures.len(), 1, "{name}");
+            assert_eq!(v.failures[0].equation, k, "{name}");
+            assert!(v.false_relations.is_empty(), "{name}");
+            let one = verify_identity(&m, &d.immersion, &reg, 1, 5);
+            assert!(one.verified, "{name}: {}", one.summary());
+        }
+    }
+    assert!(relations >= 1, "no equation from a model relation");
+}
+
+/// `x = D(ξ − Φθ)` printed wrong (one state off by a relative 1e-6, far above the tolerance
+/// 1e-8, or by a constant): the check says no, with the state residual, and no equation
+/// fails.
+#[test]
+fn a_wrong_state_in_theta_is_rejected() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let millionth = m.parse_expr("1000001/1000000").unwrap();
+    for i in 0..m.n() {
+        for wrong in [
+            d.regression.state_in_theta[i].mul(&millionth).unwrap(),
+            d.regression.state_in_theta[i].add(&Expr::int(1)),
+        ] {
+            let mut reg = d.regression.clone();
+            reg.state_in_theta[i] = wrong;
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "state {i}");
+            assert!(v.state_residual > IDENTITY_TOLERANCE, "state {i}");
+            assert!(v.failures.is_empty() && v.false_relations.is_empty());
+            assert_eq!(
+                v.summary(),
+                format!(
+                    "NO (x = D(xi - Phi theta) as printed is off by {:.1e})",
+                    v.state_residual
+                )
+            );
+        }
+    }
+}
+
+/// A model relation that does not hold on `y = h(x,u)` (the PMSM's circle off by 1/100) is
+/// named once, whatever the number of points where it fails, and the report line names it.
+#[test]
+fn a_false_relation_is_named_once() {
+    let m0 = model("pmsm");
+    let d = design(&m0, &Options::default()).unwrap();
+    let mut m = m0.clone();
+    assert_eq!(m.relations[0].name, "circle");
+    m.relations[0].expr = m.relations[0].expr.add(&m.parse_expr("1/100").unwrap());
+    let v = verify_identity(&m, &d.immersion, &d.regression, 16, 5);
+    assert!(!v.verified);
+    assert_eq!(v.false_relations, ["circle"]);
+    assert_eq!(
+        v.summary(),
+        "NO (relations that do not hold where y = h(x,u): circle)"
+    );
+}
+
+/// Where no point gives a finite `Y` (one replaced by `sqrt(−1 − x1²)`), the check ends
+/// after its bounded number of attempts with no point and says no.
+#[test]
+fn an_identity_that_is_nowhere_finite_is_not_verified() {
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut reg = d.regression.clone();
+    reg.equations[0].y = m.parse_expr("sqrt(-1 - x1^2)").unwrap();
+    let v = verify_identity(&m, &d.immersion, &reg, 8, 5);
+    assert!(!v.verified);
+    assert_eq!(v.points, 0);
+    assert_eq!(v.summary(), "NO (no point where every quantity is finite)");
+}
+
+/// `integrate_phi` on constant `W`s, against `exp(T W)` worked out by hand: six steps of
+/// `h = 1/2 / max(‖W‖∞, 1)`, so `T = 3 / max(‖W‖∞, 1)`. A rotation with `‖W‖∞ = 2` turns
+/// by `2 T = 3`, a decaying row gives `e^{−T}`, a nilpotent `W` with `‖W‖∞ = 1/2` gives
+/// `I + 3 W`, and an upper triangular one (‖W‖∞ = 4, `T = 3/4`) gives `e^{±T}` on the
+/// diagonal and `3 (e^T − e^{−T}) / 2` above it.
+#[test]
+fn integrate_phi_is_the_exact_flow_of_a_constant_w() {
+    use gpebo::immersion::verify::Sampler;
+    use gpebo::verify::identity::integrate_phi;
+    let m = pendulum();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let (c, s, d) = (3f64.cos(), 3f64.sin(), (-1.5f64).exp());
+    let t = 0.75f64;
+    let cases: Vec<(Vec<Vec<Expr>>, Vec<Vec<f64>>)> = vec![
+        (
+            vec![
+                vec![e("0"), e("2"), e("0")],
+                vec![e("-2"), e("0"), e("0")],
+                vec![e("0"), e("0"), e("-1")],
+            ],
+            vec![vec![c, s, 0.0], vec![-s, c, 0.0], vec![0.0, 0.0, d]],
+        ),
+        (
+            vec![vec![e("0"), e("1/2")], vec![e("0"), e("0")]],
+            vec![vec![1.0, 1.5], vec![0.0, 1.0]],
+        ),
+        (
+            vec![vec![e("1"), e("3")], vec![e("0"), e("-1")]],
+            vec![
+                vec![t.exp(), 1.5 * (t.exp() - (-t).exp())],
+                vec![0.0, (-t).exp()],
+            ],
+        ),
+    ];
+    for (w, want) in cases {
+        let mut sampler = Sampler::new(&m, 3);
+        let mut values = Vec::new();
+        let phi = integrate_phi(&w, &mut sampler, &mut values).expect("finite");
+        assert_eq!(phi.len(), want.len());
+        for (i, (row, want_row)) in phi.iter().zip(&want).enumerate() {
+            assert_eq!(row.len(), want_row.len());
+            for (j, (&v, &x)) in row.iter().zip(want_row).enumerate() {
+                assert!(
+                    (v - x).abs() <= 1e-13 * x.abs().max(1.0),
+                    "Phi{}_{} = {v}, exp(TW) has {x}",
+                    i + 1,
+                    j + 1
+                );
+            }
+        }
+    }
+}
