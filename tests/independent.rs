@@ -734,7 +734,8 @@ fn a_wrong_state_in_theta_is_rejected() {
 }
 
 /// A model relation that does not hold on `y = h(x,u)` (the PMSM's circle off by 1/100) is
-/// named once, whatever the number of points where it fails, and the report line names it.
+/// named once, whatever the number of points where it fails, and the report line names it;
+/// one off by less than the threshold `1e-8 (1 + max |z|)` is not.
 #[test]
 fn a_false_relation_is_named_once() {
     let m0 = model("pmsm");
@@ -749,6 +750,14 @@ fn a_false_relation_is_named_once() {
         v.summary(),
         "NO (relations that do not hold where y = h(x,u): circle)"
     );
+    // The threshold is 1e-8 (1 + max |z|), at least 1.2e-8 since every state drawn has
+    // |x| >= 0.2: the circle off by 1.1e-8 is not named.
+    let mut m = m0.clone();
+    m.relations[0].expr = m.relations[0]
+        .expr
+        .add(&m.parse_expr("11/1000000000").unwrap());
+    let v = verify_identity(&m, &d.immersion, &d.regression, 16, 5);
+    assert!(v.false_relations.is_empty(), "{:?}", v.false_relations);
 }
 
 /// Where no point gives a finite `Y` (one replaced by `sqrt(−1 − x1²)`), the check ends
@@ -814,6 +823,62 @@ fn integrate_phi_is_the_exact_flow_of_a_constant_w() {
                     j + 1
                 );
             }
+        }
+    }
+}
+
+/// The seed selects the points: seeds 0, 1 and 2^16 give three different checks of a wrong
+/// regression (different worst points). The oscillator measured as `x1²` has a constant
+/// `W`, so its `Φ` is the same whatever is drawn for `W`, and the points differ only
+/// through the draws of the state.
+#[test]
+fn different_seeds_draw_different_points() {
+    let m = parse_model("osc.toml", Arc::new(OSCILLATOR_SQUARED.to_string())).unwrap();
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d
+        .immersion
+        .w
+        .iter()
+        .flatten()
+        .all(|e| e.as_constant().is_some()));
+    let mut reg = d.regression.clone();
+    let col = reg.equations[0]
+        .psi
+        .iter()
+        .position(|e| !e.is_zero())
+        .unwrap();
+    reg.equations[0].psi[col] = reg.equations[0].psi[col].neg();
+    let runs: Vec<String> = [0u64, 1, 1 << 16]
+        .iter()
+        .map(|&seed| {
+            let v = verify_identity(&m, &d.immersion, &reg, 16, seed);
+            assert!(!v.verified, "seed {seed}");
+            format!("{:?}", v.failures)
+        })
+        .collect();
+    assert_ne!(runs[0], runs[1]);
+    assert_ne!(runs[0], runs[2]);
+    assert_ne!(runs[1], runs[2]);
+}
+
+/// The state residual is `|Δx| / (1 + |x|)` against the tolerance 1e-8: every state drawn
+/// has `|x| ≥ 0.2`, so a state printed off by the constant 1.1e-8 is within it (at most
+/// 1.1e-8 / 1.2) and one off by 3e-8 is not (at least 3e-8 / 2.5 = 1.2e-8).
+#[test]
+fn the_state_residual_is_relative_to_one_plus_the_state() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    assert_eq!(IDENTITY_TOLERANCE, 1e-8);
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    for (delta, ok) in [("11/1000000000", true), ("3/100000000", false)] {
+        let delta = m.parse_expr(delta).unwrap();
+        for i in 0..m.n() {
+            let mut reg = d.regression.clone();
+            reg.state_in_theta[i] = reg.state_in_theta[i].add(&delta);
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert_eq!(v.verified, ok, "state {i}: {}", v.summary());
+            assert!(v.state_residual > 1e-9, "state {i}: {}", v.state_residual);
+            assert!(v.state_residual < 2.6e-8, "state {i}: {}", v.state_residual);
         }
     }
 }
