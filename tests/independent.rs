@@ -882,3 +882,83 @@ fn the_state_residual_is_relative_to_one_plus_the_state() {
         }
     }
 }
+
+/// An equation emptied to `0 = 0` (`Y` and every entry of `ψ` zero) is the identity with
+/// `c = 0`, which the check must not accept (`c ≠ 0`): the point off `y = h(x,u)` among
+/// two points already shows that the equation itself is not zero there.
+#[test]
+fn an_equation_emptied_to_zero_is_rejected() {
+    for name in ["maglev", "pmsm"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for k in 0..d.regression.equations.len() {
+            let mut reg = d.regression.clone();
+            reg.equations[k].y = Expr::zero();
+            for p in reg.equations[k].psi.iter_mut() {
+                *p = Expr::zero();
+            }
+            for points in [2, 16] {
+                let v = verify_identity(&m, &d.immersion, &reg, points, 5);
+                assert!(!v.verified, "{name}: equation {k} at {points} points");
+                assert_eq!(v.failures.len(), 1, "{name}");
+                assert_eq!(v.failures[0].equation, k, "{name}");
+                assert_eq!(v.failures[0].relative, 1.0, "{name}");
+            }
+        }
+    }
+}
+
+/// Points where some quantity is not finite are drawn again, up to 50 attempts per point
+/// asked for: `z1` printed as `x1 + |sqrt(x1 − 13/10)| − sqrt(x1 − 13/10)` (the same value
+/// where it is finite, which is at 1/13 of the draws: `x1` is drawn from ±[0.2, 1.5]) still
+/// gets all 16 points of a correct design, within the 800 attempts.
+#[test]
+fn points_where_z_is_not_finite_are_drawn_again() {
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut im = d.immersion.clone();
+    assert_eq!(im.z[0].to_text(&m.symbols), "x1");
+    im.z[0] = m
+        .parse_expr("x1 + abs(sqrt(x1 - 13/10)) - sqrt(x1 - 13/10)")
+        .unwrap();
+    let v = verify_identity(&m, &im, &d.regression, 16, 5);
+    assert!(v.verified, "{}", v.summary());
+    assert_eq!(v.points, 16);
+}
+
+/// An equation from a relation the coordinates imply (`z4 = z1·z2`, …: no output map or
+/// model relation to evaluate directly, so it must vanish at every point on `y = h(x,u)`)
+/// with a wrong sign in `ψ` is rejected too.
+#[test]
+fn a_wrong_implied_equation_is_rejected() {
+    let m = parse_model(
+        "p.toml",
+        Arc::new(
+            "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+             x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
+             phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d.independent.verified, "{}", d.independent.summary());
+    let mut implied = 0;
+    for (k, eq) in d.regression.equations.iter().enumerate() {
+        if eq.source.starts_with("output ") || eq.source.starts_with("relation ") {
+            continue;
+        }
+        for col in 0..eq.psi.len() {
+            if eq.psi[col].is_zero() {
+                continue;
+            }
+            let mut reg = d.regression.clone();
+            reg.equations[k].psi[col] = eq.psi[col].neg();
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "{}: entry {col} accepted", eq.source);
+            assert_eq!(v.failures[0].source, eq.source);
+            implied += 1;
+        }
+    }
+    assert!(implied >= 1, "no implied equation");
+}
