@@ -962,3 +962,55 @@ fn a_wrong_implied_equation_is_rejected() {
     }
     assert!(implied >= 1, "no implied equation");
 }
+
+/// A wrong sign in `ψ` is rejected at a single point, which is on `y = h(x,u)`: there the
+/// equation itself is zero (to rounding), so no constant `c` may be fitted to it and
+/// `Y − ψG` must vanish on its own.
+#[test]
+fn a_wrong_regression_entry_is_rejected_at_one_point_on_the_manifold() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for (k, eq) in d.regression.equations.iter().enumerate() {
+            for col in 0..eq.psi.len() {
+                if eq.psi[col].is_zero() {
+                    continue;
+                }
+                let mut reg = d.regression.clone();
+                reg.equations[k].psi[col] = eq.psi[col].neg();
+                let v = verify_identity(&m, &d.immersion, &reg, 1, 5);
+                assert_eq!(v.points, 1);
+                assert!(!v.verified, "{name}: equation {k} entry {col} accepted");
+                assert_eq!(v.failures[0].source, eq.source, "{name}");
+            }
+        }
+    }
+}
+
+/// The residual is relative to the size of the terms: an equation multiplied through by
+/// 10¹² is still the identity (with `c` 10¹² times larger) and passes, and a wrong one
+/// multiplied by 10⁻¹² still fails.
+#[test]
+fn the_identity_residual_is_relative_to_the_size_of_the_terms() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for (factor, flip) in [("1000000000000", false), ("1/1000000000000", true)] {
+            let factor = m.parse_expr(factor).unwrap();
+            for k in 0..d.regression.equations.len() {
+                let mut reg = d.regression.clone();
+                let eq = &mut reg.equations[k];
+                eq.y = eq.y.mul(&factor).unwrap();
+                for p in eq.psi.iter_mut() {
+                    *p = p.mul(&factor).unwrap();
+                }
+                if flip {
+                    let col = eq.psi.iter().position(|e| !e.is_zero()).unwrap();
+                    eq.psi[col] = eq.psi[col].neg();
+                }
+                let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+                assert_eq!(v.verified, !flip, "{name}: equation {k}: {}", v.summary());
+            }
+        }
+    }
+}
