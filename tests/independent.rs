@@ -1014,3 +1014,81 @@ fn the_identity_residual_is_relative_to_the_size_of_the_terms() {
         }
     }
 }
+
+/// A correct immersion passes the check along the flow at exactly the number of points
+/// asked for, every row within its tolerance (`worst_ratio ≤ 1`), and the report line says
+/// so with those numbers.
+#[test]
+fn the_flow_check_of_a_correct_immersion_says_yes_at_the_points_asked_for() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let im = immerse(&m, &Options::default()).unwrap();
+        for points in [1, 2, 5, 16] {
+            let v = verify_along_flow(&m, &im.z, &im.w, &im.l, points, 7);
+            assert!(v.verified, "{name} at {points}");
+            assert_eq!(v.points, points, "{name}");
+            assert!(v.error.is_none() && v.failed_rows.is_empty() && v.failures.is_empty());
+            assert!(
+                v.worst_ratio > 0.0 && v.worst_ratio <= 1.0,
+                "{}",
+                v.worst_ratio
+            );
+            assert!(
+                v.relative_residual < 1e-6,
+                "{name}: {}",
+                v.relative_residual
+            );
+            assert_eq!(
+                v.summary(&|_| String::new()),
+                format!(
+                    "yes (finite differences along the flow: max relative residual {:.1e} at \
+                     {points} points)",
+                    v.relative_residual
+                )
+            );
+        }
+    }
+}
+
+/// Ridders' tableau through the public function, on tables like the check's (ten steps
+/// `h0 / 1.4^i`): sin, exp and tan to 1e-10 with an error estimate that covers the true
+/// error 16 times over, and a line's slope to rounding.
+#[test]
+fn ridders_is_accurate_and_its_error_estimate_covers_the_error() {
+    use gpebo::verify::flow::{ridders, ERROR_FACTOR};
+    let tabulate = |g: &dyn Fn(f64) -> f64, h0: f64| {
+        let mut h = h0;
+        let (mut p, mut m) = (Vec::new(), Vec::new());
+        for _ in 0..10 {
+            p.push(g(h));
+            m.push(g(-h));
+            h /= 1.4;
+        }
+        (p, m)
+    };
+    type F = fn(f64) -> f64;
+    let cases: [(F, F, f64); 4] = [
+        (f64::sin, f64::cos, 0.7),
+        (f64::exp, f64::exp, -0.3),
+        (f64::tan, |x| 1.0 + x.tan().powi(2), 1.2),
+        (|x| x.powi(5), |x| 5.0 * x.powi(4), 1.1),
+    ];
+    for (g, d, x) in cases {
+        for h0 in [0.05, 0.02] {
+            let (p, m) = tabulate(&|s| g(x + s), h0);
+            let (est, err) = ridders(h0, &p, &m);
+            let truth = d(x);
+            assert!(
+                (est - truth).abs() < 1e-10 * truth.abs().max(1.0),
+                "{est} vs {truth}"
+            );
+            assert!(err.is_finite() && err >= 0.0, "{err}");
+            assert!(err < 1e-9 * truth.abs().max(1.0), "{err}");
+            assert!((est - truth).abs() <= ERROR_FACTOR * err + 1e-12, "{err}");
+        }
+    }
+    let (p, m) = tabulate(&|s| 3.0 - 2.0 * s, 0.1);
+    let (est, err) = ridders(0.1, &p, &m);
+    assert!((est + 2.0).abs() < 1e-13, "{est}");
+    assert!(err < 1e-12, "{err}");
+}
