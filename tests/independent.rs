@@ -642,8 +642,8 @@ fn the_identity_check_of_a_correct_design_says_yes_at_the_points_asked_for() {
     }
 }
 
-/// A wrong sign in ψ: the failure names the equation, and its report line gives both sides
-/// at the worst point.
+/// A wrong sign in ψ: the failure names the equation and its worst point, and the report
+/// line gives both sides there.
 #[test]
 fn a_wrong_regression_entry_is_reported_with_both_sides() {
     use gpebo::verify::identity::IDENTITY_TOLERANCE;
@@ -664,7 +664,9 @@ fn a_wrong_regression_entry_is_reported_with_both_sides() {
     let f = &v.failures[0];
     assert_eq!((f.equation, f.source.as_str()), (0, "output y"));
     assert!(f.relative > IDENTITY_TOLERANCE);
-    assert!(v.relative_residual >= f.relative);
+    // The reported point is the worst one (maglev has one equation: the worst of all).
+    assert_eq!(d.regression.equations.len(), 1);
+    assert_eq!(f.relative, v.relative_residual);
     assert!(v.state_residual <= IDENTITY_TOLERANCE);
     assert_eq!(
         v.summary(),
