@@ -1094,3 +1094,86 @@ fn ridders_is_accurate_and_its_error_estimate_covers_the_error() {
     assert!((est + 2.0).abs() < 1e-13, "{est}");
     assert!(err < 1e-12, "{err}");
 }
+
+/// The pendulum's `cos x1` row flipped: on that row `W z + L = −d/dt cos x1` exactly, so the
+/// difference is twice the derivative and the size of the terms (`|d/dt| + Σ|W_rc z_c| +
+/// |L_r|`) is twice it too: the relative residual is 1. The failure reported is the row's
+/// worst point: its `|difference| / tolerance` is the worst ratio.
+#[test]
+fn a_flipped_row_has_relative_residual_one_and_is_reported_at_its_worst_point() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, 7);
+    assert!(!v.verified);
+    assert_eq!(v.points, 16);
+    assert!(
+        (v.relative_residual - 1.0).abs() < 1e-9,
+        "{}",
+        v.relative_residual
+    );
+    let f = &v.failures[0];
+    let ratio = (f.along_flow - f.affine).abs() / f.tolerance;
+    assert!(
+        (ratio - v.worst_ratio).abs() <= 1e-12 * v.worst_ratio,
+        "{ratio} vs {}",
+        v.worst_ratio
+    );
+    // The point is named by the states, inputs and outputs, with y = h(x) = x2 there.
+    let names: Vec<&str> = f.point.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["x1", "x2", "y"]);
+    assert_eq!(f.point[2].1, f.point[1].1);
+}
+
+/// The tolerance is `16 × (Ridders' error estimate) + 1e-7 × (size of the terms)`: an entry
+/// of `W` off by a relative 1e-5 is rejected on its row, one off by 1e-9 is accepted. (The
+/// pendulum's `d/dt sin x1 = y cos x1`: the entry `y` of the `sin x1` row, in the column of
+/// `cos x1`.)
+#[test]
+fn the_flow_tolerance_separates_relative_errors_of_1e_5_and_1e_9() {
+    use gpebo::verify::flow::{ERROR_FACTOR, RELATIVE_FLOOR};
+    assert_eq!((ERROR_FACTOR, RELATIVE_FLOOR), (16.0, 1e-7));
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let sin = m.parse_expr("sin(x1)").unwrap();
+    let r = im.z.iter().position(|e| *e == sin).unwrap();
+    let c = cos_row(&m, &im.z);
+    assert_eq!(im.w[r][c].to_text(&m.symbols), "y");
+    for (factor, ok) in [("100001/100000", false), ("1000000001/1000000000", true)] {
+        let mut w = im.w.clone();
+        w[r][c] = w[r][c].mul(&m.parse_expr(factor).unwrap()).unwrap();
+        let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, 7);
+        assert_eq!(v.verified, ok, "{factor}: worst ratio {}", v.worst_ratio);
+        if !ok {
+            assert_eq!(v.failed_rows, [r]);
+        }
+    }
+}
+
+/// The seed selects the points: seeds 0, 1 and 2^16 give three different worst points of
+/// a wrong row.
+#[test]
+fn different_seeds_give_the_flow_check_different_points() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let points: Vec<String> = [0u64, 1, 1 << 16]
+        .iter()
+        .map(|&seed| {
+            let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, seed);
+            assert!(!v.verified);
+            format!("{:?}", v.failures[0].point)
+        })
+        .collect();
+    assert_ne!(points[0], points[1]);
+    assert_ne!(points[0], points[2]);
+    assert_ne!(points[1], points[2]);
+}
