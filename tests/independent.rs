@@ -1089,6 +1089,17 @@ fn ridders_is_accurate_and_its_error_estimate_covers_the_error() {
             assert!((est - truth).abs() <= ERROR_FACTOR * err + 1e-12, "{err}");
         }
     }
+    // From a coarse first step (h0 = 0.2) the extrapolation in h², h⁴, h⁶, … (factors
+    // 1.4², 1.4⁴, …) still reaches 1e-13: a wrong factor leaves a low-order term (x⁵: 4e-12).
+    for (g, d, x) in cases {
+        let (p, m) = tabulate(&|s| g(x + s), 0.2);
+        let (est, _) = ridders(0.2, &p, &m);
+        let truth = d(x);
+        assert!(
+            (est - truth).abs() < 1e-13 * truth.abs(),
+            "h0 = 0.2: {est} vs {truth}"
+        );
+    }
     let (p, m) = tabulate(&|s| 3.0 - 2.0 * s, 0.1);
     let (est, err) = ridders(0.1, &p, &m);
     assert!((est + 2.0).abs() < 1e-13, "{est}");
