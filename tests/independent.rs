@@ -789,7 +789,8 @@ fn integrate_phi_is_the_exact_flow_of_a_constant_w() {
     let e = |t: &str| m.parse_expr(t).unwrap();
     let (c, s, d) = (3f64.cos(), 3f64.sin(), (-1.5f64).exp());
     let t = 0.75f64;
-    let cases: Vec<(Vec<Vec<Expr>>, Vec<Vec<f64>>)> = vec![
+    type Matrix<T> = Vec<Vec<T>>;
+    let cases: Vec<(Matrix<Expr>, Matrix<f64>)> = vec![
         (
             vec![
                 vec![e("0"), e("2"), e("0")],
