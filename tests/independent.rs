@@ -1189,3 +1189,80 @@ fn different_seeds_give_the_flow_check_different_points() {
     assert_ne!(points[0], points[2]);
     assert_ne!(points[1], points[2]);
 }
+
+/// Ridders' method as published (Numerical Recipes' `dfridr`, here with the tables given):
+/// the tableau of central differences, each order extrapolated with the factor `1.4^{2j}`,
+/// the error of an entry the larger of its differences from the two entries of the order
+/// below, the entry of least error kept, and a stop as soon as the diagonal moves by at
+/// least `SAFE = 2` times the least error. `ridders` gives exactly its numbers, on smooth
+/// functions and on ones where the stop is taken early.
+#[test]
+fn ridders_is_numerical_recipes_dfridr() {
+    use gpebo::verify::flow::ridders;
+    fn dfridr(h0: f64, plus: &[f64], minus: &[f64]) -> (f64, f64) {
+        let (con2, safe) = (1.4f64 * 1.4, 2.0);
+        // cols[i][j]: step i, order j (j <= i).
+        let mut cols: Vec<Vec<f64>> = Vec::new();
+        let (mut ans, mut err) = (f64::NAN, f64::INFINITY);
+        let mut hh = h0;
+        for i in 0..plus.len() {
+            if i > 0 {
+                hh /= 1.4;
+            }
+            let mut col = vec![(plus[i] - minus[i]) / (2.0 * hh)];
+            if i == 0 {
+                ans = col[0];
+            }
+            let mut fac = con2;
+            for j in 1..=i {
+                let prev = &cols[i - 1];
+                let v = (col[j - 1] * fac - prev[j - 1]) / (fac - 1.0);
+                fac *= con2;
+                let errt = (v - col[j - 1]).abs().max((v - prev[j - 1]).abs());
+                if errt <= err {
+                    err = errt;
+                    ans = v;
+                }
+                col.push(v);
+            }
+            if i > 0 && (col[i] - cols[i - 1][i - 1]).abs() >= safe * err {
+                break;
+            }
+            cols.push(col);
+        }
+        (ans, err)
+    }
+    let tabulate = |g: &dyn Fn(f64) -> f64, h0: f64| {
+        let mut h = h0;
+        let (mut p, mut m) = (Vec::new(), Vec::new());
+        for _ in 0..10 {
+            p.push(g(h));
+            m.push(g(-h));
+            h /= 1.4;
+        }
+        (p, m)
+    };
+    type F = fn(f64) -> f64;
+    let functions: [(F, f64); 6] = [
+        (f64::sin, 0.7),
+        (f64::exp, -0.3),
+        (f64::tan, 1.2),
+        (|x| x.powi(5), 1.1),
+        (|x| (3.0 * x).sin() * x.exp(), 0.4),
+        (|x| (1.0 / (x - 0.9)).sin(), 1.0),
+    ];
+    let mut compared = 0;
+    for (g, x) in functions {
+        for h0 in [1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.005] {
+            let (p, m) = tabulate(&|s| g(x + s), h0);
+            let (want, want_err) = dfridr(h0, &p, &m);
+            if !want.is_finite() {
+                continue;
+            }
+            let (est, err) = ridders(h0, &p, &m);
+            assert_eq!((est, err), (want, want_err), "h0 = {h0}, x = {x}");
+            compared += 1;
+        }
+    }
+    assert!(compared >= 35, "{compared}");
+}
