@@ -1266,3 +1266,21 @@ fn ridders_is_numerical_recipes_dfridr() {
     }
     assert!(compared >= 35, "{compared}");
 }
+
+/// Points where some quantity is not finite are drawn again, up to 50 attempts per point
+/// asked for: `z1` printed as `x1 + |sqrt(x1 − 13/10)| − sqrt(x1 − 13/10)` (the same
+/// function where it is finite, at about 1/13 of the draws) still gets all 16 points of a
+/// correct immersion checked along the flow.
+#[test]
+fn flow_points_where_z_is_not_finite_are_drawn_again() {
+    let m = model("maglev");
+    let im = immerse(&m, &Options::default()).unwrap();
+    let mut z = im.z.clone();
+    assert_eq!(z[0].to_text(&m.symbols), "x1");
+    z[0] = m
+        .parse_expr("x1 + abs(sqrt(x1 - 13/10)) - sqrt(x1 - 13/10)")
+        .unwrap();
+    let v = verify_along_flow(&m, &z, &im.w, &im.l, 16, 7);
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 16);
+}
