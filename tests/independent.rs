@@ -1284,3 +1284,50 @@ fn flow_points_where_z_is_not_finite_are_drawn_again() {
     assert!(v.verified, "{}", v.summary(&|_| String::new()));
     assert_eq!(v.points, 16);
 }
+
+/// The first step moves the states by at most 0.05 whatever the speed (`h0 = 0.05 /
+/// max|f|`), so a coordinate defined only for `x1 > 0` is differentiated wherever
+/// `x1 ≥ 0.2` is drawn: `ẋ1 = −100 x1`, `z = (x1, ln x1)`, `ż2 = −100`. A step of
+/// 0.05 in time, or of 1, would carry `x1` through 0.
+#[test]
+fn the_flow_steps_stay_within_the_drawn_distance_from_zero_at_any_speed() {
+    let m = parse_model(
+        "fast.toml",
+        Arc::new(
+            "name='fast'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='-100*x1'\n[output]\ny='x1'\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let z = vec![e("x1"), e("ln(x1)")];
+    let w = vec![vec![e("-100"), e("0")], vec![e("0"), e("0")]];
+    let l = vec![e("0"), e("-100")];
+    let v = verify_along_flow(&m, &z, &w, &l, 16, 7);
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 16);
+}
+
+/// Where the flow stands still (`ẋ1 = 0`) every point is still checked (with the step 1).
+#[test]
+fn the_flow_check_works_where_the_flow_is_zero() {
+    let m = parse_model(
+        "still.toml",
+        Arc::new(
+            "name='still'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='0'\n[output]\ny='x1'\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let v = verify_along_flow(
+        &m,
+        &[e("x1"), e("x1^2")],
+        &[vec![e("0"), e("0")], vec![e("0"), e("0")]],
+        &[e("0"), e("0")],
+        8,
+        7,
+    );
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 8);
+}
