@@ -1331,3 +1331,24 @@ fn the_flow_check_works_where_the_flow_is_zero() {
     assert!(v.verified, "{}", v.summary(&|_| String::new()));
     assert_eq!(v.points, 8);
 }
+
+/// The worst ratio is the largest over all the points: with the same seed the first `k`
+/// points are the same for every `k`, so the worst over 16 points is the largest of the
+/// worsts over their prefixes, and here it is not the first point's.
+#[test]
+fn the_worst_ratio_is_the_largest_over_the_points() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let worst: Vec<f64> = (1..=16)
+        .map(|k| verify_along_flow(&m, &im.z, &w, &im.l, k, 7).worst_ratio)
+        .collect();
+    for k in 1..16 {
+        assert!(worst[k] >= worst[k - 1], "{worst:?}");
+    }
+    assert!(worst[15] > worst[0], "{worst:?}");
+}
