@@ -1352,3 +1352,18 @@ fn the_worst_ratio_is_the_largest_over_the_points() {
     }
     assert!(worst[15] > worst[0], "{worst:?}");
 }
+
+/// A printed `W` entry that is nowhere finite (`sqrt(−1 − x1²)`) leaves no point where the
+/// row can be checked: the check says no rather than passing the row unexamined.
+#[test]
+fn a_w_entry_that_is_nowhere_finite_is_not_verified() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    let c = w[r].iter().position(|e| !e.is_zero()).unwrap();
+    w[r][c] = m.parse_expr("sqrt(-1 - x1^2)").unwrap();
+    let v = verify_along_flow(&m, &im.z, &w, &im.l, 8, 7);
+    assert!(!v.verified);
+    assert_eq!(v.points, 0);
+}
