@@ -605,3 +605,765 @@ fn an_immersion_that_is_nowhere_finite_is_not_verified() {
     .unwrap();
     assert!(v.verified);
 }
+
+/// `Y − ψ G(θ)` of equation `k`, as one expression in the regression's symbols.
+fn regression_residual(reg: &regression::Regression, k: usize) -> Expr {
+    let eq = &reg.equations[k];
+    eq.psi
+        .iter()
+        .zip(&reg.g)
+        .fold(eq.y.clone(), |r, (p, g)| r.sub(&p.mul(g).unwrap()))
+}
+
+/// A correct design passes the identity check at exactly the number of points asked for
+/// (each with every quantity finite), and the report line says so with those numbers.
+#[test]
+fn the_identity_check_of_a_correct_design_says_yes_at_the_points_asked_for() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for points in [1, 2, 5, 16] {
+            let v = verify_identity(&m, &d.immersion, &d.regression, points, 5);
+            assert!(v.verified, "{name} at {points}: {}", v.summary());
+            assert_eq!(v.points, points, "{name}");
+            assert!(v.error.is_none() && v.failures.is_empty() && v.false_relations.is_empty());
+            assert!(v.relative_residual <= IDENTITY_TOLERANCE, "{name}");
+            assert!(v.state_residual <= IDENTITY_TOLERANCE, "{name}");
+            assert_eq!(
+                v.summary(),
+                format!(
+                    "yes (direct evaluation of the outputs and relations at D(xi - Phi theta), \
+                     integrated Phi: max relative residual {:.1e} at {points} points)",
+                    v.relative_residual
+                )
+            );
+        }
+    }
+}
+
+/// A wrong sign in ψ: the failure names the equation and its worst point, and the report
+/// line gives both sides there.
+#[test]
+fn a_wrong_regression_entry_is_reported_with_both_sides() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut reg = d.regression.clone();
+    let col = reg.equations[0]
+        .psi
+        .iter()
+        .position(|e| !e.is_zero())
+        .unwrap();
+    reg.equations[0].psi[col] = reg.equations[0].psi[col].neg();
+    let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+    assert!(!v.verified);
+    assert_eq!(v.points, 16);
+    assert!(v.false_relations.is_empty());
+    assert_eq!(v.failures.len(), 1);
+    let f = &v.failures[0];
+    assert_eq!((f.equation, f.source.as_str()), (0, "output y"));
+    assert!(f.relative > IDENTITY_TOLERANCE);
+    // The reported point is the worst one (maglev has one equation: the worst of all).
+    assert_eq!(d.regression.equations.len(), 1);
+    assert_eq!(f.relative, v.relative_residual);
+    assert!(v.state_residual <= IDENTITY_TOLERANCE);
+    assert_eq!(
+        v.summary(),
+        format!(
+            "NO (from output y: Y - psi G = {:.6e} but the equation itself gives {:.6e})",
+            f.regression, f.direct
+        )
+    );
+}
+
+/// A regression that holds on `y = h(x,u)` but not off it: `Y` replaced by
+/// `Y + (Y − ψG)²`, so `Y − ψG` becomes `r + r²` with `r = c E` the correct residual (zero
+/// on the manifold, not a constant multiple of `E` off it). The points off the manifold
+/// reject it; at one point (on the manifold only) it cannot be told from the right one.
+#[test]
+fn a_regression_right_only_on_the_output_manifold_is_rejected() {
+    let mut relations = 0;
+    for name in ["maglev", "prismatic_robot", "pmsm"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for k in 0..d.regression.equations.len() {
+            relations += usize::from(d.regression.equations[k].source.starts_with("relation "));
+            let r = regression_residual(&d.regression, k);
+            let mut reg = d.regression.clone();
+            reg.equations[k].y = reg.equations[k].y.add(&r.mul(&r).unwrap());
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "{name}: equation {k} accepted");
+            assert_eq!(v.failures.len(), 1, "{name}");
+            assert_eq!(v.failures[0].equation, k, "{name}");
+            assert!(v.false_relations.is_empty(), "{name}");
+            let one = verify_identity(&m, &d.immersion, &reg, 1, 5);
+            assert!(one.verified, "{name}: {}", one.summary());
+        }
+    }
+    assert!(relations >= 1, "no equation from a model relation");
+}
+
+/// `x = D(ξ − Φθ)` printed wrong (one state off by a relative 1e-6, far above the tolerance
+/// 1e-8, or by a constant): the check says no, with the state residual, and no equation
+/// fails.
+#[test]
+fn a_wrong_state_in_theta_is_rejected() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let millionth = m.parse_expr("1000001/1000000").unwrap();
+    for i in 0..m.n() {
+        for wrong in [
+            d.regression.state_in_theta[i].mul(&millionth).unwrap(),
+            d.regression.state_in_theta[i].add(&Expr::int(1)),
+        ] {
+            let mut reg = d.regression.clone();
+            reg.state_in_theta[i] = wrong;
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "state {i}");
+            assert!(v.state_residual > IDENTITY_TOLERANCE, "state {i}");
+            assert!(v.failures.is_empty() && v.false_relations.is_empty());
+            assert_eq!(
+                v.summary(),
+                format!(
+                    "NO (x = D(xi - Phi theta) as printed is off by {:.1e})",
+                    v.state_residual
+                )
+            );
+        }
+    }
+}
+
+/// A model relation that does not hold on `y = h(x,u)` (the PMSM's circle off by 1/100) is
+/// named once, whatever the number of points where it fails, and the report line names it;
+/// one off by less than the threshold `1e-8 (1 + max |z|)` is not.
+#[test]
+fn a_false_relation_is_named_once() {
+    let m0 = model("pmsm");
+    let d = design(&m0, &Options::default()).unwrap();
+    let mut m = m0.clone();
+    assert_eq!(m.relations[0].name, "circle");
+    m.relations[0].expr = m.relations[0].expr.add(&m.parse_expr("1/100").unwrap());
+    let v = verify_identity(&m, &d.immersion, &d.regression, 16, 5);
+    assert!(!v.verified);
+    assert_eq!(v.false_relations, ["circle"]);
+    assert_eq!(
+        v.summary(),
+        "NO (relations that do not hold where y = h(x,u): circle)"
+    );
+    // The threshold is 1e-8 (1 + max |z|), at least 1.2e-8 since every state drawn has
+    // |x| >= 0.2: the circle off by 1.1e-8 is not named.
+    let mut m = m0.clone();
+    m.relations[0].expr = m.relations[0]
+        .expr
+        .add(&m.parse_expr("11/1000000000").unwrap());
+    let v = verify_identity(&m, &d.immersion, &d.regression, 16, 5);
+    assert!(v.false_relations.is_empty(), "{:?}", v.false_relations);
+}
+
+/// Where no point gives a finite `Y` (one replaced by `sqrt(−1 − x1²)`), the check ends
+/// after its bounded number of attempts with no point and says no.
+#[test]
+fn an_identity_that_is_nowhere_finite_is_not_verified() {
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut reg = d.regression.clone();
+    reg.equations[0].y = m.parse_expr("sqrt(-1 - x1^2)").unwrap();
+    let v = verify_identity(&m, &d.immersion, &reg, 8, 5);
+    assert!(!v.verified);
+    assert_eq!(v.points, 0);
+    assert_eq!(v.summary(), "NO (no point where every quantity is finite)");
+}
+
+/// `integrate_phi` on constant `W`s, against `exp(T W)` worked out by hand: six steps of
+/// `h = 1/2 / max(‖W‖∞, 1)`, so `T = 3 / max(‖W‖∞, 1)`. A rotation with `‖W‖∞ = 2` turns
+/// by `2 T = 3`, a decaying row gives `e^{−T}`, a nilpotent `W` with `‖W‖∞ = 1/2` gives
+/// `I + 3 W`, and an upper triangular one (‖W‖∞ = 4, `T = 3/4`) gives `e^{±T}` on the
+/// diagonal and `3 (e^T − e^{−T}) / 2` above it.
+#[test]
+fn integrate_phi_is_the_exact_flow_of_a_constant_w() {
+    use gpebo::immersion::verify::Sampler;
+    use gpebo::verify::identity::integrate_phi;
+    let m = pendulum();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let (c, s, d) = (3f64.cos(), 3f64.sin(), (-1.5f64).exp());
+    let t = 0.75f64;
+    type Matrix<T> = Vec<Vec<T>>;
+    let cases: Vec<(Matrix<Expr>, Matrix<f64>)> = vec![
+        (
+            vec![
+                vec![e("0"), e("2"), e("0")],
+                vec![e("-2"), e("0"), e("0")],
+                vec![e("0"), e("0"), e("-1")],
+            ],
+            vec![vec![c, s, 0.0], vec![-s, c, 0.0], vec![0.0, 0.0, d]],
+        ),
+        (
+            vec![vec![e("0"), e("1/2")], vec![e("0"), e("0")]],
+            vec![vec![1.0, 1.5], vec![0.0, 1.0]],
+        ),
+        (
+            vec![vec![e("1"), e("3")], vec![e("0"), e("-1")]],
+            vec![
+                vec![t.exp(), 1.5 * (t.exp() - (-t).exp())],
+                vec![0.0, (-t).exp()],
+            ],
+        ),
+    ];
+    for (w, want) in cases {
+        let mut sampler = Sampler::new(&m, 3);
+        let mut values = Vec::new();
+        let phi = integrate_phi(&w, &mut sampler, &mut values).expect("finite");
+        assert_eq!(phi.len(), want.len());
+        for (i, (row, want_row)) in phi.iter().zip(&want).enumerate() {
+            assert_eq!(row.len(), want_row.len());
+            for (j, (&v, &x)) in row.iter().zip(want_row).enumerate() {
+                assert!(
+                    (v - x).abs() <= 1e-13 * x.abs().max(1.0),
+                    "Phi{}_{} = {v}, exp(TW) has {x}",
+                    i + 1,
+                    j + 1
+                );
+            }
+        }
+    }
+}
+
+/// The seed selects the points: seeds 0, 1 and 2^16 give three different checks of a wrong
+/// regression (different worst points). The oscillator measured as `x1²` has a constant
+/// `W`, so its `Φ` is the same whatever is drawn for `W`, and the points differ only
+/// through the draws of the state.
+#[test]
+fn different_seeds_draw_different_points() {
+    let m = parse_model("osc.toml", Arc::new(OSCILLATOR_SQUARED.to_string())).unwrap();
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d
+        .immersion
+        .w
+        .iter()
+        .flatten()
+        .all(|e| e.as_constant().is_some()));
+    let mut reg = d.regression.clone();
+    let col = reg.equations[0]
+        .psi
+        .iter()
+        .position(|e| !e.is_zero())
+        .unwrap();
+    reg.equations[0].psi[col] = reg.equations[0].psi[col].neg();
+    let runs: Vec<String> = [0u64, 1, 1 << 16]
+        .iter()
+        .map(|&seed| {
+            let v = verify_identity(&m, &d.immersion, &reg, 16, seed);
+            assert!(!v.verified, "seed {seed}");
+            format!("{:?}", v.failures)
+        })
+        .collect();
+    assert_ne!(runs[0], runs[1]);
+    assert_ne!(runs[0], runs[2]);
+    assert_ne!(runs[1], runs[2]);
+}
+
+/// The state residual is `|Δx| / (1 + |x|)` against the tolerance 1e-8: every state drawn
+/// has `|x| ≥ 0.2`, so a state printed off by the constant 1.1e-8 is within it (at most
+/// 1.1e-8 / 1.2) and one off by 3e-8 is not (at least 3e-8 / 2.5 = 1.2e-8).
+#[test]
+fn the_state_residual_is_relative_to_one_plus_the_state() {
+    use gpebo::verify::identity::IDENTITY_TOLERANCE;
+    assert_eq!(IDENTITY_TOLERANCE, 1e-8);
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    for (delta, ok) in [("11/1000000000", true), ("3/100000000", false)] {
+        let delta = m.parse_expr(delta).unwrap();
+        for i in 0..m.n() {
+            let mut reg = d.regression.clone();
+            reg.state_in_theta[i] = reg.state_in_theta[i].add(&delta);
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert_eq!(v.verified, ok, "state {i}: {}", v.summary());
+            assert!(v.state_residual > 1e-9, "state {i}: {}", v.state_residual);
+            assert!(v.state_residual < 2.6e-8, "state {i}: {}", v.state_residual);
+        }
+    }
+}
+
+/// An equation emptied to `0 = 0` (`Y` and every entry of `ψ` zero) is the identity with
+/// `c = 0`, which the check must not accept (`c ≠ 0`): the point off `y = h(x,u)` among
+/// two points already shows that the equation itself is not zero there.
+#[test]
+fn an_equation_emptied_to_zero_is_rejected() {
+    for name in ["maglev", "pmsm"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for k in 0..d.regression.equations.len() {
+            let mut reg = d.regression.clone();
+            reg.equations[k].y = Expr::zero();
+            for p in reg.equations[k].psi.iter_mut() {
+                *p = Expr::zero();
+            }
+            for points in [2, 16] {
+                let v = verify_identity(&m, &d.immersion, &reg, points, 5);
+                assert!(!v.verified, "{name}: equation {k} at {points} points");
+                assert_eq!(v.failures.len(), 1, "{name}");
+                assert_eq!(v.failures[0].equation, k, "{name}");
+                assert_eq!(v.failures[0].relative, 1.0, "{name}");
+            }
+        }
+    }
+}
+
+/// Points where some quantity is not finite are drawn again, up to 50 attempts per point
+/// asked for: `z1` printed as `x1 + |sqrt(x1 − 13/10)| − sqrt(x1 − 13/10)` (the same value
+/// where it is finite, which is at 1/13 of the draws: `x1` is drawn from ±[0.2, 1.5]) still
+/// gets all 16 points of a correct design, within the 800 attempts.
+#[test]
+fn points_where_z_is_not_finite_are_drawn_again() {
+    let m = model("maglev");
+    let d = design(&m, &Options::default()).unwrap();
+    let mut im = d.immersion.clone();
+    assert_eq!(im.z[0].to_text(&m.symbols), "x1");
+    im.z[0] = m
+        .parse_expr("x1 + abs(sqrt(x1 - 13/10)) - sqrt(x1 - 13/10)")
+        .unwrap();
+    let v = verify_identity(&m, &im, &d.regression, 16, 5);
+    assert!(v.verified, "{}", v.summary());
+    assert_eq!(v.points, 16);
+}
+
+/// An equation from a relation the coordinates imply (`z4 = z1·z2`, …: no output map or
+/// model relation to evaluate directly, so it must vanish at every point on `y = h(x,u)`)
+/// with a wrong sign in `ψ` is rejected too.
+#[test]
+fn a_wrong_implied_equation_is_rejected() {
+    let m = parse_model(
+        "p.toml",
+        Arc::new(
+            "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+             x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
+             phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let d = design(&m, &Options::default()).unwrap();
+    assert!(d.independent.verified, "{}", d.independent.summary());
+    let mut implied = 0;
+    for (k, eq) in d.regression.equations.iter().enumerate() {
+        if eq.source.starts_with("output ") || eq.source.starts_with("relation ") {
+            continue;
+        }
+        for col in 0..eq.psi.len() {
+            if eq.psi[col].is_zero() {
+                continue;
+            }
+            let mut reg = d.regression.clone();
+            reg.equations[k].psi[col] = eq.psi[col].neg();
+            let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+            assert!(!v.verified, "{}: entry {col} accepted", eq.source);
+            assert_eq!(v.failures[0].source, eq.source);
+            implied += 1;
+        }
+    }
+    assert!(implied >= 1, "no implied equation");
+}
+
+/// A wrong sign in `ψ` is rejected at a single point, which is on `y = h(x,u)`: there the
+/// equation itself is zero (to rounding), so no constant `c` may be fitted to it and
+/// `Y − ψG` must vanish on its own.
+#[test]
+fn a_wrong_regression_entry_is_rejected_at_one_point_on_the_manifold() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for (k, eq) in d.regression.equations.iter().enumerate() {
+            for col in 0..eq.psi.len() {
+                if eq.psi[col].is_zero() {
+                    continue;
+                }
+                let mut reg = d.regression.clone();
+                reg.equations[k].psi[col] = eq.psi[col].neg();
+                let v = verify_identity(&m, &d.immersion, &reg, 1, 5);
+                assert_eq!(v.points, 1);
+                assert!(!v.verified, "{name}: equation {k} entry {col} accepted");
+                assert_eq!(v.failures[0].source, eq.source, "{name}");
+            }
+        }
+    }
+}
+
+/// The residual is relative to the size of the terms: an equation multiplied through by
+/// 10¹² is still the identity (with `c` 10¹² times larger) and passes, and a wrong one
+/// multiplied by 10⁻¹² still fails.
+#[test]
+fn the_identity_residual_is_relative_to_the_size_of_the_terms() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let d = design(&m, &Options::default()).unwrap();
+        for (factor, flip) in [("1000000000000", false), ("1/1000000000000", true)] {
+            let factor = m.parse_expr(factor).unwrap();
+            for k in 0..d.regression.equations.len() {
+                let mut reg = d.regression.clone();
+                let eq = &mut reg.equations[k];
+                eq.y = eq.y.mul(&factor).unwrap();
+                for p in eq.psi.iter_mut() {
+                    *p = p.mul(&factor).unwrap();
+                }
+                if flip {
+                    let col = eq.psi.iter().position(|e| !e.is_zero()).unwrap();
+                    eq.psi[col] = eq.psi[col].neg();
+                }
+                let v = verify_identity(&m, &d.immersion, &reg, 16, 5);
+                assert_eq!(v.verified, !flip, "{name}: equation {k}: {}", v.summary());
+            }
+        }
+    }
+}
+
+/// A correct immersion passes the check along the flow at exactly the number of points
+/// asked for, every row within its tolerance (`worst_ratio ≤ 1`), and the report line says
+/// so with those numbers.
+#[test]
+fn the_flow_check_of_a_correct_immersion_says_yes_at_the_points_asked_for() {
+    for name in ["maglev", "pmsm", "prismatic_robot"] {
+        let m = model(name);
+        let im = immerse(&m, &Options::default()).unwrap();
+        for points in [1, 2, 5, 16] {
+            let v = verify_along_flow(&m, &im.z, &im.w, &im.l, points, 7);
+            assert!(v.verified, "{name} at {points}");
+            assert_eq!(v.points, points, "{name}");
+            assert!(v.error.is_none() && v.failed_rows.is_empty() && v.failures.is_empty());
+            assert!(
+                v.worst_ratio > 0.0 && v.worst_ratio <= 1.0,
+                "{}",
+                v.worst_ratio
+            );
+            assert!(
+                v.relative_residual < 1e-6,
+                "{name}: {}",
+                v.relative_residual
+            );
+            assert_eq!(
+                v.summary(&|_| String::new()),
+                format!(
+                    "yes (finite differences along the flow: max relative residual {:.1e} at \
+                     {points} points)",
+                    v.relative_residual
+                )
+            );
+        }
+    }
+}
+
+/// Ridders' tableau through the public function, on tables like the check's (ten steps
+/// `h0 / 1.4^i`): sin, exp and tan to 1e-10 with an error estimate that covers the true
+/// error 16 times over, and a line's slope to rounding.
+#[test]
+fn ridders_is_accurate_and_its_error_estimate_covers_the_error() {
+    use gpebo::verify::flow::{ridders, ERROR_FACTOR};
+    let tabulate = |g: &dyn Fn(f64) -> f64, h0: f64| {
+        let mut h = h0;
+        let (mut p, mut m) = (Vec::new(), Vec::new());
+        for _ in 0..10 {
+            p.push(g(h));
+            m.push(g(-h));
+            h /= 1.4;
+        }
+        (p, m)
+    };
+    type F = fn(f64) -> f64;
+    let cases: [(F, F, f64); 4] = [
+        (f64::sin, f64::cos, 0.7),
+        (f64::exp, f64::exp, -0.3),
+        (f64::tan, |x| 1.0 + x.tan().powi(2), 1.2),
+        (|x| x.powi(5), |x| 5.0 * x.powi(4), 1.1),
+    ];
+    for (g, d, x) in cases {
+        for h0 in [0.05, 0.02] {
+            let (p, m) = tabulate(&|s| g(x + s), h0);
+            let (est, err) = ridders(h0, &p, &m);
+            let truth = d(x);
+            assert!(
+                (est - truth).abs() < 1e-10 * truth.abs().max(1.0),
+                "{est} vs {truth}"
+            );
+            assert!(err.is_finite() && err >= 0.0, "{err}");
+            assert!(err < 1e-9 * truth.abs().max(1.0), "{err}");
+            assert!((est - truth).abs() <= ERROR_FACTOR * err + 1e-12, "{err}");
+        }
+    }
+    // From a coarse first step (h0 = 0.2) the extrapolation in h², h⁴, h⁶, … (factors
+    // 1.4², 1.4⁴, …) still reaches 1e-13: a wrong factor leaves a low-order term (x⁵: 4e-12).
+    for (g, d, x) in cases {
+        let (p, m) = tabulate(&|s| g(x + s), 0.2);
+        let (est, _) = ridders(0.2, &p, &m);
+        let truth = d(x);
+        assert!(
+            (est - truth).abs() < 1e-13 * truth.abs(),
+            "h0 = 0.2: {est} vs {truth}"
+        );
+    }
+    let (p, m) = tabulate(&|s| 3.0 - 2.0 * s, 0.1);
+    let (est, err) = ridders(0.1, &p, &m);
+    assert!((est + 2.0).abs() < 1e-13, "{est}");
+    assert!(err < 1e-12, "{err}");
+}
+
+/// The pendulum's `cos x1` row flipped: on that row `W z + L = −d/dt cos x1` exactly, so the
+/// difference is twice the derivative and the size of the terms (`|d/dt| + Σ|W_rc z_c| +
+/// |L_r|`) is twice it too: the relative residual is 1. The failure reported is the row's
+/// worst point: its `|difference| / tolerance` is the worst ratio.
+#[test]
+fn a_flipped_row_has_relative_residual_one_and_is_reported_at_its_worst_point() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, 7);
+    assert!(!v.verified);
+    assert_eq!(v.points, 16);
+    assert!(
+        (v.relative_residual - 1.0).abs() < 1e-9,
+        "{}",
+        v.relative_residual
+    );
+    let f = &v.failures[0];
+    let ratio = (f.along_flow - f.affine).abs() / f.tolerance;
+    assert!(
+        (ratio - v.worst_ratio).abs() <= 1e-12 * v.worst_ratio,
+        "{ratio} vs {}",
+        v.worst_ratio
+    );
+    // The point is named by the states, inputs and outputs, with y = h(x) = x2 there.
+    let names: Vec<&str> = f.point.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["x1", "x2", "y"]);
+    assert_eq!(f.point[2].1, f.point[1].1);
+}
+
+/// The tolerance is `16 × (Ridders' error estimate) + 1e-7 × (size of the terms)`: an entry
+/// of `W` off by a relative 1e-5 is rejected on its row, one off by 1e-9 is accepted. (The
+/// pendulum's `d/dt sin x1 = y cos x1`: the entry `y` of the `sin x1` row, in the column of
+/// `cos x1`.)
+#[test]
+fn the_flow_tolerance_separates_relative_errors_of_1e_5_and_1e_9() {
+    use gpebo::verify::flow::{ERROR_FACTOR, RELATIVE_FLOOR};
+    assert_eq!((ERROR_FACTOR, RELATIVE_FLOOR), (16.0, 1e-7));
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let sin = m.parse_expr("sin(x1)").unwrap();
+    let r = im.z.iter().position(|e| *e == sin).unwrap();
+    let c = cos_row(&m, &im.z);
+    assert_eq!(im.w[r][c].to_text(&m.symbols), "y");
+    for (factor, ok) in [("100001/100000", false), ("1000000001/1000000000", true)] {
+        let mut w = im.w.clone();
+        w[r][c] = w[r][c].mul(&m.parse_expr(factor).unwrap()).unwrap();
+        let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, 7);
+        assert_eq!(v.verified, ok, "{factor}: worst ratio {}", v.worst_ratio);
+        if !ok {
+            assert_eq!(v.failed_rows, [r]);
+        }
+    }
+}
+
+/// The seed selects the points: seeds 0, 1 and 2^16 give three different worst points of
+/// a wrong row.
+#[test]
+fn different_seeds_give_the_flow_check_different_points() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let points: Vec<String> = [0u64, 1, 1 << 16]
+        .iter()
+        .map(|&seed| {
+            let v = verify_along_flow(&m, &im.z, &w, &im.l, 16, seed);
+            assert!(!v.verified);
+            format!("{:?}", v.failures[0].point)
+        })
+        .collect();
+    assert_ne!(points[0], points[1]);
+    assert_ne!(points[0], points[2]);
+    assert_ne!(points[1], points[2]);
+}
+
+/// Ridders' method as published (Numerical Recipes' `dfridr`, here with the tables given):
+/// the tableau of central differences, each order extrapolated with the factor `1.4^{2j}`,
+/// the error of an entry the larger of its differences from the two entries of the order
+/// below, the entry of least error kept, and a stop as soon as the diagonal moves by at
+/// least `SAFE = 2` times the least error. `ridders` gives exactly its numbers, on smooth
+/// functions and on ones where the stop is taken early.
+#[test]
+fn ridders_is_numerical_recipes_dfridr() {
+    use gpebo::verify::flow::ridders;
+    fn dfridr(h0: f64, plus: &[f64], minus: &[f64]) -> (f64, f64) {
+        let (con2, safe) = (1.4f64 * 1.4, 2.0);
+        // cols[i][j]: step i, order j (j <= i).
+        let mut cols: Vec<Vec<f64>> = Vec::new();
+        let (mut ans, mut err) = (f64::NAN, f64::INFINITY);
+        let mut hh = h0;
+        for i in 0..plus.len() {
+            if i > 0 {
+                hh /= 1.4;
+            }
+            let mut col = vec![(plus[i] - minus[i]) / (2.0 * hh)];
+            if i == 0 {
+                ans = col[0];
+            }
+            let mut fac = con2;
+            for j in 1..=i {
+                let prev = &cols[i - 1];
+                let v = (col[j - 1] * fac - prev[j - 1]) / (fac - 1.0);
+                fac *= con2;
+                let errt = (v - col[j - 1]).abs().max((v - prev[j - 1]).abs());
+                if errt <= err {
+                    err = errt;
+                    ans = v;
+                }
+                col.push(v);
+            }
+            if i > 0 && (col[i] - cols[i - 1][i - 1]).abs() >= safe * err {
+                break;
+            }
+            cols.push(col);
+        }
+        (ans, err)
+    }
+    let tabulate = |g: &dyn Fn(f64) -> f64, h0: f64| {
+        let mut h = h0;
+        let (mut p, mut m) = (Vec::new(), Vec::new());
+        for _ in 0..10 {
+            p.push(g(h));
+            m.push(g(-h));
+            h /= 1.4;
+        }
+        (p, m)
+    };
+    type F = fn(f64) -> f64;
+    let functions: [(F, f64); 6] = [
+        (f64::sin, 0.7),
+        (f64::exp, -0.3),
+        (f64::tan, 1.2),
+        (|x| x.powi(5), 1.1),
+        (|x| (3.0 * x).sin() * x.exp(), 0.4),
+        (|x| (1.0 / (x - 0.9)).sin(), 1.0),
+    ];
+    let mut compared = 0;
+    for (g, x) in functions {
+        for h0 in [1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.005] {
+            let (p, m) = tabulate(&|s| g(x + s), h0);
+            let (want, want_err) = dfridr(h0, &p, &m);
+            if !want.is_finite() {
+                continue;
+            }
+            let (est, err) = ridders(h0, &p, &m);
+            assert_eq!((est, err), (want, want_err), "h0 = {h0}, x = {x}");
+            compared += 1;
+        }
+    }
+    assert!(compared >= 35, "{compared}");
+}
+
+/// Points where some quantity is not finite are drawn again, up to 50 attempts per point
+/// asked for: `z1` printed as `x1 + |sqrt(x1 − 13/10)| − sqrt(x1 − 13/10)` (the same
+/// function where it is finite, at about 1/13 of the draws) still gets all 16 points of a
+/// correct immersion checked along the flow.
+#[test]
+fn flow_points_where_z_is_not_finite_are_drawn_again() {
+    let m = model("maglev");
+    let im = immerse(&m, &Options::default()).unwrap();
+    let mut z = im.z.clone();
+    assert_eq!(z[0].to_text(&m.symbols), "x1");
+    z[0] = m
+        .parse_expr("x1 + abs(sqrt(x1 - 13/10)) - sqrt(x1 - 13/10)")
+        .unwrap();
+    let v = verify_along_flow(&m, &z, &im.w, &im.l, 16, 7);
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 16);
+}
+
+/// The first step moves the states by at most 0.05 whatever the speed (`h0 = 0.05 /
+/// max|f|`), so a coordinate defined only for `x1 > 0` is differentiated wherever
+/// `x1 ≥ 0.2` is drawn: `ẋ1 = −100 x1`, `z = (x1, ln x1)`, `ż2 = −100`. A step of
+/// 0.05 in time, or of 1, would carry `x1` through 0.
+#[test]
+fn the_flow_steps_stay_within_the_drawn_distance_from_zero_at_any_speed() {
+    let m = parse_model(
+        "fast.toml",
+        Arc::new(
+            "name='fast'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='-100*x1'\n[output]\ny='x1'\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let z = vec![e("x1"), e("ln(x1)")];
+    let w = vec![vec![e("-100"), e("0")], vec![e("0"), e("0")]];
+    let l = vec![e("0"), e("-100")];
+    let v = verify_along_flow(&m, &z, &w, &l, 16, 7);
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 16);
+}
+
+/// Where the flow stands still (`ẋ1 = 0`) every point is still checked (with the step 1).
+#[test]
+fn the_flow_check_works_where_the_flow_is_zero() {
+    let m = parse_model(
+        "still.toml",
+        Arc::new(
+            "name='still'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='0'\n[output]\ny='x1'\n"
+                .to_string(),
+        ),
+    )
+    .unwrap();
+    let e = |t: &str| m.parse_expr(t).unwrap();
+    let v = verify_along_flow(
+        &m,
+        &[e("x1"), e("x1^2")],
+        &[vec![e("0"), e("0")], vec![e("0"), e("0")]],
+        &[e("0"), e("0")],
+        8,
+        7,
+    );
+    assert!(v.verified, "{}", v.summary(&|_| String::new()));
+    assert_eq!(v.points, 8);
+}
+
+/// The worst ratio is the largest over all the points: with the same seed the first `k`
+/// points are the same for every `k`, so the worst over 16 points is the largest of the
+/// worsts over their prefixes, and here it is not the first point's.
+#[test]
+fn the_worst_ratio_is_the_largest_over_the_points() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    for e in w[r].iter_mut() {
+        *e = e.neg();
+    }
+    let worst: Vec<f64> = (1..=16)
+        .map(|k| verify_along_flow(&m, &im.z, &w, &im.l, k, 7).worst_ratio)
+        .collect();
+    for k in 1..16 {
+        assert!(worst[k] >= worst[k - 1], "{worst:?}");
+    }
+    assert!(worst[15] > worst[0], "{worst:?}");
+}
+
+/// A printed `W` entry that is nowhere finite (`sqrt(−1 − x1²)`) leaves no point where the
+/// row can be checked: the check says no rather than passing the row unexamined.
+#[test]
+fn a_w_entry_that_is_nowhere_finite_is_not_verified() {
+    let m = pendulum();
+    let im = immerse(&m, &Options::default()).unwrap();
+    let r = cos_row(&m, &im.z);
+    let mut w = im.w.clone();
+    let c = w[r].iter().position(|e| !e.is_zero()).unwrap();
+    w[r][c] = m.parse_expr("sqrt(-1 - x1^2)").unwrap();
+    let v = verify_along_flow(&m, &im.z, &w, &im.l, 8, 7);
+    assert!(!v.verified);
+    assert_eq!(v.points, 0);
+}
