@@ -62,9 +62,7 @@ impl PhiGrowth {
             rate
         ))
     }
-}
 
-impl PhiGrowth {
     /// [`PhiGrowth::blame`] in a few words, for a table cell.
     pub fn short_blame(&self) -> Option<String> {
         if !(self.seen && self.last_max > PHI_GROWTH_BLAME) {
