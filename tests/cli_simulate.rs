@@ -225,12 +225,7 @@ fn a_failure_from_an_unstable_w_blames_the_growth_of_phi() {
         err.contains("not stable along this run (the paper's condition D5)"),
         "{err}"
     );
-    let rate: f64 = err
-        .split("about e^(")
-        .nth(1)
-        .and_then(|r| r.split(" t)").next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no rate in {err}"));
+    let rate = common::growth_rate_in(&err);
     assert!((0.75..0.9).contains(&rate), "rate {rate}: {err}");
     let failure: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("o40").join("failure.json")).unwrap(),

@@ -1049,12 +1049,7 @@ fn an_online_failure_from_an_unstable_w_blames_the_growth_of_phi() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("note: nothing was written"), "{err}");
     assert!(err.contains("note: Φ had grown to max |Φ_ij| = "), "{err}");
-    let rate: f64 = err
-        .split("about e^(")
-        .nth(1)
-        .and_then(|r| r.split(" t)").next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no rate in {err}"));
+    let rate = common::growth_rate_in(&err);
     assert!((0.75..0.9).contains(&rate), "rate {rate}: {err}");
     assert!(!dir.path().join("est").join("estimate.csv").exists());
 }

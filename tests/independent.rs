@@ -39,6 +39,11 @@ fn cos_row(m: &Model, z: &[Expr]) -> usize {
 
 /// The audit's mutation, built by hand: the row of `cos x1` with the sign of its derivative
 /// flipped (`d cos x1/dt = +y sin x1`). The check along the flow says no and names the row.
+/// A model from its text (the file name only labels errors).
+fn model_of(name: &str, text: &str) -> gpebo::model::Model {
+    parse_model(name, Arc::new(text.to_string())).unwrap()
+}
+
 #[test]
 fn flipped_cos_row_is_rejected_with_the_row_named() {
     let m = pendulum();
@@ -569,14 +574,10 @@ fn random_models_never_make_the_verdicts_disagree() {
 /// derivative) NaN everywhere; rows 1 and 2 are right.
 #[test]
 fn an_immersion_that_is_nowhere_finite_is_not_verified() {
-    let m = parse_model(
+    let m = model_of(
         "osc.toml",
-        Arc::new(
-            "name='osc'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\n[output]\ny='x1'\n"
-                .to_string(),
-        ),
-    )
-    .unwrap();
+        "name='osc'\nstates=['x1','x2']\noutputs=['y']\n[dynamics]\nx1='x2'\nx2='-x1'\n[output]\ny='x1'\n",
+    );
     let mut z: Vec<Expr> = m.states.iter().map(|s| Expr::sym(*s)).collect();
     z.push(m.parse_expr("sqrt(-1 - x1^2)").unwrap());
     let e = |t: &str| m.parse_expr(t).unwrap();
@@ -934,16 +935,12 @@ fn points_where_z_is_not_finite_are_drawn_again() {
 /// with a wrong sign in `ψ` is rejected too.
 #[test]
 fn a_wrong_implied_equation_is_rejected() {
-    let m = parse_model(
+    let m = model_of(
         "p.toml",
-        Arc::new(
-            "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
              x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
-             phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n"
-                .to_string(),
-        ),
-    )
-    .unwrap();
+             phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n",
+    );
     let d = design(&m, &Options::default()).unwrap();
     assert!(d.independent.verified, "{}", d.independent.summary());
     let mut implied = 0;
@@ -1291,14 +1288,10 @@ fn flow_points_where_z_is_not_finite_are_drawn_again() {
 /// 0.05 in time, or of 1, would carry `x1` through 0.
 #[test]
 fn the_flow_steps_stay_within_the_drawn_distance_from_zero_at_any_speed() {
-    let m = parse_model(
+    let m = model_of(
         "fast.toml",
-        Arc::new(
-            "name='fast'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='-100*x1'\n[output]\ny='x1'\n"
-                .to_string(),
-        ),
-    )
-    .unwrap();
+        "name='fast'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='-100*x1'\n[output]\ny='x1'\n",
+    );
     let e = |t: &str| m.parse_expr(t).unwrap();
     let z = vec![e("x1"), e("ln(x1)")];
     let w = vec![vec![e("-100"), e("0")], vec![e("0"), e("0")]];
@@ -1311,14 +1304,10 @@ fn the_flow_steps_stay_within_the_drawn_distance_from_zero_at_any_speed() {
 /// Where the flow stands still (`ẋ1 = 0`) every point is still checked (with the step 1).
 #[test]
 fn the_flow_check_works_where_the_flow_is_zero() {
-    let m = parse_model(
+    let m = model_of(
         "still.toml",
-        Arc::new(
-            "name='still'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='0'\n[output]\ny='x1'\n"
-                .to_string(),
-        ),
-    )
-    .unwrap();
+        "name='still'\nstates=['x1']\noutputs=['y']\n[dynamics]\nx1='0'\n[output]\ny='x1'\n",
+    );
     let e = |t: &str| m.parse_expr(t).unwrap();
     let v = verify_along_flow(
         &m,

@@ -195,6 +195,13 @@ fn implied_origins(d: &Design) -> Vec<String> {
         .collect()
 }
 
+/// Coordinates that are products of others (`x1·x2`, its square, `x1³`) and one that is not
+/// (`x2²·exp(x3)`), measured as `y = x1²x2²`.
+const PRODUCTS_OF_COORDINATES: &str =
+    "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
+     x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
+     phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n";
+
 /// Coordinates that are products and powers of others: the output `x1²x2²` is the larger
 /// coordinate itself (the largest monomial is taken first, although `x1·x2` is proposed
 /// before it), and each coordinate that factors completely into others and states gives a
@@ -202,11 +209,7 @@ fn implied_origins(d: &Design) -> Vec<String> {
 /// factor (`exp(x3)` is no coordinate) and gives none.
 #[test]
 fn coordinates_that_are_products_of_others_give_relations() {
-    let m = inline(
-        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
-         x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
-         phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n",
-    );
+    let m = inline(PRODUCTS_OF_COORDINATES);
     let d = design(&m, &Options::default()).unwrap();
     let r = &d.regression;
     let z: Vec<String> = d
@@ -444,11 +447,7 @@ fn a_function_in_the_output_writes_homogeneous_rows_in_initial_values() {
 /// `z5 = z4²` only brings `θ5` again and is left out as not needed.
 #[test]
 fn implied_relations_that_determine_new_entries_are_added() {
-    let m = inline(
-        "name='p'\nstates=['x1','x2','x3']\ninputs=['u']\noutputs=['y']\n[dynamics]\n\
-         x1='-x1'\nx2='-x2'\nx3='u'\n[output]\ny='x1^2*x2^2'\n[proposed]\n\
-         phi=['x1*x2', 'x1^2*x2^2', 'x1^3', 'x2^2*exp(x3)']\n",
-    );
+    let m = inline(PRODUCTS_OF_COORDINATES);
     let d = design(&m, &Options::default()).unwrap();
     let r = &d.regression;
     let sources: Vec<&str> = r.equations.iter().map(|e| e.source.as_str()).collect();

@@ -144,3 +144,12 @@ pub fn write_duffing(dir: &std::path::Path) {
     )
     .unwrap();
 }
+
+/// The rate `r` of the note "… about e^(r t) …" that blames the growth of `Φ`.
+pub fn growth_rate_in(text: &str) -> f64 {
+    text.split("about e^(")
+        .nth(1)
+        .and_then(|r| r.split(" t)").next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no growth rate in {text}"))
+}
