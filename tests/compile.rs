@@ -81,6 +81,22 @@ fn atom_sensitivity(a: &Atom, x: &[f64]) -> f64 {
 
 /// Evaluates `exprs` with the tape and naively at `inputs`; panics with context on the
 /// first disagreement. Returns the largest plain relative difference `|t − n| / |n|`.
+/// `eval_with` on kept registers gives `eval`'s values bit for bit, also when the
+/// registers were used before (the constants written once must still be there).
+fn same_with_registers(label: &str, tape: &Tape, inputs: &[f64], expected: &[f64]) {
+    let mut regs = tape.registers();
+    let mut out = vec![0.0; expected.len()];
+    let other: Vec<f64> = inputs.iter().map(|x| 0.5 - x).collect();
+    tape.eval_with(&other, &mut regs, &mut out);
+    tape.eval_with(inputs, &mut regs, &mut out);
+    for (i, (a, b)) in out.iter().zip(expected).enumerate() {
+        assert!(
+            a.to_bits() == b.to_bits() || a.is_nan() && b.is_nan(),
+            "{label}[{i}]: eval_with {a:e} vs eval {b:e} at {inputs:?}"
+        );
+    }
+}
+
 fn check(label: &str, tape: &Tape, exprs: &[Expr], inputs: &[f64]) -> f64 {
     check_against(label, tape, exprs, exprs, inputs)
 }
@@ -97,6 +113,7 @@ fn check_against(
     let mut scratch = vec![0.0; tape.scratch_len()];
     let mut out = vec![0.0; reference.len()];
     tape.eval(inputs, &mut scratch, &mut out);
+    same_with_registers(label, tape, inputs, &out);
     let mut worst: f64 = 0.0;
     for (i, ((e, c), &t)) in reference.iter().zip(compiled).zip(&out).enumerate() {
         let n = e.eval(inputs);
@@ -327,4 +344,32 @@ proptest! {
             check_against("folded", &folded, &exprs, &substituted, &x);
         }
     }
+}
+
+#[test]
+fn a_tape_beyond_the_small_register_file_evaluates_with_registers_too() {
+    // 400 distinct products x^i·y^j: more instructions than the 256 registers of the
+    // bounds-check-free path, so `eval_with` takes the general one.
+    let (x, y) = (Expr::sym(SymId(0)), Expr::sym(SymId(1)));
+    let exprs: Vec<Expr> = (1..=20)
+        .flat_map(|i| (1..=20).map(move |j| (i, j)))
+        .map(|(i, j)| x.pow(i).unwrap().mul(&y.pow(j).unwrap()).unwrap())
+        .collect();
+    let tape = Tape::compile(&exprs, 2, &[]);
+    assert!(tape.len() > 256, "{} instructions", tape.len());
+    for p in [[1.1, 0.9], [-0.7, 1.05]] {
+        check("large", &tape, &exprs, &p);
+    }
+}
+
+#[test]
+#[should_panic(expected = "registers of another tape")]
+fn registers_of_another_tape_are_refused() {
+    let x = Expr::sym(SymId(0));
+    let (a, b) = (
+        Tape::compile(&[x.mul(&x).unwrap()], 1, &[]),
+        Tape::compile(&[x.mul(&x).unwrap()], 1, &[]),
+    );
+    let mut regs = a.registers();
+    b.eval_with(&[2.0], &mut regs, &mut [0.0]);
 }

@@ -37,6 +37,13 @@ mod tests;
 use crate::expr::{Expr, SymId};
 pub(crate) use op::Op;
 use std::fmt;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// A number no other tape of this process has: what [`Registers`] are checked against.
+fn fresh_id() -> u64 {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    NEXT.fetch_add(1, Ordering::Relaxed)
+}
 
 /// A compiled group of expressions sharing one register file ("tape").
 ///
@@ -54,6 +61,33 @@ pub struct Tape {
     loads: Vec<u32>,
     /// How the constants' contributions were computed, when there are any.
     prologue: Option<Box<Prologue>>,
+    /// Which [`Registers`] hold this tape's constants (a clone has the same constants, so
+    /// the same id).
+    id: u64,
+}
+
+/// A register file kept for one [`Tape`], with the tape's constants already written
+/// ([`Tape::registers`]): [`Tape::eval_with`] then only gathers the inputs and runs the
+/// arithmetic. For a tape evaluated at every stage of a step, where copying the constants
+/// again is a noticeable part of a small tape's cost.
+///
+/// ```
+/// use gpebo::compile::Tape;
+/// use gpebo::expr::{Expr, SymId};
+///
+/// let (x, k) = (Expr::sym(SymId(0)), Expr::sym(SymId(1)));
+/// let tape = Tape::compile(&[x.mul(&k).unwrap()], 2, &[(SymId(1), 3.0)]); // 3·x
+/// let mut regs = tape.registers();
+/// let mut out = [0.0];
+/// for x in [1.0, 2.0] {
+///     tape.eval_with(&[x, f64::NAN], &mut regs, &mut out);
+///     assert_eq!(out[0], 3.0 * x);
+/// }
+/// ```
+#[derive(Clone, Debug)]
+pub struct Registers {
+    tape: u64,
+    regs: Vec<f64>,
 }
 
 /// The functions of the constants a [`Tape`] uses, as a tape of their own.
@@ -180,7 +214,7 @@ impl Tape {
                 _ => None,
             })
             .collect::<Vec<_>>();
-        let loads = ops[consts.len()..]
+        let loads: Vec<u32> = ops[consts.len()..]
             .iter()
             .map_while(|op| match op {
                 Op::Load(k) => Some(*k),
@@ -194,6 +228,7 @@ impl Tape {
             consts,
             loads,
             prologue,
+            id: fresh_id(),
         }
     }
 
@@ -264,6 +299,58 @@ impl Tape {
             *o = scratch[r as usize];
         }
     }
+
+    /// A register file for [`Tape::eval_with`], with this tape's constants written.
+    pub fn registers(&self) -> Registers {
+        // A small tape gets a file of exactly `SMALL` registers (see `eval_with`).
+        let len = if self.ops.len() <= op::SMALL {
+            op::SMALL
+        } else {
+            self.ops.len()
+        };
+        let mut regs = vec![0.0; len];
+        regs[..self.consts.len()].copy_from_slice(&self.consts);
+        Registers {
+            tape: self.id,
+            regs,
+        }
+    }
+
+    /// [`Tape::eval`] into registers made by [`Tape::registers`] of this tape (or of a
+    /// clone of it): the same values, without copying the constants again. Does not
+    /// allocate.
+    ///
+    /// # Panics
+    /// If `regs` were made for another tape, `inputs` is shorter than [`Tape::n_inputs`] or
+    /// `out` not [`Tape::n_outputs`] long.
+    pub fn eval_with(&self, inputs: &[f64], regs: &mut Registers, out: &mut [f64]) {
+        assert_eq!(regs.tape, self.id, "tape: registers of another tape");
+        assert!(inputs.len() >= self.n_inputs, "tape: input slice too short");
+        assert_eq!(
+            out.len(),
+            self.outputs.len(),
+            "tape: wrong number of outputs"
+        );
+        let (nc, nl) = (self.consts.len(), self.loads.len());
+        // Registers `0..nc` hold the constants since `registers`: `run` writes only from
+        // `nc + nl` on.
+        for (r, &k) in regs.regs[nc..nc + nl].iter_mut().zip(&self.loads) {
+            *r = inputs[k as usize];
+        }
+        if let Ok(small) = <&mut [f64; op::SMALL]>::try_from(&mut regs.regs[..]) {
+            // At most `SMALL` instructions (`registers` made the file that size).
+            op::run_small(&self.ops, nc + nl, inputs, small);
+            for (o, &r) in out.iter_mut().zip(&self.outputs) {
+                *o = small[r as usize % op::SMALL];
+            }
+        } else {
+            let regs = &mut regs.regs[..self.ops.len()];
+            op::run(&self.ops, nc + nl, inputs, regs);
+            for (o, &r) in out.iter_mut().zip(&self.outputs) {
+                *o = regs[r as usize];
+            }
+        }
+    }
 }
 
 /// The listing, one instruction per line (`r5 = mul r2 r4`), then the output registers.
@@ -312,6 +399,8 @@ impl Tape {
     #[cfg(test)]
     pub(crate) fn with_constants(&self, values: &[(usize, f64)]) -> Tape {
         let mut t = self.clone();
+        // Other constants: registers made for `self` must not serve it.
+        t.id = fresh_id();
         if let Some(pro) = &self.prologue {
             let mut inputs = vec![f64::NAN; pro.tape.n_inputs];
             for &(s, v) in pro.values.iter().chain(values) {

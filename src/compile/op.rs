@@ -78,7 +78,7 @@ impl Op {
 ///
 /// Registers `0..start` are already written (the caller writes the leading constants and
 /// loads without dispatching).
-#[inline]
+#[inline(always)]
 pub(crate) fn run(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64]) {
     let regs = &mut regs[..ops.len()];
     for i in start..ops.len() {
@@ -96,5 +96,32 @@ pub(crate) fn run(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64]) {
             Op::Call3(f, a, b, c) => f.apply(&[r(a), r(b), r(c)]),
         };
         regs[i] = v;
+    }
+}
+
+/// Registers of a tape of at most [`SMALL`] instructions, in a file of exactly that size.
+pub(crate) const SMALL: usize = 256;
+
+/// [`run`] for a tape of at most [`SMALL`] instructions: every register number is `< SMALL`
+/// (SSA: an operand is an earlier instruction), so indexing with `k % SMALL` reads the same
+/// register and needs no bounds check.
+#[inline(always)]
+pub(crate) fn run_small(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64; SMALL]) {
+    debug_assert!(ops.len() <= SMALL);
+    for i in start..ops.len() {
+        let r = |k: u32| regs[k as usize % SMALL];
+        let v = match ops[i] {
+            Op::Load(k) => inputs[k as usize],
+            Op::Const(bits) => f64::from_bits(bits),
+            Op::Add(a, b) => r(a) + r(b),
+            Op::Sub(a, b) => r(a) - r(b),
+            Op::Mul(a, b) => r(a) * r(b),
+            Op::Div(a, b) => r(a) / r(b),
+            Op::Neg(a) => -r(a),
+            Op::Call1(f, a) => f.apply(&[r(a)]),
+            Op::Call2(f, a, b) => f.apply(&[r(a), r(b)]),
+            Op::Call3(f, a, b, c) => f.apply(&[r(a), r(b), r(c)]),
+        };
+        regs[i % SMALL] = v;
     }
 }

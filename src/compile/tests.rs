@@ -223,3 +223,20 @@ fn listing_names_every_instruction() {
 fn unknown_symbols_are_rejected() {
     Tape::compile(&[Expr::sym(SymId(7))], 3, &[]);
 }
+
+#[test]
+fn registers_do_not_serve_a_tape_with_other_constants() {
+    // `with_constants` changes the constants' registers: registers made for the original
+    // would hold the old values, so the new tape must refuse them.
+    let t = tape(&[mul(&k(), &x())]);
+    let other = t.with_constants(&[(3, 5.0)]);
+    let mut out = [0.0];
+    let mut regs = other.registers();
+    other.eval_with(&[2.0, 0.0, 0.0], &mut regs, &mut out);
+    assert_eq!(out, [10.0]);
+    let refused = std::panic::catch_unwind(move || {
+        let mut regs = t.registers();
+        other.eval_with(&[2.0, 0.0, 0.0], &mut regs, &mut [0.0]);
+    });
+    assert!(refused.is_err());
+}

@@ -17,7 +17,7 @@ use super::kalman::{
     Sparse,
 };
 use super::{ObserverError, StateObserver};
-use crate::compile::Tape;
+use crate::compile::{Registers, Tape};
 use crate::expr::Expr;
 use crate::model::Model;
 
@@ -37,7 +37,8 @@ pub struct Ekf {
     fa_now: Vec<f64>,
     hh_now: Vec<f64>,
     values: Vec<f64>,
-    scratch: Vec<f64>,
+    fa_regs: Registers,
+    hh_regs: Registers,
     x_syms: Vec<usize>,
     u_syms: Vec<usize>,
     cfg: EkfConfig,
@@ -98,7 +99,7 @@ impl Ekf {
             Tape::compile(&fa, nsym, &consts),
             Tape::compile(&hh, nsym, &consts),
         );
-        let scratch = fa.scratch_len().max(hh.scratch_len());
+        let (fa_regs, hh_regs) = (fa.registers(), hh.registers());
         let mut r_full = vec![0.0; p * p];
         for (i, v) in cfg.r.iter().enumerate() {
             r_full[i * p + i] = *v;
@@ -117,7 +118,8 @@ impl Ekf {
             fa_now,
             hh_now,
             values,
-            scratch: vec![0.0; scratch],
+            fa_regs,
+            hh_regs,
             x_syms: model.states.iter().map(|s| s.index()).collect(),
             u_syms: model.inputs.iter().map(|s| s.index()).collect(),
             x_hat: cfg.x0_hat.clone(),
@@ -147,26 +149,35 @@ impl Ekf {
     #[inline(always)]
     fn correct(&mut self, n: usize, p: usize, x: &mut [f64], pm: &mut [f64], y: &[f64]) -> bool {
         let (h_now, hx) = self.hh_now.split_at(p);
+        // Every buffer cut to its size: inside `sized!` the loops' trip counts are constants.
+        let (h_now, x, pm, y) = (&h_now[..p], &mut x[..n], &mut pm[..n * n], &y[..p]);
+        let (ph, s, s_chol, k) = (
+            &mut self.ph[..p * n],
+            &mut self.s[..p * p],
+            &mut self.s_chol[..p * p],
+            &mut self.k[..n * p],
+        );
         // Gᵀ = H P (p × n, the rows of P H ᵀ's transpose) and S = H P Hᵀ + R = Gᵀ Hᵀ + R
         // (p × p), over H's non-zero entries.
-        self.h_sp.mul(hx, pm, &mut self.ph, n);
-        self.h_sp.mul_bt(&self.ph, hx, &mut self.s, n, p);
-        for (i, r) in self.cfg.r.iter().enumerate() {
-            self.s[i * p + i] += r;
+        self.h_sp.mul(hx, pm, ph, n);
+        self.h_sp.mul_bt(ph, hx, s, n, p);
+        for (i, r) in self.cfg.r[..p].iter().enumerate() {
+            s[i * p + i] += r;
         }
         // Cholesky of S; a S that is not positive definite poisons the state, so the runner
         // reports the covariance with the time.
-        if !cholesky(&self.s, p, &mut self.s_chol) {
+        if !cholesky(s, p, s_chol) {
             return false;
         }
         // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
-        for (i, row) in self.k.chunks_exact_mut(p).enumerate() {
+        for (i, row) in k.chunks_exact_mut(p).enumerate() {
             for (a, kv) in row.iter_mut().enumerate() {
-                *kv = self.ph[a * n + i];
+                *kv = ph[a * n + i];
             }
-            chol_solve(&self.s_chol, p, row);
+            chol_solve(s_chol, p, row);
         }
-        for (xi, k_row) in x.iter_mut().zip(self.k.chunks_exact(p)) {
+        let (ph, k) = (&*ph, &*k);
+        for (xi, k_row) in x.iter_mut().zip(k.chunks_exact(p)) {
             let dx: f64 = k_row
                 .iter()
                 .zip(y.iter().zip(h_now))
@@ -176,7 +187,7 @@ impl Ekf {
         }
         // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
         self.joseph
-            .update_sized(n, p, pm, &self.k, &self.ph, &self.h_sp, hx, &self.r_full);
+            .update_sized(n, p, pm, k, ph, &self.h_sp, hx, &self.r_full);
         true
     }
 }
@@ -210,14 +221,15 @@ impl StateObserver for Ekf {
         self.load(u, x);
         let (dx, dp) = ds.split_at_mut(n);
         self.fa
-            .eval(&self.values, &mut self.scratch, &mut self.fa_now);
+            .eval_with(&self.values, &mut self.fa_regs, &mut self.fa_now);
         let (f_now, a_now) = self.fa_now.split_at(n);
-        dx.copy_from_slice(f_now);
         // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ), A P over A's non-zero entries.
         let (a_sp, tmp, q) = (&self.a_sp, &mut self.tmp, &self.cfg.q);
         sized_n!(n, {
-            a_sp.mul(a_now, pm, tmp, n);
-            symmetric_flow(tmp, dp, q, n)
+            dx[..n].copy_from_slice(&f_now[..n]);
+            let tmp = &mut tmp[..n * n];
+            a_sp.mul(a_now, &pm[..n * n], tmp, n);
+            symmetric_flow(tmp, dp, &q[..n], n)
         });
     }
 
@@ -229,7 +241,7 @@ impl StateObserver for Ekf {
         let (x, pm) = s.split_at_mut(n);
         self.load(u, x);
         self.hh
-            .eval(&self.values, &mut self.scratch, &mut self.hh_now);
+            .eval_with(&self.values, &mut self.hh_regs, &mut self.hh_now);
         if !sized!(n, p, self.correct(n, p, x, pm, y)) {
             self.failure =
                 Some("the EKF's innovation covariance H P Hᵀ + R is not positive definite");

@@ -5,7 +5,7 @@
 //! loops only (no allocation, no tree-walking).
 
 use super::{StateObserver, Via};
-use crate::compile::Tape;
+use crate::compile::{Registers, Tape};
 use crate::design::Design;
 use crate::estimation::{Estimator, EstimatorConfig, EstimatorConfigError};
 use crate::expr::{Expr, SymId, SymbolKind, SymbolTable};
@@ -226,6 +226,10 @@ pub struct Gpebo {
     /// W's non-zero entries and L only, when the estimator has no state (see `build`).
     flow_tape: Option<Tape>,
     scratch: Vec<f64>,
+    /// Registers of `tape` and of `flow_tape`, their constants written once (the tapes
+    /// evaluated at every stage).
+    tape_regs: Registers,
+    flow_regs: Option<Registers>,
     values: Vec<f64>,
     phi_now: Vec<f64>,
     eta: Vec<f64>,
@@ -521,6 +525,7 @@ impl Gpebo {
             recovery.push((r.theta, entries));
         }
         let recovery_tape = Tape::compile(&rec_exprs, nsym, &consts);
+        let (tape_regs, flow_regs) = (tape.registers(), flow_tape.as_ref().map(Tape::registers));
         let scratch_len = [&tape, &recovery_tape]
             .into_iter()
             .chain(flow_tape.as_ref())
@@ -561,6 +566,8 @@ impl Gpebo {
             flow_tape,
             tape,
             scratch: vec![0.0; scratch_len],
+            tape_regs,
+            flow_regs,
             values,
             phi_now: vec![0.0; nz * nz],
             eta: vec![0.0; m],
@@ -617,7 +624,7 @@ impl Gpebo {
     /// the last [`StateObserver::estimate`] (for excitation analysis and batch fits).
     pub fn regression(&mut self, y: &mut [f64], psi: &mut [f64]) {
         self.tape
-            .eval(&self.values, &mut self.scratch, &mut self.tape_out);
+            .eval_with(&self.values, &mut self.tape_regs, &mut self.tape_out);
         let base = self.w_entries.len() + self.nz;
         y.copy_from_slice(&self.tape_out[base..base + self.p]);
         psi.copy_from_slice(&self.tape_out[base + self.p..base + self.p + self.p * self.m]);
@@ -839,16 +846,14 @@ impl StateObserver for Gpebo {
         }
         let nz = self.nz;
         let nw = self.w_entries.len();
-        match &self.flow_tape {
+        match (&self.flow_tape, &mut self.flow_regs) {
             // Y, ψ in tape_out stay as they were: a stateless estimator ignores them.
-            Some(ft) => ft.eval(
-                &self.values,
-                &mut self.scratch,
-                &mut self.tape_out[..nw + nz],
-            ),
-            None => self
+            (Some(ft), Some(regs)) => {
+                ft.eval_with(&self.values, regs, &mut self.tape_out[..nw + nz])
+            }
+            _ => self
                 .tape
-                .eval(&self.values, &mut self.scratch, &mut self.tape_out),
+                .eval_with(&self.values, &mut self.tape_regs, &mut self.tape_out),
         }
         let out = &self.tape_out;
         // ξ̇ = W ξ + L

@@ -236,9 +236,15 @@ impl Joseph {
     ) {
         debug_assert!(n == self.n && p == self.p);
         let (pm, k, gt, r) = (&mut pm[..n * n], &k[..n * p], &gt[..p * n], &r[..p * p]);
+        // Every buffer cut to its size, so that inside `sized!` each loop's trip count is a
+        // constant (unrolled, no bounds checks).
+        let (t, w, kt) = (
+            &mut self.t[..n * n],
+            &mut self.w[..n * p],
+            &mut self.kt[..p * n],
+        );
         // T = P − K Gᵀ, row by row.
-        for ((t_row, p_row), k_row) in self
-            .t
+        for ((t_row, p_row), k_row) in t
             .chunks_exact_mut(n)
             .zip(pm.chunks_exact(n))
             .zip(k.chunks_exact(p))
@@ -251,8 +257,8 @@ impl Joseph {
             }
         }
         // W = K R − T Hᵀ.
-        h_sp.mul_bt(&self.t, h_vals, &mut self.w, n, p);
-        for (w_row, k_row) in self.w.chunks_exact_mut(p).zip(k.chunks_exact(p)) {
+        h_sp.mul_bt(t, h_vals, w, n, p);
+        for (w_row, k_row) in w.chunks_exact_mut(p).zip(k.chunks_exact(p)) {
             for (w, r_row) in w_row.iter_mut().zip(r.chunks_exact(p)) {
                 let kr: f64 = k_row.iter().zip(r_row).map(|(a, b)| a * b).sum();
                 *w = kr - *w;
@@ -261,17 +267,17 @@ impl Joseph {
         // P⁺ = T + W Kᵀ (into `t`, row by row with Kᵀ's rows), then its symmetric part.
         for (i, k_row) in k.chunks_exact(p).enumerate() {
             for (a, kv) in k_row.iter().enumerate() {
-                self.kt[a * n + i] = *kv;
+                kt[a * n + i] = *kv;
             }
         }
-        for (t_row, w_row) in self.t.chunks_exact_mut(n).zip(self.w.chunks_exact(p)) {
-            for (wv, kt_row) in w_row.iter().zip(self.kt.chunks_exact(n)) {
+        for (t_row, w_row) in t.chunks_exact_mut(n).zip(w.chunks_exact(p)) {
+            for (wv, kt_row) in w_row.iter().zip(kt.chunks_exact(n)) {
                 for (t, kv) in t_row.iter_mut().zip(kt_row) {
                     *t += wv * kv;
                 }
             }
         }
-        let t = &self.t[..n * n];
+        let t = &*t;
         for i in 0..n {
             for j in i..n {
                 let v = 0.5 * (t[i * n + j] + t[j * n + i]);

@@ -288,10 +288,10 @@ impl Observer {
                     StepMethod::Euler => self.euler(t0, t, a, h),
                 }
             }
-            if let Some((i, v)) = self.s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            if let Some((i, v)) = first_non_finite(&self.s) {
                 return Err(UpdateError::NonFinite {
                     signal: self.inner.entry_name(i),
-                    value: *v,
+                    value: v,
                     from: t0,
                     t,
                 });
@@ -301,10 +301,10 @@ impl Observer {
         self.y.copy_from_slice(y);
         if self.inner.updates_at_samples() {
             self.inner.at_sample(t, &self.u, &self.y, &mut self.s);
-            if let Some((i, v)) = self.s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            if let Some((i, v)) = first_non_finite(&self.s) {
                 return Err(UpdateError::NonFinite {
                     signal: self.inner.entry_name(i),
-                    value: *v,
+                    value: v,
                     from: self.t.unwrap_or(t),
                     t,
                 });
@@ -353,8 +353,11 @@ impl Observer {
         let s: &[f64] = match from {
             None => &self.s,
             Some((j, c)) => {
-                for ((x, s), kj) in self.tmp.iter_mut().zip(&self.s).zip(&k[j]) {
-                    *x = s + c * kj;
+                // Indexed over slices of one length, so that the loop is vectorised.
+                let m = self.s.len();
+                let (x, s, kj) = (&mut self.tmp[..m], &self.s[..m], &k[j][..m]);
+                for i in 0..m {
+                    x[i] = s[i] + c * kj[i];
                 }
                 &self.tmp
             }
@@ -370,9 +373,10 @@ impl Observer {
         self.stage(t0, t1, a + 0.5 * h, Some((1, 0.5 * h)), 2);
         self.stage(t0, t1, a + h, Some((2, h)), 3);
         let [k1, k2, k3, k4] = &self.k;
-        let ks = k1.iter().zip(k2).zip(k3.iter().zip(k4));
-        for (s, ((a, b), (c, d))) in self.s.iter_mut().zip(ks) {
-            *s += h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
+        let m = self.s.len();
+        let (s, k1, k2, k3, k4) = (&mut self.s[..m], &k1[..m], &k2[..m], &k3[..m], &k4[..m]);
+        for i in 0..m {
+            s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     }
 
@@ -463,13 +467,24 @@ fn check(what: &'static str, v: &[f64], n: usize, t: f64) -> Result<(), UpdateEr
             expected: n,
         });
     }
-    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+    if let Some((i, x)) = first_non_finite(v) {
         return Err(UpdateError::BadSample {
             what,
             index: i + 1,
-            value: *x,
+            value: x,
             t,
         });
     }
     Ok(())
+}
+
+/// The first entry of `v` that is NaN or infinite, with its index. The common case (none)
+/// is one pass without an early exit, which the compiler vectorises; only a failure
+/// searches.
+fn first_non_finite(v: &[f64]) -> Option<(usize, f64)> {
+    let any = v.iter().fold(false, |any, x| any | !x.is_finite());
+    if !any {
+        return None;
+    }
+    v.iter().copied().enumerate().find(|(_, x)| !x.is_finite())
 }

@@ -32,7 +32,7 @@ use super::kalman::{
     chol_solve, cholesky, model_functions, sized, sized_n, Joseph, KalmanConfig, Sparse,
 };
 use super::{ObserverError, StateObserver};
-use crate::compile::Tape;
+use crate::compile::{Registers, Tape};
 use crate::model::Model;
 
 /// The scaling of the unscented transform's sigma points (Julier's scaled points, as in
@@ -101,7 +101,8 @@ pub struct Ukf {
     f: Tape,
     h: Tape,
     values: Vec<f64>,
-    scratch: Vec<f64>,
+    f_regs: Registers,
+    h_regs: Registers,
     x_syms: Vec<usize>,
     u_syms: Vec<usize>,
     cfg: KalmanConfig,
@@ -175,7 +176,7 @@ impl Ukf {
         let (f, h, consts) = model_functions(model, parameters);
         let f = Tape::compile(&f, nsym, &consts);
         let h = Tape::compile(&h, nsym, &consts);
-        let scratch = f.scratch_len().max(h.scratch_len());
+        let (f_regs, h_regs) = (f.registers(), h.registers());
         let mut values = vec![f64::NAN; nsym];
         for (s, v) in &consts {
             values[s.index()] = *v;
@@ -192,7 +193,8 @@ impl Ukf {
             f,
             h,
             values,
-            scratch: vec![0.0; scratch],
+            f_regs,
+            h_regs,
             x_syms: model.states.iter().map(|s| s.index()).collect(),
             u_syms: model.inputs.iter().map(|s| s.index()).collect(),
             x_hat: cfg.x0_hat.clone(),
@@ -264,15 +266,15 @@ impl Ukf {
             }
             if which_h {
                 let p = self.p;
-                self.h.eval(
+                self.h.eval_with(
                     &self.values,
-                    &mut self.scratch,
+                    &mut self.h_regs,
                     &mut self.hy[k * p..(k + 1) * p],
                 );
             } else {
-                self.f.eval(
+                self.f.eval_with(
                     &self.values,
-                    &mut self.scratch,
+                    &mut self.f_regs,
                     &mut self.fx[k * n..(k + 1) * n],
                 );
             }
