@@ -87,7 +87,19 @@ pub struct Tape {
 #[derive(Clone, Debug)]
 pub struct Registers {
     tape: u64,
+    /// Registers `inputs.start..inputs.end` take the loads ([`Registers::inputs_mut`]).
+    inputs: std::ops::Range<usize>,
     regs: Vec<f64>,
+}
+
+impl Registers {
+    /// The registers the tape's inputs are loaded into, in the order of [`Tape::loads`]:
+    /// a caller that knows where each input comes from writes them here and calls
+    /// [`Tape::eval_loaded`] (no input slice indexed by symbol in between). A register
+    /// not written keeps its last value.
+    pub fn inputs_mut(&mut self) -> &mut [f64] {
+        &mut self.regs[self.inputs.clone()]
+    }
 }
 
 /// The functions of the constants a [`Tape`] uses, as a tape of their own.
@@ -310,8 +322,10 @@ impl Tape {
         };
         let mut regs = vec![0.0; len];
         regs[..self.consts.len()].copy_from_slice(&self.consts);
+        let nc = self.consts.len();
         Registers {
             tape: self.id,
+            inputs: nc..nc + self.loads.len(),
             regs,
         }
     }
@@ -326,17 +340,35 @@ impl Tape {
     pub fn eval_with(&self, inputs: &[f64], regs: &mut Registers, out: &mut [f64]) {
         assert_eq!(regs.tape, self.id, "tape: registers of another tape");
         assert!(inputs.len() >= self.n_inputs, "tape: input slice too short");
+        for (r, &k) in regs.inputs_mut().iter_mut().zip(&self.loads) {
+            *r = inputs[k as usize];
+        }
+        self.eval_loaded(regs, out);
+    }
+
+    /// The inputs the tape reads (indices into [`Tape::eval`]'s input slice), in the order
+    /// of [`Registers::inputs_mut`].
+    pub fn loads(&self) -> &[u32] {
+        &self.loads
+    }
+
+    /// [`Tape::eval_with`] with the inputs already written into
+    /// [`Registers::inputs_mut`]. Does not allocate.
+    ///
+    /// # Panics
+    /// If `regs` were made for another tape or `out` is not [`Tape::n_outputs`] long.
+    pub fn eval_loaded(&self, regs: &mut Registers, out: &mut [f64]) {
+        assert_eq!(regs.tape, self.id, "tape: registers of another tape");
         assert_eq!(
             out.len(),
             self.outputs.len(),
             "tape: wrong number of outputs"
         );
+        let inputs: &[f64] = &[];
+        // Registers `0..nc` hold the constants since `registers`, the next `nl` the
+        // inputs: `run` writes only from `nc + nl` on (a `Load` after them reads
+        // nothing: the builder puts every load first).
         let (nc, nl) = (self.consts.len(), self.loads.len());
-        // Registers `0..nc` hold the constants since `registers`: `run` writes only from
-        // `nc + nl` on.
-        for (r, &k) in regs.regs[nc..nc + nl].iter_mut().zip(&self.loads) {
-            *r = inputs[k as usize];
-        }
         if let Ok(small) = <&mut [f64; op::SMALL]>::try_from(&mut regs.regs[..]) {
             // At most `SMALL` instructions (`registers` made the file that size).
             op::run_small(&self.ops, nc + nl, inputs, small);

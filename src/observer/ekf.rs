@@ -14,7 +14,7 @@
 
 use super::kalman::{
     chol_solve, cholesky, model_functions, sized, sized_n, symmetric_flow, Joseph, KalmanConfig,
-    Sparse,
+    Loads, Sparse,
 };
 use super::{ObserverError, StateObserver};
 use crate::compile::{Registers, Tape};
@@ -36,11 +36,11 @@ pub struct Ekf {
     h_sp: Sparse,
     fa_now: Vec<f64>,
     hh_now: Vec<f64>,
-    values: Vec<f64>,
     fa_regs: Registers,
     hh_regs: Registers,
-    x_syms: Vec<usize>,
-    u_syms: Vec<usize>,
+    /// Where the tapes' inputs come from (the state, the input vector).
+    fa_loads: Loads,
+    hh_loads: Loads,
     cfg: EkfConfig,
     x_hat: Vec<f64>,
     // Scratch of the update: `ph` is `Gᵀ = H P` (p × n).
@@ -99,14 +99,18 @@ impl Ekf {
             Tape::compile(&fa, nsym, &consts),
             Tape::compile(&hh, nsym, &consts),
         );
-        let (fa_regs, hh_regs) = (fa.registers(), hh.registers());
-        let mut r_full = vec![0.0; p * p];
-        for (i, v) in cfg.r.iter().enumerate() {
-            r_full[i * p + i] = *v;
-        }
+        let (mut fa_regs, mut hh_regs) = (fa.registers(), hh.registers());
         let mut values = vec![f64::NAN; nsym];
         for (s, v) in &consts {
             values[s.index()] = *v;
+        }
+        let x_syms: Vec<usize> = model.states.iter().map(|s| s.index()).collect();
+        let u_syms: Vec<usize> = model.inputs.iter().map(|s| s.index()).collect();
+        let fa_loads = Loads::new(&fa, &mut fa_regs, &x_syms, &u_syms, &values);
+        let hh_loads = Loads::new(&hh, &mut hh_regs, &x_syms, &u_syms, &values);
+        let mut r_full = vec![0.0; p * p];
+        for (i, v) in cfg.r.iter().enumerate() {
+            r_full[i * p + i] = *v;
         }
         Ok(Ekf {
             n,
@@ -117,11 +121,10 @@ impl Ekf {
             h_sp,
             fa_now,
             hh_now,
-            values,
             fa_regs,
             hh_regs,
-            x_syms: model.states.iter().map(|s| s.index()).collect(),
-            u_syms: model.inputs.iter().map(|s| s.index()).collect(),
+            fa_loads,
+            hh_loads,
             x_hat: cfg.x0_hat.clone(),
             cfg,
             ph: vec![0.0; n * p],
@@ -133,15 +136,6 @@ impl Ekf {
             r_full,
             failure: None,
         })
-    }
-
-    fn load(&mut self, u: &[f64], x: &[f64]) {
-        for (&sym, v) in self.x_syms.iter().zip(x) {
-            self.values[sym] = *v;
-        }
-        for (&sym, v) in self.u_syms.iter().zip(u) {
-            self.values[sym] = *v;
-        }
     }
 
     /// The correction at a sample, after `h` and `H` are evaluated (`hh_now`): the gain, `x̂`
@@ -215,13 +209,16 @@ impl StateObserver for Ekf {
     /// The flow reads the state itself, not the estimate: nothing to do.
     fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
 
+    fn prepares(&self) -> bool {
+        false
+    }
+
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
         let n = self.n;
         let (x, pm) = s.split_at(n);
-        self.load(u, x);
+        self.fa_loads.write(&mut self.fa_regs, x, u);
         let (dx, dp) = ds.split_at_mut(n);
-        self.fa
-            .eval_with(&self.values, &mut self.fa_regs, &mut self.fa_now);
+        self.fa.eval_loaded(&mut self.fa_regs, &mut self.fa_now);
         let (f_now, a_now) = self.fa_now.split_at(n);
         // Ṗ = A P + P Aᵀ + Q (P symmetric: (A P)ᵀ = P Aᵀ), A P over A's non-zero entries.
         let (a_sp, tmp, q) = (&self.a_sp, &mut self.tmp, &self.cfg.q);
@@ -239,9 +236,8 @@ impl StateObserver for Ekf {
             return;
         }
         let (x, pm) = s.split_at_mut(n);
-        self.load(u, x);
-        self.hh
-            .eval_with(&self.values, &mut self.hh_regs, &mut self.hh_now);
+        self.hh_loads.write(&mut self.hh_regs, x, u);
+        self.hh.eval_loaded(&mut self.hh_regs, &mut self.hh_now);
         if !sized!(n, p, self.correct(n, p, x, pm, y)) {
             self.failure =
                 Some("the EKF's innovation covariance H P Hᵀ + R is not positive definite");

@@ -3,6 +3,7 @@
 //! factorisation that works in place (no allocation).
 
 use super::ObserverError;
+use crate::compile::{Registers, Tape};
 use crate::expr::{Expr, SymId};
 use crate::model::Model;
 
@@ -331,6 +332,54 @@ impl Sparse {
             for (o_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
                 o_row[r] += a_row[kk] * v;
             }
+        }
+    }
+}
+
+/// Where a tape's inputs come from in a Kalman filter's flow: each load register takes an
+/// entry of the state or of the input vector (written at each evaluation, straight into the
+/// tape's [`Registers`]), or of the symbol values fixed at construction (written once).
+#[derive(Clone, Debug)]
+pub(crate) struct Loads {
+    /// (load register, state entry).
+    x: Vec<(usize, usize)>,
+    /// (load register, input entry).
+    u: Vec<(usize, usize)>,
+}
+
+impl Loads {
+    /// For `tape` with registers `regs`: states and inputs by symbol index (`x_syms`,
+    /// `u_syms`); any other input is `values[symbol]`, written into `regs` now.
+    pub(crate) fn new(
+        tape: &Tape,
+        regs: &mut Registers,
+        x_syms: &[usize],
+        u_syms: &[usize],
+        values: &[f64],
+    ) -> Loads {
+        let (mut x, mut u) = (Vec::new(), Vec::new());
+        for (slot, &k) in tape.loads().iter().enumerate() {
+            let k = k as usize;
+            if let Some(i) = x_syms.iter().position(|&s| s == k) {
+                x.push((slot, i));
+            } else if let Some(j) = u_syms.iter().position(|&s| s == k) {
+                u.push((slot, j));
+            } else {
+                regs.inputs_mut()[slot] = values[k];
+            }
+        }
+        Loads { x, u }
+    }
+
+    /// Writes the state `x` and input `u` into `regs`' load registers.
+    #[inline(always)]
+    pub(crate) fn write(&self, regs: &mut Registers, x: &[f64], u: &[f64]) {
+        let slots = regs.inputs_mut();
+        for &(slot, i) in &self.x {
+            slots[slot] = x[i];
+        }
+        for &(slot, j) in &self.u {
+            slots[slot] = u[j];
         }
     }
 }

@@ -68,6 +68,11 @@ pub trait StateObserver: Send {
     fn prepare(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64]) {
         self.estimate(t, u, y, s);
     }
+    /// False when [`prepare`](Self::prepare) does nothing (the flow reads the state
+    /// alone, as a Kalman filter's does): a driver may then skip the call.
+    fn prepares(&self) -> bool {
+        true
+    }
     /// `ds/dt` at the point of the last [`estimate`](Self::estimate) (or
     /// [`prepare`](Self::prepare)), with input `u`.
     fn derivative(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64], ds: &mut [f64]);

@@ -167,6 +167,8 @@ pub struct Observer {
     y: Vec<f64>,
     u_next: Vec<f64>,
     y_next: Vec<f64>,
+    /// [`StateObserver::prepares`] of `inner`, asked once.
+    prepares: bool,
     u_at: Vec<f64>,
     y_at: Vec<f64>,
     k: [Vec<f64>; 4],
@@ -229,6 +231,7 @@ impl Observer {
         let mut memory = Vec::new();
         inner.memory(&mut memory);
         Observer {
+            prepares: inner.prepares(),
             inner,
             cfg,
             t: None,
@@ -274,8 +277,11 @@ impl Observer {
             if t <= t0 {
                 return Err(UpdateError::Time { t, last: t0 });
             }
-            self.u_next.copy_from_slice(u);
-            self.y_next.copy_from_slice(y);
+            // Only an interpolating hold reads the next sample inside the interval.
+            if self.cfg.hold == Hold::Linear {
+                self.u_next.copy_from_slice(u);
+                self.y_next.copy_from_slice(y);
+            }
             let steps = match self.cfg.max_step {
                 Some(h) if h > 0.0 && h.is_finite() => ((t - t0) / h).ceil().max(1.0) as usize,
                 _ => 1,
@@ -363,7 +369,9 @@ impl Observer {
             }
         };
         // No controller reads the estimates of an inner stage: only what the flow needs.
-        self.inner.prepare(a, u, y, s);
+        if self.prepares {
+            self.inner.prepare(a, u, y, s);
+        }
         self.inner.derivative(a, u, y, s, out);
     }
 

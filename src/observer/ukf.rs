@@ -29,7 +29,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::kalman::{
-    chol_solve, cholesky, model_functions, sized, sized_n, Joseph, KalmanConfig, Sparse,
+    chol_solve, cholesky, model_functions, sized, sized_n, Joseph, KalmanConfig, Loads, Sparse,
 };
 use super::{ObserverError, StateObserver};
 use crate::compile::{Registers, Tape};
@@ -100,11 +100,11 @@ pub struct Ukf {
     p: usize,
     f: Tape,
     h: Tape,
-    values: Vec<f64>,
     f_regs: Registers,
     h_regs: Registers,
-    x_syms: Vec<usize>,
-    u_syms: Vec<usize>,
+    /// Where the tapes' inputs come from (a sigma point, the input vector).
+    f_loads: Loads,
+    h_loads: Loads,
     cfg: KalmanConfig,
     points: SigmaPoints,
     /// `√c`, and the weights of the mean and the covariance (entry 0, then the others).
@@ -176,11 +176,15 @@ impl Ukf {
         let (f, h, consts) = model_functions(model, parameters);
         let f = Tape::compile(&f, nsym, &consts);
         let h = Tape::compile(&h, nsym, &consts);
-        let (f_regs, h_regs) = (f.registers(), h.registers());
+        let (mut f_regs, mut h_regs) = (f.registers(), h.registers());
         let mut values = vec![f64::NAN; nsym];
         for (s, v) in &consts {
             values[s.index()] = *v;
         }
+        let x_syms: Vec<usize> = model.states.iter().map(|s| s.index()).collect();
+        let u_syms: Vec<usize> = model.inputs.iter().map(|s| s.index()).collect();
+        let f_loads = Loads::new(&f, &mut f_regs, &x_syms, &u_syms, &values);
+        let h_loads = Loads::new(&h, &mut h_regs, &x_syms, &u_syms, &values);
         let np = 2 * n + 1;
         let mut wm = vec![wi; np];
         let mut wc = vec![wi; np];
@@ -192,11 +196,10 @@ impl Ukf {
             p,
             f,
             h,
-            values,
             f_regs,
             h_regs,
-            x_syms: model.states.iter().map(|s| s.index()).collect(),
-            u_syms: model.inputs.iter().map(|s| s.index()).collect(),
+            f_loads,
+            h_loads,
             x_hat: cfg.x0_hat.clone(),
             cfg,
             points,
@@ -257,26 +260,17 @@ impl Ukf {
     /// `tape` at every sigma point, with input `u`, into `out` (one row of `dim` per point).
     #[inline(always)]
     fn at_points(&mut self, n: usize, u: &[f64], which_h: bool) {
-        for (&sym, v) in self.u_syms.iter().zip(u) {
-            self.values[sym] = *v;
-        }
         for k in 0..2 * n + 1 {
-            for (i, &sym) in self.x_syms.iter().enumerate() {
-                self.values[sym] = self.chi[k * n + i];
-            }
+            let point = &self.chi[k * n..(k + 1) * n];
             if which_h {
                 let p = self.p;
-                self.h.eval_with(
-                    &self.values,
-                    &mut self.h_regs,
-                    &mut self.hy[k * p..(k + 1) * p],
-                );
+                self.h_loads.write(&mut self.h_regs, point, u);
+                self.h
+                    .eval_loaded(&mut self.h_regs, &mut self.hy[k * p..(k + 1) * p]);
             } else {
-                self.f.eval_with(
-                    &self.values,
-                    &mut self.f_regs,
-                    &mut self.fx[k * n..(k + 1) * n],
-                );
+                self.f_loads.write(&mut self.f_regs, point, u);
+                self.f
+                    .eval_loaded(&mut self.f_regs, &mut self.fx[k * n..(k + 1) * n]);
             }
         }
     }
@@ -528,6 +522,10 @@ impl StateObserver for Ukf {
 
     /// The flow reads the state itself, not the estimate: nothing to do.
     fn prepare(&mut self, _t: f64, _u: &[f64], _y: &[f64], _s: &[f64]) {}
+
+    fn prepares(&self) -> bool {
+        false
+    }
 
     fn derivative(&mut self, _t: f64, u: &[f64], _y: &[f64], s: &[f64], ds: &mut [f64]) {
         let n = self.n;
