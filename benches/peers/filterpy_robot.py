@@ -48,13 +48,20 @@ class RobotEKF(ExtendedKalmanFilter):
         self.x = rk4(self.x)
 
 
-def time_it(step, n=3000):
+def time_it(step, n=3000, repeats=5):
+    """Mean time per step over `n` steps, `repeats` times: (min, median) in microseconds.
+    The minimum is what `timeit` reports (the others are the same work slowed by the
+    machine); the median shows the spread."""
     for k in range(200):
         step(k)
-    t0 = time.perf_counter()
-    for k in range(n):
-        step(k)
-    return (time.perf_counter() - t0) / n * 1e6
+    means = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(n):
+            step(200 + r * n + k)
+        means.append((time.perf_counter() - t0) / n * 1e6)
+    means.sort()
+    return means[0], means[len(means) // 2]
 
 
 ekf = RobotEKF(dim_x=4, dim_z=2)
@@ -87,5 +94,6 @@ def ukf_step(k):
     ukf.update(z)
 
 
-print(f"filterpy ExtendedKalmanFilter predict+update: {time_it(ekf_step):.1f} us")
-print(f"filterpy UnscentedKalmanFilter predict+update: {time_it(ukf_step):.1f} us")
+for name, step in [("ExtendedKalmanFilter", ekf_step), ("UnscentedKalmanFilter", ukf_step)]:
+    best, median = time_it(step)
+    print(f"filterpy {name} predict+update: {best:.1f} us (min of 5 x 3000), median {median:.1f} us")
