@@ -163,21 +163,19 @@ impl Ekf {
         if !cholesky(s, p, s_chol) {
             return false;
         }
-        // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column.
-        for (i, row) in k.chunks_exact_mut(p).enumerate() {
-            for (a, kv) in row.iter_mut().enumerate() {
-                *kv = ph[a * n + i];
+        // K = P Hᵀ S⁻¹: solve S Kᵀ = H P for each column. (Indexed loops over buffers of
+        // constant length: inside `sized!` they unroll completely.)
+        for i in 0..n {
+            let row = &mut k[i * p..(i + 1) * p];
+            for a in 0..p {
+                row[a] = ph[a * n + i];
             }
             chol_solve(s_chol, p, row);
         }
         let (ph, k) = (&*ph, &*k);
-        for (xi, k_row) in x.iter_mut().zip(k.chunks_exact(p)) {
-            let dx: f64 = k_row
-                .iter()
-                .zip(y.iter().zip(h_now))
-                .map(|(kv, (yv, hv))| kv * (yv - hv))
-                .sum();
-            *xi += dx;
+        for i in 0..n {
+            let dx: f64 = (0..p).map(|a| k[i * p + a] * (y[a] - h_now[a])).sum();
+            x[i] += dx;
         }
         // Joseph form: P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ.
         self.joseph
