@@ -204,7 +204,6 @@ pub(crate) struct Joseph {
     p: usize,
     t: Vec<f64>,
     w: Vec<f64>,
-    kt: Vec<f64>,
 }
 
 impl Joseph {
@@ -215,7 +214,6 @@ impl Joseph {
             p,
             t: vec![0.0; n * n],
             w: vec![0.0; n * p],
-            kt: vec![0.0; p * n],
         }
     }
 
@@ -239,43 +237,35 @@ impl Joseph {
         let (pm, k, gt, r) = (&mut pm[..n * n], &k[..n * p], &gt[..p * n], &r[..p * p]);
         // Every buffer cut to its size, so that inside `sized!` each loop's trip count is a
         // constant (unrolled, no bounds checks).
-        let (t, w, kt) = (
-            &mut self.t[..n * n],
-            &mut self.w[..n * p],
-            &mut self.kt[..p * n],
-        );
-        // T = P − K Gᵀ, row by row.
-        for ((t_row, p_row), k_row) in t
-            .chunks_exact_mut(n)
-            .zip(pm.chunks_exact(n))
-            .zip(k.chunks_exact(p))
-        {
-            t_row.copy_from_slice(p_row);
-            for (kv, g_row) in k_row.iter().zip(gt.chunks_exact(n)) {
-                for (t, g) in t_row.iter_mut().zip(g_row) {
-                    *t -= kv * g;
+        let (t, w) = (&mut self.t[..n * n], &mut self.w[..n * p]);
+        // Indexed loops over those buffers: with constant sizes they unroll and vectorise.
+        // T = P − K Gᵀ, each entry's terms in the order of K's columns.
+        for i in 0..n {
+            for j in 0..n {
+                let mut v = pm[i * n + j];
+                for a in 0..p {
+                    v -= k[i * p + a] * gt[a * n + j];
                 }
+                t[i * n + j] = v;
             }
         }
         // W = K R − T Hᵀ.
         h_sp.mul_bt(t, h_vals, w, n, p);
-        for (w_row, k_row) in w.chunks_exact_mut(p).zip(k.chunks_exact(p)) {
-            for (w, r_row) in w_row.iter_mut().zip(r.chunks_exact(p)) {
-                let kr: f64 = k_row.iter().zip(r_row).map(|(a, b)| a * b).sum();
-                *w = kr - *w;
+        for i in 0..n {
+            for b in 0..p {
+                let kr: f64 = (0..p).map(|a| k[i * p + a] * r[b * p + a]).sum();
+                w[i * p + b] = kr - w[i * p + b];
             }
         }
-        // P⁺ = T + W Kᵀ (into `t`, row by row with Kᵀ's rows), then its symmetric part.
-        for (i, k_row) in k.chunks_exact(p).enumerate() {
-            for (a, kv) in k_row.iter().enumerate() {
-                kt[a * n + i] = *kv;
-            }
-        }
-        for (t_row, w_row) in t.chunks_exact_mut(n).zip(w.chunks_exact(p)) {
-            for (wv, kt_row) in w_row.iter().zip(kt.chunks_exact(n)) {
-                for (t, kv) in t_row.iter_mut().zip(kt_row) {
-                    *t += wv * kv;
+        // P⁺ = T + W Kᵀ (into `t`), each entry's terms in the order of W's columns, then its
+        // symmetric part.
+        for i in 0..n {
+            for j in 0..n {
+                let mut v = t[i * n + j];
+                for b in 0..p {
+                    v += w[i * p + b] * k[j * p + b];
                 }
+                t[i * n + j] = v;
             }
         }
         let t = &*t;
@@ -328,9 +318,12 @@ impl Sparse {
     /// `out (m × c) = a (m × k) · Aᵀ` with `A` this matrix (values `vals`, `c × k`).
     pub(crate) fn mul_bt(&self, a: &[f64], vals: &[f64], out: &mut [f64], k: usize, c: usize) {
         out.fill(0.0);
+        // Indexed: with `out`'s length and `c`, `k` constants (inside `sized!`) the row loop
+        // unrolls.
+        let rows = out.len() / c;
         for (&(r, kk), v) in self.at.iter().zip(vals) {
-            for (o_row, a_row) in out.chunks_exact_mut(c).zip(a.chunks_exact(k)) {
-                o_row[r] += a_row[kk] * v;
+            for i in 0..rows {
+                out[i * c + r] += a[i * k + kk] * v;
             }
         }
     }
