@@ -556,3 +556,82 @@ fn expr_queries_and_arithmetic_by_hand() {
         ea.scale(&rat(2))
     );
 }
+
+/// Default LaTeX of identifiers, worked by hand from the rule: a Greek word is its letter,
+/// the part after the first `_` (the later `_` become commas) or the trailing digits a
+/// subscript, a longer base upright; a name with an empty side of `_`, or digits only, is
+/// one upright word.
+#[test]
+fn latex_names_of_identifiers() {
+    use gpebo::expr::symbols::latex_name;
+    for (name, latex) in [
+        ("x", "x"),
+        ("7", "7"),
+        ("theta", "\\theta"),
+        ("Omega", "\\Omega"),
+        ("ab", "\\mathrm{ab}"),
+        ("lambda_m", "\\lambda_{m}"),
+        ("x_1", "x_{1}"),
+        ("R_s_d", "R_{s,d}"),
+        ("my_var", "\\mathrm{my}_{var}"),
+        ("x1", "x_{1}"),
+        ("x12", "x_{12}"),
+        ("omega10", "\\omega_{10}"),
+        ("abc12", "\\mathrm{abc}_{12}"),
+        ("_a", "\\mathrm{\\_a}"),
+        ("a_", "\\mathrm{a\\_}"),
+        ("12", "\\mathrm{12}"),
+    ] {
+        assert_eq!(latex_name(name), latex, "{name}");
+    }
+}
+
+/// The symbol table by hand: ids in order of addition, a taken name refused, a derived
+/// name prefixed with `_` until free, the LaTeX override, and which kinds are measured or
+/// signals.
+#[test]
+fn symbol_table_by_hand() {
+    let mut t = SymbolTable::new();
+    assert!(t.is_empty());
+    assert_eq!(t.len(), 0);
+    let a = t.try_add("a", SymbolKind::State(0)).unwrap();
+    let u = t.try_add("u2", SymbolKind::Input(1)).unwrap();
+    assert_eq!(t.try_add("a", SymbolKind::Parameter(0)), None);
+    let fresh = t.add_fresh("a", SymbolKind::Theta(3));
+    let fresher = t.add_fresh("a", SymbolKind::Coord(4));
+    let new = t.add_fresh("b", SymbolKind::Signal(0));
+    assert_eq!(
+        [a, u, fresh, fresher, new].map(|id| id.index()),
+        [0, 1, 2, 3, 4]
+    );
+    assert!(!t.is_empty());
+    assert_eq!(t.len(), 5);
+    assert_eq!(t.names().collect::<Vec<_>>(), ["a", "u2", "_a", "__a", "b"]);
+    assert_eq!(t.get("__a"), Some(fresher));
+    assert_eq!(t.get("u2"), Some(u));
+    assert_eq!(t.get("c"), None);
+    assert_eq!(t.name(fresh), "_a");
+    assert_eq!(t.kind(fresh), SymbolKind::Theta(3));
+    assert_eq!(t.kind(u), SymbolKind::Input(1));
+    assert_eq!(t.latex(u), "u_{2}");
+    t.set_latex(u, "\\hat{u}".to_string());
+    assert_eq!(t.latex(u), "\\hat{u}");
+    assert_eq!(t.latex(a), "a");
+    use SymbolKind as K;
+    for (kind, measured, signal) in [
+        (K::State(0), false, false),
+        (K::Input(0), true, true),
+        (K::Output(0), true, true),
+        (K::Parameter(0), true, false),
+        (K::Xi(0), true, true),
+        (K::Phi(0, 1), true, true),
+        (K::Theta(0), false, false),
+        (K::Coord(0), false, false),
+        (K::XiInitial(0), true, false),
+        (K::InitialZ(0), false, false),
+        (K::Signal(0), true, true),
+    ] {
+        assert_eq!(kind.is_measured(), measured, "{kind:?}");
+        assert_eq!(kind.is_signal(), signal, "{kind:?}");
+    }
+}

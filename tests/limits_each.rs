@@ -177,3 +177,87 @@ fn exponent_64_is_accepted_and_65_is_not() {
         assert!(m.message.contains("exponent"), "{s}: {}", m.message);
     }
 }
+
+/// The term limit: a product needing exactly the limit's number of terms is made, one more
+/// is refused with both numbers; the limit is this thread's for the duration of
+/// `with_max_terms` only (restored after, also after a panic; 0 means 1).
+#[test]
+fn term_limit_is_exact_and_restored() {
+    use gpebo::expr::limits::{max_terms, with_max_terms, DEFAULT_MAX_TERMS};
+    let mut t = SymbolTable::new();
+    let s: Vec<Expr> = ["a", "b", "c"]
+        .iter()
+        .enumerate()
+        .map(|(i, n)| Expr::sym(t.try_add(n, SymbolKind::State(i)).unwrap()))
+        .collect();
+    let three = s[0].add(&s[1]).add(&s[2]);
+    let two = s[0].add(&Expr::int(1));
+    assert_eq!(max_terms(), DEFAULT_MAX_TERMS);
+    assert_eq!(
+        with_max_terms(6, || three.mul(&two).map(|e| e.terms().len())),
+        Ok(6)
+    );
+    assert_eq!(
+        with_max_terms(5, || three.mul(&two)),
+        Err(SymError::TooManyTerms {
+            needed: 6,
+            limit: 5
+        })
+    );
+    assert_eq!(with_max_terms(7, max_terms), 7);
+    assert_eq!(with_max_terms(0, max_terms), 1);
+    assert_eq!(
+        with_max_terms(9, || (
+            max_terms(),
+            with_max_terms(4, max_terms),
+            max_terms()
+        )),
+        (9, 4, 9)
+    );
+    assert_eq!(max_terms(), DEFAULT_MAX_TERMS);
+    let panicked = std::panic::catch_unwind(|| with_max_terms(3, || panic!("inside")));
+    assert!(panicked.is_err());
+    assert_eq!(max_terms(), DEFAULT_MAX_TERMS);
+}
+
+/// Powers of powers: a factor may reach the exponent 4096 (either sign), not 4097.
+#[test]
+fn monomial_exponent_4096_is_accepted_and_4097_is_not() {
+    use gpebo::expr::limits::MAX_MONOMIAL_EXPONENT;
+    assert_eq!(MAX_MONOMIAL_EXPONENT, 4096);
+    let mut t = SymbolTable::new();
+    let x = t.try_add("x", SymbolKind::State(0)).unwrap();
+    let xe = |e: i32| Expr::term(Rat::one(), Monomial::from_factors(vec![(Atom::Sym(x), e)]));
+    let x64 = Expr::sym(x).pow(64).unwrap();
+    assert_eq!(x64.pow(64), Ok(xe(4096)));
+    assert_eq!(x64.pow(-64), Ok(xe(-4096)));
+    assert_eq!(xe(-64).pow(64), Ok(xe(-4096)));
+    for (base, n, exponent) in [(4097, 1, 4097), (4097, -1, -4097), (-4097, 1, -4097)] {
+        assert_eq!(
+            xe(base).pow(n),
+            Err(SymError::ExponentTooLarge {
+                exponent,
+                limit: 4096
+            }),
+            "x^{base} ^ {n}"
+        );
+    }
+    assert_eq!(xe(2048).pow(2), Ok(xe(4096)));
+    assert!(xe(2049).pow(2).is_err());
+}
+
+/// Exact constants: a product of 2048 bits (numerator plus denominator: 2^2046 has
+/// 2047 + 1) is made, one of 2049 is refused with both numbers.
+#[test]
+fn constant_of_2048_bits_is_accepted_and_2049_is_not() {
+    let two = |k: i32| Expr::term(Rat::int(2).pow(k), Monomial::one());
+    assert_eq!(two(1023).mul(&two(1023)), Ok(two(2046)));
+    assert_eq!(
+        two(1023).mul(&two(1024)),
+        Err(SymError::ConstantTooLarge {
+            bits: 2049,
+            limit: 2048
+        })
+    );
+    assert_eq!(two(1).mul(&two(2)), Ok(two(3)));
+}

@@ -176,3 +176,135 @@ fn new_panics_on_bad_config() {
     c.gamma = 0.0;
     let _ = LeastSquares::new(1, c);
 }
+
+/// Every scenario kind is found by its name (and `"drem"` is LS + DREM); `"fixed"` is not a
+/// scenario's choice; the help of an unknown name lists the five names, quoted, in order.
+#[test]
+fn kinds_parse_by_name_and_list_their_names() {
+    use gpebo::estimation::EstimatorKind as K;
+    let named = [
+        ("gradient", K::Gradient),
+        ("ls", K::LeastSquares),
+        ("ls+drem", K::LsDrem),
+        ("kreisselmeier+drem", K::KreisselmeierDrem),
+        ("finite-time", K::FiniteTime),
+    ];
+    for (name, kind) in named {
+        assert_eq!(K::parse(name), Some(kind), "{name}");
+        assert_eq!(kind.name(), name);
+    }
+    assert_eq!(K::ALL.map(K::name), named.map(|(n, _)| n));
+    assert_eq!(K::parse("drem"), Some(K::LsDrem));
+    assert_eq!(K::Fixed.name(), "fixed");
+    for name in ["fixed", "lsq", "", "Gradient"] {
+        assert_eq!(K::parse(name), None, "{name}");
+    }
+    assert_eq!(
+        K::names_help(),
+        "use \"gradient\", \"ls\", \"ls+drem\", \"kreisselmeier+drem\", \"finite-time\""
+    );
+}
+
+/// The keys each kind reads: LS + DREM reads the LS keys and `gamma_i`; every kind but the
+/// fixed one reads `eta0`; each key but `eta0` (and the LS keys of LS + DREM, which its help
+/// refers to as a whole) is named in the kind's help, in backquotes.
+#[test]
+fn keys_and_help_of_each_kind() {
+    use gpebo::estimation::EstimatorKind as K;
+    let ls = K::LeastSquares.keys();
+    let drem = K::LsDrem.keys();
+    assert_eq!(drem.len(), ls.len() + 1);
+    assert!(ls.iter().all(|k| drem.contains(k)));
+    assert!(drem.contains(&"gamma_i") && !ls.contains(&"gamma_i"));
+    assert!(K::LsDrem.help().contains("LS keys"));
+    for kind in K::ALL {
+        assert!(kind.keys().contains(&"eta0"), "{kind:?}");
+        for key in kind.keys() {
+            if *key == "eta0" || (kind == K::LsDrem && ls.contains(key)) {
+                continue;
+            }
+            assert!(
+                kind.help().contains(&format!("`{key}`")),
+                "{kind:?}: {key} in {}",
+                kind.help()
+            );
+        }
+    }
+    assert_eq!(
+        K::Gradient.keys(),
+        ["gamma", "eta0"],
+        "the gradient reads its gain and start"
+    );
+    assert_eq!(K::KreisselmeierDrem.keys(), ["a", "gamma_i", "eta0"]);
+    assert_eq!(K::FiniteTime.keys(), ["delta", "eta0", "weighting"]);
+    assert!(K::Fixed.keys().is_empty());
+    assert!(K::Fixed.help().contains("given estimate"));
+}
+
+/// The design's index set fills DREM's only where none is given, and only for the two DREM
+/// kinds; `kind` names each member; `finite_time` is the default threshold from zero.
+#[test]
+fn default_indices_fill_only_an_unset_drem_index_set() {
+    use gpebo::estimation::{
+        EstimatorConfig as C, EstimatorKind as K, FiniteTimeConfig, Weighting, FINITE_TIME_DELTA,
+    };
+    let drem = |indices: Option<Vec<usize>>| {
+        C::LsDrem(
+            ls_cfg(),
+            DremConfig {
+                gamma: 1.0.into(),
+                indices,
+            },
+        )
+    };
+    let kreis = |indices: Option<Vec<usize>>| {
+        C::KreisselmeierDrem(KreisselmeierDremConfig {
+            a: 1.0,
+            gamma: 1.0.into(),
+            indices,
+            eta0: vec![0.0; 3],
+        })
+    };
+    assert_eq!(
+        drem(None).with_default_indices(&[0, 2]),
+        drem(Some(vec![0, 2]))
+    );
+    assert_eq!(
+        drem(Some(vec![1])).with_default_indices(&[0, 2]),
+        drem(Some(vec![1]))
+    );
+    assert_eq!(kreis(None).with_default_indices(&[2]), kreis(Some(vec![2])));
+    assert_eq!(
+        kreis(Some(vec![0, 1])).with_default_indices(&[2]),
+        kreis(Some(vec![0, 1]))
+    );
+    let others = [
+        C::Gradient {
+            gamma: 2.0.into(),
+            eta0: vec![0.0; 3],
+        },
+        C::LeastSquares(ls_cfg()),
+        C::finite_time(3),
+        C::Fixed(vec![1.0, 2.0, 3.0]),
+    ];
+    for c in others.clone() {
+        assert_eq!(c.clone().with_default_indices(&[1]), c);
+    }
+    assert_eq!(
+        others.iter().map(C::kind).collect::<Vec<_>>(),
+        [K::Gradient, K::LeastSquares, K::FiniteTime, K::Fixed]
+    );
+    assert_eq!(
+        (drem(None).kind(), kreis(None).kind()),
+        (K::LsDrem, K::KreisselmeierDrem)
+    );
+    assert_eq!(
+        C::finite_time(2),
+        C::FiniteTime(FiniteTimeConfig {
+            delta: 1e-10,
+            eta0: vec![0.0, 0.0],
+            weighting: Weighting::None,
+        })
+    );
+    assert_eq!(FINITE_TIME_DELTA, 1e-10);
+}

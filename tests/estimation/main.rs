@@ -6,6 +6,7 @@ mod config;
 mod drem;
 mod estimator;
 mod finite_time;
+mod fixed;
 mod gradient;
 mod jacobi;
 mod kreisselmeier;
