@@ -179,7 +179,11 @@ proptest! {
         let (mut vp, mut vm) = (v, v);
         vp[0] += h;
         vm[0] -= h;
-        let fd = (e.eval(&vp) - e.eval(&vm)) / (2.0 * h);
+        let (fp, fm) = (e.eval(&vp), e.eval(&vm));
+        let fd = (fp - fm) / (2.0 * h);
+        // A difference quotient says nothing where the function itself overflows on the
+        // stencil (`exp(exp(16)/4)` has derivative 0 in `a`, and `inf − inf` is NaN).
+        prop_assume!(fp.is_finite() && fm.is_finite());
         prop_assume!(d.is_finite() && d.abs() < 1e4);
         prop_assert!((d - fd).abs() <= 1e-4 * (1.0 + d.abs()), "{src}: {d} vs {fd}");
     }
@@ -634,4 +638,17 @@ fn symbol_table_by_hand() {
         assert_eq!(kind.is_measured(), measured, "{kind:?}");
         assert_eq!(kind.is_signal(), signal, "{kind:?}");
     }
+}
+
+/// The case that made `derivative_matches_finite_differences` fail on correct code: no `a`
+/// in it, so its derivative is 0, while its value overflows (the difference quotient is
+/// `inf − inf`, NaN); the property now skips stencils where the function is not finite.
+#[test]
+fn an_overflowing_expression_without_a_has_derivative_zero() {
+    let t = table();
+    let e = p(&t, "exp(exp(((2)^2)^3/4)/4)");
+    let a = t.get("a").unwrap();
+    let v = [0.1, 0.2, 0.3, 0.4];
+    assert_eq!(e.diff(a).unwrap().eval(&v), 0.0);
+    assert!(e.eval(&v).is_infinite());
 }
