@@ -134,6 +134,272 @@ fn equals_the_kalman_filter(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObs
     assert!(worst_x > 0.0, "bit-identical would mean the same code");
 }
 
+/// `equals_the_kalman_filter` for a coupled linear model of `n` states (one input) and `p`
+/// outputs, each `h` mixing states: the textbook filter (Van Loan discretisation, dense
+/// `S = H P Hᵀ + R`, `K = P Hᵀ S⁻¹`, `P⁺ = (I − KH) P⁻`) against the runtime's, at the sizes
+/// where `S` is a matrix and `H` has off-diagonal entries (the two-state model has `p = 1`).
+#[allow(clippy::too_many_arguments)]
+fn equals_the_dense_kalman_filter(
+    filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>,
+    toml: &str,
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    h: DMatrix<f64>,
+    q: Vec<f64>,
+    r: Vec<f64>,
+    x0: Vec<f64>,
+    p0: Vec<f64>,
+) {
+    let (n, p) = (a.nrows(), h.nrows());
+    let model = Model::from_toml_str(toml, "coupled.toml").unwrap();
+    assert_eq!((model.n(), model.outputs.len()), (n, p));
+    let cfg = KalmanConfig::new(x0.clone(), p0.clone(), q.clone(), r.clone());
+    let dt = 0.01;
+    let mut obs = Observer::from_observer(
+        filter(&model, cfg),
+        1,
+        p,
+        OnlineConfig::default().max_step(Some(dt / 50.0)),
+    );
+    let ukf = obs.inner().name() == "ukf";
+    let qm = DMatrix::from_diagonal(&DVector::from_vec(q));
+    let rm = DMatrix::from_diagonal(&DVector::from_vec(r));
+    let phi = expm(&(&a * dt));
+    let mut aug = DMatrix::zeros(n + 1, n + 1);
+    aug.view_mut((0, 0), (n, n)).copy_from(&a);
+    aug.view_mut((0, n), (n, 1)).copy_from(&b);
+    let gamma = expm(&(aug * dt)).view((0, n), (n, 1)).into_owned();
+    let mut vl = DMatrix::zeros(2 * n, 2 * n);
+    vl.view_mut((0, 0), (n, n)).copy_from(&(-&a));
+    vl.view_mut((0, n), (n, n)).copy_from(&qm);
+    vl.view_mut((n, n), (n, n)).copy_from(&a.transpose());
+    let e = expm(&(vl * dt));
+    let qd = e.view((n, n), (n, n)).transpose() * e.view((0, n), (n, n));
+    let mut x = DVector::from_vec(x0);
+    let mut pm = DMatrix::from_diagonal(&DVector::from_vec(p0));
+    let (mut u_prev, mut worst_x, mut worst_p) = (0.0, 0.0f64, 0.0f64);
+    for step in 0..400 {
+        let t = step as f64 * dt;
+        let u = (0.7 * t).sin();
+        let y: Vec<f64> = (0..p)
+            .map(|i| ((1.3 + 0.4 * i as f64) * t).cos() + 0.1 * (5.0 * t).sin())
+            .collect();
+        if step > 0 {
+            x = &phi * &x + &gamma * u_prev;
+            pm = &phi * &pm * phi.transpose() + &qd;
+        }
+        let s = &h * &pm * h.transpose() + &rm;
+        let kk = &pm * h.transpose() * s.try_inverse().unwrap();
+        x += &kk * (DVector::from_row_slice(&y) - &h * &x);
+        pm = (DMatrix::identity(n, n) - &kk * &h) * &pm;
+        obs.update(t, &[u], &y).unwrap();
+        u_prev = u;
+        let xs = obs.x_hat();
+        let ps = &covariance(ukf, obs.state(), n);
+        for i in 0..n {
+            worst_x = worst_x.max((xs[i] - x[i]).abs());
+            for j in 0..n {
+                worst_p = worst_p.max((ps[i * n + j] - pm[(i, j)]).abs());
+            }
+        }
+    }
+    assert!(worst_x < 1e-9, "x̂ differs by {worst_x:e}");
+    assert!(worst_p < 1e-9, "P differs by {worst_p:e}");
+    assert!(worst_x > 0.0, "bit-identical would mean the same code");
+}
+
+/// Three states, two outputs that each mix states (the `sized!` arm (3, 2)).
+fn three_states_two_outputs(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>) {
+    let toml = r#"
+name = "chain"
+states = ["x1", "x2", "x3"]
+inputs = ["u"]
+outputs = ["y1", "y2"]
+[parameters]
+a0 = 1.5
+[dynamics]
+x1 = 'x2'
+x2 = 'x3 - 0.2*x1'
+x3 = '-a0*x1 - 0.8*x2 - 0.4*x3 + u'
+[output]
+y1 = 'x1 + 0.5*x3'
+y2 = 'x2 - 0.3*x1'
+"#;
+    let a = DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, -0.2, 0.0, 1.0, -1.5, -0.8, -0.4]);
+    let b = DVector::from_row_slice(&[0.0, 0.0, 1.0]);
+    let h = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.5, -0.3, 1.0, 0.0]);
+    equals_the_dense_kalman_filter(
+        filter,
+        toml,
+        a,
+        b,
+        h,
+        vec![0.01, 0.03, 0.02],
+        vec![0.05, 0.2],
+        vec![0.5, -0.2, 0.1],
+        vec![1.0, 2.0, 0.5],
+    );
+}
+
+/// Five states, three outputs: no `sized!` arm (the generic fallback).
+fn five_states_three_outputs(filter: fn(&Model, KalmanConfig) -> Box<dyn StateObserver>) {
+    let toml = r#"
+name = "chain5"
+states = ["x1", "x2", "x3", "x4", "x5"]
+inputs = ["u"]
+outputs = ["y1", "y2", "y3"]
+[parameters]
+a0 = 1.5
+[dynamics]
+x1 = 'x2'
+x2 = 'x3 - 0.2*x1'
+x3 = 'x4 - 0.1*x3'
+x4 = 'x5 + 0.3*x2'
+x5 = '-a0*x1 - 0.8*x2 - 0.4*x3 - 0.5*x4 - 0.6*x5 + u'
+[output]
+y1 = 'x1 + 0.5*x3'
+y2 = 'x2 - 0.3*x5'
+y3 = 'x4 + 0.2*x1'
+"#;
+    let a = DMatrix::from_row_slice(
+        5,
+        5,
+        &[
+            0.0, 1.0, 0.0, 0.0, 0.0, //
+            -0.2, 0.0, 1.0, 0.0, 0.0, //
+            0.0, 0.0, -0.1, 1.0, 0.0, //
+            0.0, 0.3, 0.0, 0.0, 1.0, //
+            -1.5, -0.8, -0.4, -0.5, -0.6,
+        ],
+    );
+    let b = DVector::from_row_slice(&[0.0, 0.0, 0.0, 0.0, 1.0]);
+    let h = DMatrix::from_row_slice(
+        3,
+        5,
+        &[
+            1.0, 0.0, 0.5, 0.0, 0.0, //
+            0.0, 1.0, 0.0, 0.0, -0.3, //
+            0.2, 0.0, 0.0, 1.0, 0.0,
+        ],
+    );
+    equals_the_dense_kalman_filter(
+        filter,
+        toml,
+        a,
+        b,
+        h,
+        vec![0.01, 0.03, 0.02, 0.015, 0.025],
+        vec![0.05, 0.2, 0.1],
+        vec![0.5, -0.2, 0.1, 0.3, -0.4],
+        vec![1.0, 2.0, 0.5, 1.5, 0.7],
+    );
+}
+
+#[test]
+fn with_three_states_and_two_outputs_the_ekf_is_the_kalman_filter() {
+    three_states_two_outputs(ekf_of);
+}
+
+#[test]
+fn with_three_states_and_two_outputs_the_ukf_is_the_kalman_filter() {
+    three_states_two_outputs(ukf_of);
+}
+
+#[test]
+fn with_five_states_and_three_outputs_the_ekf_is_the_kalman_filter() {
+    five_states_three_outputs(ekf_of);
+}
+
+#[test]
+fn with_five_states_and_three_outputs_the_ukf_is_the_kalman_filter() {
+    five_states_three_outputs(ukf_of);
+}
+
+#[test]
+fn the_ekf_names_itself_and_its_debug_its_sizes_and_settings() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(
+        vec![0.5, -0.2],
+        vec![1.0, 2.0],
+        vec![0.01, 0.02],
+        vec![0.05],
+    );
+    let ekf = Ekf::new(&model, &model.parameter_values(), cfg.clone()).unwrap();
+    assert_eq!(
+        format!("{ekf:?}"),
+        format!("Ekf {{ n: 2, outputs: 1, config: {cfg:?}, .. }}")
+    );
+    assert_eq!(ekf.name(), "ekf");
+    // The online observer reports the inner filter's name.
+    let obs = Observer::from_observer(Box::new(ekf), 1, 1, OnlineConfig::default());
+    assert!(format!("{obs:?}").contains("observer: \"ekf\""), "{obs:?}");
+}
+
+/// A resumed EKF starts from the checkpoint's estimate (`x̂` is read back from the state, not
+/// left at `x̂(0)`), and continues bit for bit.
+#[test]
+fn a_resumed_ekf_continues_from_the_checkpoint_s_estimate() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(
+        vec![0.5, -0.2],
+        vec![1.0, 2.0],
+        vec![0.01, 0.02],
+        vec![0.05],
+    );
+    let make =
+        || Observer::from_observer(ekf_of(&model, cfg.clone()), 1, 1, OnlineConfig::default());
+    let sig = |k: usize| {
+        let t = k as f64 * 0.01;
+        (t, [(0.7 * t).sin()], [(1.3 * t).cos()])
+    };
+    let mut a = make();
+    for k in 0..50 {
+        let (t, u, y) = sig(k);
+        a.update(t, &u, &y).unwrap();
+    }
+    let c = a.checkpoint();
+    assert_eq!(c.observer, "ekf");
+    let mut b = make();
+    b.resume(&c).unwrap();
+    assert_ne!(a.x_hat(), &[0.5, -0.2][..]);
+    assert_eq!(a.x_hat(), &c.state[..2]);
+    assert_eq!(b.x_hat(), a.x_hat());
+    for k in 50..100 {
+        let (t, u, y) = sig(k);
+        a.update(t, &u, &y).unwrap();
+        b.update(t, &u, &y).unwrap();
+    }
+    assert_eq!(a.state(), b.state());
+}
+
+/// An EKF whose innovation covariance `H P Hᵀ + R` is not positive definite (`P11 = −10`,
+/// `R = 1`) says so and poisons `P`; a healthy one reports no failure, before and after
+/// an update.
+#[test]
+fn an_innovation_covariance_that_is_not_positive_definite_is_named() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    let mut ekf = Ekf::new(&model, &model.parameter_values(), cfg).unwrap();
+    let mut st = [0.0; 6];
+    ekf.init(&mut st);
+    assert_eq!(st, [0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+    assert_eq!(ekf.failure(), None);
+    ekf.at_sample(0.0, &[0.0], &[0.5], &mut st);
+    assert_eq!(ekf.failure(), None);
+    // The textbook update from P = I, R = 1, y = 0.5: K = (1/2, 0), x̂ = (1/4, 0).
+    // (Through the Cholesky factor √2: equal to rounding.)
+    assert!((st[0] - 0.25).abs() < 1e-15 && st[1] == 0.0, "{st:?}");
+    let mut st = [0.0, 0.0, -10.0, 0.0, 0.0, 1.0];
+    ekf.at_sample(0.0, &[0.0], &[0.5], &mut st);
+    assert_eq!(
+        ekf.failure(),
+        Some("the EKF's innovation covariance H P Hᵀ + R is not positive definite")
+    );
+    assert!(st[2..].iter().all(|v| v.is_nan()));
+    ekf.init(&mut st);
+    assert_eq!(ekf.failure(), None);
+}
+
 #[test]
 fn bad_settings_are_refused() {
     let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
