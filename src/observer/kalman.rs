@@ -444,3 +444,70 @@ pub(crate) fn entry_name(filter: &str, n: usize, k: usize) -> String {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{Joseph, Sparse};
+    use nalgebra::DMatrix;
+
+    /// The Joseph form for a gain that is *not* the Kalman gain: then `W = K R − T Hᵀ` is
+    /// not zero and every term of `P⁺ = T + W Kᵀ` counts. Compared with the textbook
+    /// `(I − KH) P (I − KH)ᵀ + K R Kᵀ` computed densely by nalgebra, at a size of a `sized!`
+    /// arm (4, 2) and at one of the generic fallback (5, 3), `H` dense and sparse.
+    #[test]
+    fn the_joseph_update_is_the_textbook_form_for_any_gain() {
+        for (n, p) in [(4usize, 2usize), (5, 3)] {
+            // A symmetric positive definite P, an R, an arbitrary K, an H with zeros.
+            let a = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.1 + 0.05);
+            let pm = &a * a.transpose() + DMatrix::identity(n, n);
+            let r = DMatrix::from_fn(p, p, |i, j| if i == j { 0.3 + 0.1 * i as f64 } else { 0.0 });
+            let k = DMatrix::from_fn(n, p, |i, j| 0.2 * (i as f64 + 1.0) - 0.15 * j as f64);
+            for dense_h in [true, false] {
+                let h = DMatrix::from_fn(p, n, |i, j| {
+                    if dense_h || j % p == i {
+                        1.0 + 0.5 * i as f64 - 0.25 * j as f64
+                    } else {
+                        0.0
+                    }
+                });
+                let at: Vec<(usize, usize)> = (0..p)
+                    .flat_map(|i| (0..n).map(move |j| (i, j)))
+                    .filter(|&(i, j)| h[(i, j)] != 0.0)
+                    .collect();
+                let h_vals: Vec<f64> = at.iter().map(|&(i, j)| h[(i, j)]).collect();
+                let h_sp = Sparse::new(at);
+                let ikh = DMatrix::identity(n, n) - &k * &h;
+                let expected = &ikh * &pm * ikh.transpose() + &k * &r * k.transpose();
+                // Row-major inputs: P, K (n × p), Gᵀ = H P (p × n), R.
+                let row_major = |m: &DMatrix<f64>| -> Vec<f64> {
+                    (0..m.nrows())
+                        .flat_map(|i| (0..m.ncols()).map(move |j| (i, j)))
+                        .map(|(i, j)| m[(i, j)])
+                        .collect()
+                };
+                let mut got = row_major(&pm);
+                let gt = row_major(&(&h * &pm));
+                let mut joseph = Joseph::new(n, p);
+                joseph.update_sized(
+                    n,
+                    p,
+                    &mut got,
+                    &row_major(&k),
+                    &gt,
+                    &h_sp,
+                    &h_vals,
+                    &row_major(&r),
+                );
+                for i in 0..n {
+                    for j in 0..n {
+                        let (g, e) = (got[i * n + j], expected[(i, j)]);
+                        assert!(
+                            (g - e).abs() <= 1e-12 * (1.0 + e.abs()),
+                            "n = {n}, p = {p}, dense H = {dense_h}: P⁺[{i}][{j}] = {g}, textbook {e}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
