@@ -315,8 +315,8 @@ fn with_five_states_and_three_outputs_the_ukf_is_the_kalman_filter() {
     five_states_three_outputs(ukf_of);
 }
 
-#[test]
-fn the_ekf_names_itself_and_its_debug_its_sizes_and_settings() {
+/// The mass-spring-damper model of this file with one filter setting (`x̂(0)`, `P0`, `Q`, `R`).
+fn msd_with_config() -> (Model, KalmanConfig) {
     let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
     let cfg = KalmanConfig::new(
         vec![0.5, -0.2],
@@ -324,6 +324,12 @@ fn the_ekf_names_itself_and_its_debug_its_sizes_and_settings() {
         vec![0.01, 0.02],
         vec![0.05],
     );
+    (model, cfg)
+}
+
+#[test]
+fn the_ekf_names_itself_and_its_debug_its_sizes_and_settings() {
+    let (model, cfg) = msd_with_config();
     let ekf = Ekf::new(&model, &model.parameter_values(), cfg.clone()).unwrap();
     assert_eq!(
         format!("{ekf:?}"),
@@ -339,13 +345,7 @@ fn the_ekf_names_itself_and_its_debug_its_sizes_and_settings() {
 /// left at `x̂(0)`), and continues bit for bit.
 #[test]
 fn a_resumed_ekf_continues_from_the_checkpoint_s_estimate() {
-    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
-    let cfg = KalmanConfig::new(
-        vec![0.5, -0.2],
-        vec![1.0, 2.0],
-        vec![0.01, 0.02],
-        vec![0.05],
-    );
+    let (model, cfg) = msd_with_config();
     let make =
         || Observer::from_observer(ekf_of(&model, cfg.clone()), 1, 1, OnlineConfig::default());
     let sig = |k: usize| {
