@@ -80,23 +80,7 @@ impl Op {
 /// loads without dispatching).
 #[inline(always)]
 pub(crate) fn run(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64]) {
-    let regs = &mut regs[..ops.len()];
-    for i in start..ops.len() {
-        let r = |k: u32| regs[k as usize];
-        let v = match ops[i] {
-            Op::Load(k) => inputs[k as usize],
-            Op::Const(bits) => f64::from_bits(bits),
-            Op::Add(a, b) => r(a) + r(b),
-            Op::Sub(a, b) => r(a) - r(b),
-            Op::Mul(a, b) => r(a) * r(b),
-            Op::Div(a, b) => r(a) / r(b),
-            Op::Neg(a) => -r(a),
-            Op::Call1(f, a) => f.apply(&[r(a)]),
-            Op::Call2(f, a, b) => f.apply(&[r(a), r(b)]),
-            Op::Call3(f, a, b, c) => f.apply(&[r(a), r(b), r(c)]),
-        };
-        regs[i] = v;
-    }
+    run_in(ops, start, inputs, &mut regs[..ops.len()], |k| k as usize);
 }
 
 /// Registers of a tape of at most [`SMALL`] instructions, in a file of exactly that size.
@@ -108,8 +92,17 @@ pub(crate) const SMALL: usize = 256;
 #[inline(always)]
 pub(crate) fn run_small(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f64; SMALL]) {
     debug_assert!(ops.len() <= SMALL);
+    run_in(ops, start, inputs, regs, |k| k as usize % SMALL);
+}
+
+/// The interpreter of both: register `k` is `regs[at(k)]`.
+#[inline(always)]
+fn run_in<R>(ops: &[Op], start: usize, inputs: &[f64], regs: &mut R, at: impl Fn(u32) -> usize)
+where
+    R: std::ops::IndexMut<usize, Output = f64> + ?Sized,
+{
     for i in start..ops.len() {
-        let r = |k: u32| regs[k as usize % SMALL];
+        let r = |k: u32| regs[at(k)];
         let v = match ops[i] {
             Op::Load(k) => inputs[k as usize],
             Op::Const(bits) => f64::from_bits(bits),
@@ -122,6 +115,6 @@ pub(crate) fn run_small(ops: &[Op], start: usize, inputs: &[f64], regs: &mut [f6
             Op::Call2(f, a, b) => f.apply(&[r(a), r(b)]),
             Op::Call3(f, a, b, c) => f.apply(&[r(a), r(b), r(c)]),
         };
-        regs[i % SMALL] = v;
+        regs[at(i as u32)] = v;
     }
 }
