@@ -1356,3 +1356,89 @@ fn a_w_entry_that_is_nowhere_finite_is_not_verified() {
     assert!(!v.verified);
     assert_eq!(v.points, 0);
 }
+
+/// A printed row whose terms cancel symbolically but are nowhere finite numerically
+/// (`W₁₂ = −s`, `L₁ = y + s·y` with `s = sqrt(−1 − y²)`, and `z₂ = x2 = y`): the check along the flow
+/// accepts no point, so it cannot confirm any row, and `gpebo check` must not call the
+/// proposal correct on the symbolic verdict alone: it is a disagreement, with the flow's
+/// "no point" named. (`check.rs`: `flow.points > 0` → `>=` accepted it.)
+#[test]
+fn a_proposal_the_flow_check_cannot_evaluate_anywhere_is_a_disagreement() {
+    use gpebo::immersion::check::check_proposed;
+    let text = PENDULUM_PROPOSED.replace("SIGN", "-1").replace(
+        "W = [['0','0','0','0'],",
+        "W = [['0','-sqrt(-1 - y^2)','0','0'],",
+    );
+    let text = text.replace("L = ['y',", "L = ['y + sqrt(-1 - y^2)*y',");
+    let m = parse_model("p.toml", Arc::new(text)).unwrap();
+    let err = check_proposed(&m, &Options::default()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("disagree") && msg.contains("no point"),
+        "{msg}"
+    );
+}
+
+/// `ẋ1 = x2, ẋ2 = −x1 + a·exp(k·x1), y = x2`: the coordinate `exp(k x1)` of a diode-like
+/// term. At the drawn points `ẋ2` reaches 10¹¹ while `ẋ1` stays below 1.5, and `exp(k x1)`
+/// changes by `e^(k/20)` over a first step of 0.05.
+fn stiff_exponential(k: u32) -> Model {
+    model_of(
+        "stiff.toml",
+        &format!(
+            "name='stiff'\nstates=['x1','x2']\noutputs=['y']\nparameters={{a=1}}\n\
+             [dynamics]\nx1='x2'\nx2='-x1 + a*exp({k}*x1)'\n[output]\ny='x2'\n"
+        ),
+    )
+}
+
+/// The check along the flow takes each group of states of similar speed with its own step,
+/// and a smaller first step where the tableau's error is large: before, one step for all
+/// made `x1`'s share of the derivative round-off (a false disagreement for k = 20 … 100:
+/// "row 1 (x1): d/dt z = −1.195587e0 along the flow, W z + L = −1.195256e0"), and for
+/// k ≥ 200 the step 0.05 left a relative residual of 1 inside the tolerance.
+#[test]
+fn a_stiff_exponential_coordinate_is_verified_by_both_checks() {
+    for k in [5, 20, 40, 100, 200, 400] {
+        let m = stiff_exponential(k);
+        let d = design(&m, &Options::default()).unwrap_or_else(|e| panic!("k = {k}: {e}"));
+        let f = verify_along_flow(&m, &d.immersion.z, &d.immersion.w, &d.immersion.l, 64, 1);
+        assert!(f.verified, "k = {k}: {}", f.summary(&|_| String::new()));
+        assert_eq!(f.points, 64, "k = {k}");
+        assert!(
+            f.relative_residual < 1e-10,
+            "k = {k}: {:e}",
+            f.relative_residual
+        );
+        let v = verify_identity(&m, &d.immersion, &d.regression, 64, 1);
+        assert!(v.verified, "k = {k}: {}", v.summary());
+    }
+}
+
+/// The same models with the exponential's row of `W` 1 % off: caught at every k, with the
+/// relative residual of a 1 % error (5e-3 of the two sides' sum), not lost in the tolerance.
+#[test]
+fn a_one_percent_error_in_a_stiff_row_is_caught() {
+    for k in [20, 100, 400] {
+        let m = stiff_exponential(k);
+        let d = design(&m, &Options::default()).unwrap();
+        let im = &d.immersion;
+        let r =
+            im.z.iter()
+                .position(|e| e.to_text(&m.symbols).starts_with("exp("))
+                .unwrap();
+        let off = m.parse_expr("101/100").unwrap();
+        let mut w = im.w.clone();
+        for e in &mut w[r] {
+            *e = e.mul(&off).unwrap();
+        }
+        let f = verify_along_flow(&m, &im.z, &w, &im.l, 64, 1);
+        assert!(!f.verified, "k = {k}");
+        assert_eq!(f.failed_rows, [r], "k = {k}");
+        assert!(
+            (f.relative_residual - 0.005).abs() < 1e-4,
+            "k = {k}: {:e}",
+            f.relative_residual
+        );
+    }
+}

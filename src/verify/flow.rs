@@ -14,6 +14,11 @@ use crate::expr::Expr;
 use crate::immersion::verify::Sampler;
 use crate::model::Model;
 
+/// First steps tried at most per point and group of states (each `STEP_SHRINK` times the
+/// last), while some row's error estimate is above its share of the tolerance.
+pub const STEP_TRIES: usize = 4;
+/// See [`STEP_TRIES`].
+pub const STEP_SHRINK: f64 = 16.0;
 /// Ratio between successive steps of the tableau.
 const CON: f64 = 1.4;
 /// Columns of the tableau (steps `h0, h0/1.4, …`).
@@ -125,6 +130,36 @@ pub fn ridders(h0: f64, plus: &[f64], minus: &[f64]) -> (f64, f64) {
     (best, err)
 }
 
+/// States whose speeds `|f_i|` lie within this factor of their group's fastest share one
+/// step (the slowest then moves by ≥ 0.05/`SPEED_SPREAD`, far above its rounding).
+pub const SPEED_SPREAD: f64 = 1e3;
+
+/// The flow `v` split into groups of states of similar speed: for each group, its first step
+/// `h0 = 0.05 / (its largest |v_i|)` (no state moves by more than 0.05, and states are
+/// drawn at least 0.2 from 0) and `v` restricted to it (zeros elsewhere). Every state with
+/// `v_i ≠ 0` is in exactly one group; when all speeds lie within [`SPEED_SPREAD`] of each
+/// other there is one group, `v` itself; when the flow is zero, one group with `h0 = 1`.
+pub fn speed_groups(v: &[f64]) -> Vec<(f64, Vec<f64>)> {
+    let mut left: Vec<usize> = (0..v.len()).filter(|&i| v[i] != 0.0).collect();
+    if left.is_empty() {
+        return vec![(1.0, v.to_vec())];
+    }
+    let mut groups = Vec::new();
+    while !left.is_empty() {
+        let top = left.iter().fold(0.0f64, |m, &i| m.max(v[i].abs()));
+        let (here, rest): (Vec<usize>, Vec<usize>) = left
+            .iter()
+            .partition(|&&i| v[i].abs() * SPEED_SPREAD >= top);
+        let mut dir = vec![0.0; v.len()];
+        for &i in &here {
+            dir[i] = v[i];
+        }
+        groups.push((0.05 / top, dir));
+        left = rest;
+    }
+    groups
+}
+
 /// Sets the states to `x + s·v` and the outputs to `h(x + s·v, u)`.
 fn shift(model: &Model, base: &[f64], v: &[f64], s: f64, out: &mut [f64]) {
     out.copy_from_slice(base);
@@ -194,34 +229,57 @@ pub fn verify_along_flow(
         shifted.resize(base.len(), f64::NAN);
         let v: Vec<f64> = model.dynamics.iter().map(|f| f.eval(&base)).collect();
         let zv: Vec<f64> = z.iter().map(|e| e.eval(&base)).collect();
-        if v.iter()
-            .chain(&zv)
-            .any(|a| !a.is_finite() || a.abs() > 1e12)
-        {
+        if v.iter().chain(&zv).any(|a| !a.is_finite()) {
             continue;
         }
-        let speed = v.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-        // States are drawn at least 0.2 from 0: the first step moves them by at most 0.05.
-        let h0 = if speed > 0.0 { 0.05 / speed } else { 1.0 };
-        let mut plus = vec![vec![0.0; NTAB]; nz];
-        let mut minus = vec![vec![0.0; NTAB]; nz];
-        let mut h = h0;
-        for i in 0..NTAB {
-            for (sign, table) in [(1.0, &mut plus), (-1.0, &mut minus)] {
-                shift(model, &base, &v, sign * h, &mut shifted);
-                for r in 0..nz {
-                    let g = z[r].eval(&shifted);
-                    if !g.is_finite() {
-                        continue 'points;
+        // Along each group of states of similar speed separately (the derivative along `f`
+        // is the sum of those along its parts): one step for all would be too small for
+        // the slow states to move by more than their rounding when one state is 10⁶ times
+        // faster, and their share of the derivative would be lost to it.
+        let mut along = vec![(0.0, 0.0); nz];
+        for (h0, dir) in speed_groups(&v) {
+            // Per row, the tableau with the smallest error estimate over up to STEP_TRIES
+            // first steps: a coordinate that changes by a large factor over the first
+            // step (`exp(200 x1)` moved by 0.05) needs a smaller one.
+            let mut best = vec![(f64::NAN, f64::INFINITY); nz];
+            let mut h0 = h0;
+            for _ in 0..STEP_TRIES {
+                let mut plus = vec![vec![0.0; NTAB]; nz];
+                let mut minus = vec![vec![0.0; NTAB]; nz];
+                let mut h = h0;
+                for i in 0..NTAB {
+                    for (sign, table) in [(1.0, &mut plus), (-1.0, &mut minus)] {
+                        shift(model, &base, &dir, sign * h, &mut shifted);
+                        for r in 0..nz {
+                            let g = z[r].eval(&shifted);
+                            if !g.is_finite() {
+                                continue 'points;
+                            }
+                            table[r][i] = g;
+                        }
                     }
-                    table[r][i] = g;
+                    h /= CON;
                 }
+                for (r, b) in best.iter_mut().enumerate() {
+                    let (d, err) = ridders(h0, &plus[r], &minus[r]);
+                    if err < b.1 {
+                        *b = (d, err);
+                    }
+                }
+                if best
+                    .iter()
+                    .all(|&(d, err)| ERROR_FACTOR * err <= RELATIVE_FLOOR * d.abs())
+                {
+                    break;
+                }
+                h0 /= STEP_SHRINK;
             }
-            h /= CON;
+            for (a, b) in along.iter_mut().zip(&best) {
+                *a = (a.0 + b.0, a.1 + b.1);
+            }
         }
         let mut rows = Vec::with_capacity(nz);
-        for r in 0..nz {
-            let (d, err) = ridders(h0, &plus[r], &minus[r]);
+        for (r, &(d, err)) in along.iter().enumerate() {
             let mut affine = l[r].eval(&base);
             let mut scale = affine.abs() + d.abs();
             for c in 0..nz {
@@ -298,6 +356,36 @@ mod tests {
             );
             assert!((est - truth).abs() <= ERROR_FACTOR * err + 1e-12, "{err}");
         }
+    }
+
+    #[test]
+    fn speed_groups_split_states_of_different_speeds() {
+        // Within the spread: one group, the flow itself, h0 = 0.05 / max|v|.
+        assert_eq!(
+            speed_groups(&[1.0, -2.0, 0.0]),
+            [(0.025, vec![1.0, -2.0, 0.0])]
+        );
+        assert_eq!(speed_groups(&[1.0, -1e3]), [(0.05 / 1e3, vec![1.0, -1e3])]);
+        // Beyond it: the fast state alone first, then the slow ones; zeros in no group.
+        assert_eq!(
+            speed_groups(&[1.0, 1e6, 0.0, -2.0]),
+            [
+                (0.05 / 1e6, vec![0.0, 1e6, 0.0, 0.0]),
+                (0.025, vec![1.0, 0.0, 0.0, -2.0]),
+            ]
+        );
+        assert_eq!(
+            speed_groups(&[1.0, -1e3 * (1.0 + 1e-12)]),
+            [
+                (
+                    0.05 / (1e3 * (1.0 + 1e-12)),
+                    vec![0.0, -1e3 * (1.0 + 1e-12)]
+                ),
+                (0.05, vec![1.0, 0.0]),
+            ]
+        );
+        // No flow: one group with the unit step.
+        assert_eq!(speed_groups(&[0.0, 0.0]), [(1.0, vec![0.0, 0.0])]);
     }
 
     #[test]

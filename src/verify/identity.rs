@@ -267,7 +267,7 @@ pub fn verify_identity(
         attempts += 1;
         sampler.draw(&mut values);
         let zv: Vec<f64> = z.iter().map(|e| e.eval(&values)).collect();
-        if zv.iter().any(|a| !a.is_finite() || a.abs() > 1e12) {
+        if zv.iter().any(|a| !a.is_finite()) {
             continue;
         }
         let Some(phi) = integrate_phi(&w, &mut w_sampler, &mut w_values) else {
