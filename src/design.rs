@@ -1,5 +1,6 @@
 //! The whole design stage: model → immersion → GPEBO structure → regression, verified.
 
+use crate::expr::Expr;
 use crate::immersion::{self, Immersion, ImmersionError, Options};
 use crate::model::Model;
 use crate::observer::{reconstruction, Reconstruction, Structure};
@@ -22,6 +23,10 @@ pub struct Design {
     /// The independent check of the regression identity (direct evaluation, integrated
     /// `Φ`); it agrees with the regression's own verification or [`design`] fails.
     pub independent: IdentityVerification,
+    /// When `W` is constant and grows, and leaving the measured states' linear terms in `L`
+    /// ([`Options::measured_in_w`] off) gives another constant `W`: that `W`'s rate (the
+    /// largest real part of its eigenvalues), for the report to suggest it. `None` otherwise.
+    pub rate_with_measured_in_l: Option<f64>,
 }
 
 impl Design {
@@ -30,28 +35,7 @@ impl Design {
     /// `Φ = e^{Wt}` grows (positive) or decays. `None` when `W` depends on a signal, so its
     /// stability depends on the run (the paper's D5; `gpebo excitation` measures it).
     pub fn constant_w_rate(&self) -> Option<f64> {
-        let m = &self.model;
-        let w = &self.immersion.w;
-        let nz = w.len();
-        let params: Vec<_> = m.parameters.iter().map(|(s, _)| *s).collect();
-        let constant = w
-            .iter()
-            .flatten()
-            .all(|e| e.symbols().iter().all(|s| params.contains(s)));
-        if !constant || nz == 0 {
-            return None;
-        }
-        let values = m.parameter_values();
-        let mat = nalgebra::DMatrix::from_fn(nz, nz, |i, j| w[i][j].eval(&values));
-        if mat.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        let rate = mat
-            .complex_eigenvalues()
-            .iter()
-            .map(|l| l.re)
-            .fold(f64::NEG_INFINITY, f64::max);
-        rate.is_finite().then_some(rate)
+        constant_rate(&self.model, &self.immersion.w)
     }
 
     /// True when the immersion and the regression passed verification.
@@ -91,12 +75,50 @@ fn design_within_limits(model: &Model, opts: &Options) -> Result<Design, Immersi
             independent: independent.summary(),
         });
     }
-    Ok(Design {
+    let mut d = Design {
         model: model.clone(),
         immersion,
         structure,
         regression,
         reconstruction,
         independent,
-    })
+        rate_with_measured_in_l: None,
+    };
+    if opts.measured_in_w && d.constant_w_rate().is_some_and(|r| r > 0.0) {
+        let other = Options {
+            measured_in_w: false,
+            ..opts.clone()
+        };
+        if let Ok(im) = immersion::immerse(model, &other) {
+            if im.w != d.immersion.w {
+                d.rate_with_measured_in_l = constant_rate(model, &im.w);
+            }
+        }
+    }
+    Ok(d)
+}
+
+/// The largest real part of the eigenvalues of a `W` whose entries depend on parameters
+/// only; `None` when one depends on a signal or is not finite.
+fn constant_rate(m: &Model, w: &[Vec<Expr>]) -> Option<f64> {
+    let nz = w.len();
+    let params: Vec<_> = m.parameters.iter().map(|(s, _)| *s).collect();
+    let constant = w
+        .iter()
+        .flatten()
+        .all(|e| e.symbols().iter().all(|s| params.contains(s)));
+    if !constant || nz == 0 {
+        return None;
+    }
+    let values = m.parameter_values();
+    let mat = nalgebra::DMatrix::from_fn(nz, nz, |i, j| w[i][j].eval(&values));
+    if mat.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let rate = mat
+        .complex_eigenvalues()
+        .iter()
+        .map(|l| l.re)
+        .fold(f64::NEG_INFINITY, f64::max);
+    rate.is_finite().then_some(rate)
 }

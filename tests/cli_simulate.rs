@@ -190,6 +190,113 @@ fn excitation_reports_ie_and_rank() {
     assert!(dir.path().join("excitation.png").exists());
 }
 
+/// The same Duffing oscillator with its measured state's linear term left in `L` (the
+/// output injection of `--measured-in-l` / `[design] measured_in_l = true`): `design` says so
+/// in its warning, the injected design has `W = [[0, 1], [0, −δ]]` and `L₂ = u − α y − β y³`,
+/// verified by both checks, and the 40 s loop that fails with the paper's form at 19.5 s
+/// reaches its end with `x̂` converged.
+#[test]
+fn an_output_injection_keeps_the_duffing_oscillators_phi_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_duffing(dir.path());
+    let model = dir.path().join("duffing.toml");
+    let o = gpebo()
+        .args(["design", model.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    assert!(
+        text.contains("an output injection: `--measured-in-l`")
+            && text.contains("W's largest real part is 0.0000, so Phi does not grow exponentially"),
+        "{text}"
+    );
+    let o = gpebo()
+        .args(["design", model.to_str().unwrap(), "--format", "json"])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rate = v["gpebo"]["constant_w_rate"].as_f64().unwrap();
+    assert!((rate - 0.861_187_420_807_834).abs() < 1e-12, "{rate}");
+    let injected = v["gpebo"]["rate_with_measured_in_l"].as_f64().unwrap();
+    assert!(injected.abs() < 1e-12, "{injected}");
+    let o = gpebo()
+        .args([
+            "design",
+            model.to_str().unwrap(),
+            "--measured-in-l",
+            "--format",
+            "json",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let text = v.to_string();
+    assert!(text.contains("u - alpha*y - beta*y^3"), "{text}");
+    // Injected, W's rate is that of [[0, 1], [0, −δ]], and no other design is suggested.
+    assert!(v["gpebo"]["constant_w_rate"].as_f64().unwrap().abs() < 1e-12);
+    assert!(
+        v["gpebo"]["rate_with_measured_in_l"].is_null(),
+        "{}",
+        v["gpebo"]
+    );
+    let o = gpebo()
+        .args(["design", model.to_str().unwrap(), "--measured-in-l"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("[ 0  -delta ]"), "{text}");
+    assert!(!text.contains("warning: W is constant"), "{text}");
+    assert_eq!(
+        text.matches("verified independently: yes").count(),
+        2,
+        "{text}"
+    );
+    let sc = dir.path().join("s.toml");
+    std::fs::write(
+        &sc,
+        "model = \"duffing.toml\"\n[design]\nmeasured_in_l = true\n[plant]\nx0 = [1.0, 0.0]\n\
+         [observer]\nxi0 = [0.0, 0.0]\n[estimator]\nkind = \"ls\"\ngamma = 10.0\nchi0 = 1.0\n\
+         f0 = 1.0\nk = 10.0\neta0 = 0.0\n[controller]\nu = '0.3*cos(1.2*t)'\n\
+         [simulation]\nt_end = 40.0\nmethod = \"rk4\"\ndt = 1e-3\nsample = 1e-2\n",
+    )
+    .unwrap();
+    let run = |file: &std::path::Path, out: &str| {
+        let o = gpebo()
+            .args(["simulate", file.to_str().unwrap(), "--no-plots", "--out"])
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+        )
+    };
+    let (code, out) = run(&sc, "inj");
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("reached t = 40 s"), "{out}");
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("inj").join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["success"], true, "{summary}");
+    let last = summary["state_error"]["last"].as_f64().unwrap();
+    assert!(last < 1e-6, "{summary}");
+    assert_eq!(summary["states"][1]["via"], "theta", "{summary}");
+    // The paper's form of the same loop stops with Φ grown.
+    let paper = dir.path().join("p.toml");
+    std::fs::write(
+        &paper,
+        std::fs::read_to_string(&sc)
+            .unwrap()
+            .replace("measured_in_l = true", "measured_in_l = false"),
+    )
+    .unwrap();
+    let (code, out) = run(&paper, "paper");
+    assert_eq!(code, Some(1), "{out}");
+}
+
 /// A textbook model whose W is constant and unstable (the double-well Duffing oscillator,
 /// W = [[0, 1], [1, -0.3]], eigenvalue (-0.3 + sqrt(4.09))/2 = 0.861): Φ = e^{Wt} grows, and
 /// the run that fails says so, with the rate, whatever signal blew up last.

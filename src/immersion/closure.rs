@@ -31,6 +31,11 @@ pub struct Options {
     /// Most terms one expression may have while designing (default
     /// [`crate::expr::limits::DEFAULT_MAX_TERMS`]).
     pub max_terms: usize,
+    /// Move the linear terms `c·y` of a state measured directly (`y = a·x_i`) from `L` into
+    /// `W` as `(c/a)·x_i`, as the paper writes them (Remark 4), the default. Off, they stay in
+    /// `L`: an output injection, `W − K C` and `L + K y` with `C z = y`, which changes `W`
+    /// (for a constant `W`, its eigenvalues) and keeps `ż = W z + L` exact on `y = h(x)`.
+    pub measured_in_w: bool,
 }
 
 impl Default for Options {
@@ -44,6 +49,7 @@ impl Default for Options {
             structured_regression: true,
             implied_relations: true,
             max_terms: crate::expr::limits::DEFAULT_MAX_TERMS,
+            measured_in_w: true,
         }
     }
 }
@@ -145,7 +151,9 @@ pub fn immerse(model: &Model, opts: &Options) -> Result<Immersion, ImmersionErro
         k += 1;
     }
     let nz = n + s.coords.len();
-    prefer_measured_states(&rewriter, &mut s.w, &mut s.l)?;
+    if opts.measured_in_w {
+        prefer_measured_states(&rewriter, &mut s.w, &mut s.l)?;
+    }
     let mut w = vec![vec![Expr::zero(); nz]; nz];
     for (i, row) in s.w.iter().enumerate() {
         for (j, e) in row {

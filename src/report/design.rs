@@ -294,11 +294,20 @@ fn growth_warning(d: &Design) -> Option<String> {
         .map(|e| e.eval(&d.model.parameter_values()).abs())
         .fold(0.0, f64::max);
     (rate > 1e-9 * scale.max(1e-300)).then(|| {
-        format!(
+        let mut s = format!(
             "warning: W is constant with an eigenvalue of real part {rate:.4} > 0: Phi = e^(W t) grows like e^({rate:.4} t), so psi is unbounded (the paper's condition D5 fails on every run); runs much longer than 1/{rate:.4} = {:.3} s risk a numerical failure (Phi passes 1e6 near t = {:.3} s)",
             1.0 / rate,
             (1e6f64).ln() / rate
-        )
+        );
+        if let Some(r) = d.rate_with_measured_in_l.filter(|r| *r < rate) {
+            let _ = write!(
+                s,
+                "; with the measured states' linear terms left in L (an output injection: `--measured-in-l`, or `measured_in_l = true` in a scenario's [design]) W's largest real part is {:.4}{}",
+                if r.abs() <= 1e-9 * scale.max(1e-300) { 0.0 } else { r },
+                if r <= 1e-9 * scale.max(1e-300) { ", so Phi does not grow exponentially" } else { "" }
+            );
+        }
+        s
     })
 }
 
@@ -388,6 +397,7 @@ pub fn design_json(d: &Design, full: bool) -> Value {
             "theta_for_state": d.reconstruction.theta_needed,
             "estimated_coordinates": d.reconstruction.estimated_coordinates,
             "constant_w_rate": d.constant_w_rate(),
+            "rate_with_measured_in_l": d.rate_with_measured_in_l,
             "growth_warning": growth_warning(d),
         },
         "reconstruction": reconstruction_json(d),

@@ -70,6 +70,10 @@ pub struct RawDesign {
     /// Search from scratch instead of the model's `[proposed] phi`.
     #[serde(default)]
     pub ignore_proposed: bool,
+    /// Leave a measured state's linear terms in `L` (an output injection), see
+    /// [`crate::immersion::Options::measured_in_w`].
+    #[serde(default)]
+    pub measured_in_l: bool,
     /// Bound on extra coordinates.
     pub max_extra: Option<usize>,
     /// Bound on monomial degree.

@@ -1056,6 +1056,7 @@ fn design_options(file: &ScenarioFile) -> Options {
         max_degree: d.max_degree.unwrap_or(default.max_degree),
         structured_regression: d.structured_regression.unwrap_or(true),
         implied_relations: d.auto_relations.unwrap_or(true),
+        measured_in_w: !d.measured_in_l,
         ..default
     }
 }

@@ -363,6 +363,11 @@ pub struct ModelArgs {
     /// exp(a) exp(-a) = 1, a coordinate that is a product of others).
     #[arg(long)]
     pub no_auto_relations: bool,
+    /// Leave the linear terms c*y of a state measured directly (y = a*x_i) in L (an output
+    /// injection) instead of writing them into W as (c/a)*x_i, the paper's form; for a
+    /// constant W this moves its eigenvalues (`design` says when that would stop Phi's growth).
+    #[arg(long)]
+    pub measured_in_l: bool,
 }
 
 impl ModelArgs {
@@ -376,6 +381,7 @@ impl ModelArgs {
             structured_regression: !self.unstructured,
             implied_relations: !self.no_auto_relations,
             max_terms: self.max_terms,
+            measured_in_w: !self.measured_in_l,
         }
     }
 }
