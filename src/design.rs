@@ -115,10 +115,92 @@ fn constant_rate(m: &Model, w: &[Vec<Expr>]) -> Option<f64> {
     if mat.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    let rate = mat
-        .complex_eigenvalues()
-        .iter()
-        .map(|l| l.re)
-        .fold(f64::NEG_INFINITY, f64::max);
+    // A bounded Schur iteration (30 sweeps per eigenvalue, LAPACK's budget): the unbounded
+    // one of `complex_eigenvalues` ran for minutes on an 80-state chain, whose eigenvalues
+    // all have modulus 1 (nalgebra's QR has no exceptional shifts). Without convergence, the
+    // rate from the growth of `e^{Wt}` itself.
+    let rate = match nalgebra::linalg::Schur::try_new(mat.clone(), f64::EPSILON, 30 * nz) {
+        Some(schur) => schur
+            .complex_eigenvalues()
+            .iter()
+            .map(|l| l.re)
+            .fold(f64::NEG_INFINITY, f64::max),
+        None => rate_by_squaring(mat)?,
+    };
     rate.is_finite().then_some(rate)
+}
+
+/// `lim ln‖e^{Wt}‖ / t`, the largest real part of `W`'s eigenvalues, from `e^{Wh}` (its
+/// Taylor series, `h‖W‖ ≤ 1/2`) squared 60 times, each square scaled back to a largest entry
+/// of 1 with the logarithm of the scale kept: at `t = h·2⁶⁰` a Jordan block's polynomial
+/// factor is below 1e-15 of the rate.
+fn rate_by_squaring(w: nalgebra::DMatrix<f64>) -> Option<f64> {
+    let n = w.nrows();
+    let norm = w.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
+    if norm == 0.0 {
+        return Some(0.0);
+    }
+    let h = 0.5 / norm;
+    let a = w * h;
+    let mut term = nalgebra::DMatrix::<f64>::identity(n, n);
+    let mut e = term.clone();
+    for k in 1..40 {
+        term = &term * &a / k as f64;
+        e += &term;
+        if term.amax() <= f64::EPSILON * 1e-3 {
+            break;
+        }
+    }
+    let (mut log_scale, mut t) = (0.0, h);
+    for _ in 0..60 {
+        e = &e * &e;
+        t *= 2.0;
+        let s = e.amax();
+        if !(s.is_finite() && s > 0.0) {
+            return None;
+        }
+        e /= s;
+        log_scale = 2.0 * log_scale + s.ln();
+    }
+    Some(log_scale / t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rate_by_squaring;
+    use nalgebra::DMatrix;
+
+    /// Against eigenvalues known by hand: diagonal, a rotation (modulus 1, real part 0), a
+    /// Jordan block (its polynomial factor does not count), a decaying pair, zero, and the
+    /// 80-state chain `ẋ_i = x_{i+1}`, `ẋ_80 = −x1` whose eigenvalues are the 80th roots of
+    /// −1 (largest real part cos(π/80)), on which the unbounded Schur iteration ran for minutes.
+    #[test]
+    fn rate_by_squaring_is_the_largest_real_part() {
+        let cases: Vec<(DMatrix<f64>, f64)> = vec![
+            (DMatrix::from_row_slice(2, 2, &[-0.3, 0.0, 0.0, 0.7]), 0.7),
+            (DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, 0.0]), 0.0),
+            (DMatrix::from_row_slice(2, 2, &[0.5, 1.0, 0.0, 0.5]), 0.5),
+            (
+                DMatrix::from_row_slice(2, 2, &[-1.0, 3.0, -3.0, -1.0]),
+                -1.0,
+            ),
+            (DMatrix::zeros(3, 3), 0.0),
+            (
+                DMatrix::from_fn(80, 80, |i, j| {
+                    if j == i + 1 {
+                        1.0
+                    } else if i == 79 && j == 0 {
+                        -1.0
+                    } else {
+                        0.0
+                    }
+                }),
+                (std::f64::consts::PI / 80.0).cos(),
+            ),
+        ];
+        for (w, want) in cases {
+            let got = rate_by_squaring(w.clone()).unwrap();
+            assert!((got - want).abs() < 1e-12, "{got} vs {want} for {w}");
+        }
+    }
 }
