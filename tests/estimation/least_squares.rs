@@ -150,3 +150,77 @@ fn derivative_matches_the_formulas_with_several_equations() {
         assert!((ds[m + 3] + chi * z).abs() < 1e-14, "{norm:?} z");
     }
 }
+
+/// The accessors return the configuration and decode the state layout
+/// `[η̂ (m) | F packed (m(m+1)/2) | z]`, the entries are named after it, and the warm-start
+/// memory of the spectral norm goes through the estimator (p = 2, m = 3, f0 = 0.5 so that
+/// `F(0) = 2 I`, whose largest eigenvalue is exactly 2).
+#[test]
+fn accessors_layout_entry_names_and_memory() {
+    let eta0 = vec![0.1, -0.2, 0.3];
+    let mut est =
+        LeastSquares::try_new(2, LeastSquaresConfig::new(2.5, 1.5, 0.5, eta0.clone())).unwrap();
+    assert_eq!((est.p(), est.m()), (2, 3));
+    assert_eq!((est.gamma(), est.f0(), est.k()), (2.5, 0.5, 2.0));
+    assert_eq!(est.eta0(), &eta0[..]);
+
+    // A state with distinct entries: 0, 1, …, 9.
+    let s: Vec<f64> = (0..10).map(f64::from).collect();
+    assert_eq!(est.state_dim(), 10);
+    assert_eq!(est.eta_hat(&s), &[0.0, 1.0, 2.0]);
+    assert_eq!(est.f_packed(&s), &[3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+    assert_eq!(est.z(&s), 9.0);
+
+    let names: Vec<String> = (0..10).map(|k| est.entry_name(k)).collect();
+    assert_eq!(names[0], "η̂1 (the estimate of entry 1 of G(θ))");
+    assert_eq!(names[2], "η̂3 (the estimate of entry 3 of G(θ))");
+    assert_eq!(names[3], "F[1,1] (an entry of the least-squares gain F)");
+    assert_eq!(names[4], "F[1,2] (an entry of the least-squares gain F)");
+    assert_eq!(names[6], "F[2,2] (an entry of the least-squares gain F)");
+    assert_eq!(names[8], "F[3,3] (an entry of the least-squares gain F)");
+    assert_eq!(
+        names[9],
+        "z (the forgetting state of the least-squares gain)"
+    );
+
+    // Before any derivative: no warm start (NaN) and the smallest margin.
+    let mut mem = Vec::new();
+    est.memory(&mut mem);
+    assert_eq!(mem.len(), 2);
+    assert!(mem[0].is_nan());
+    // One derivative at F(0) = 2 I: λ_max = 2 is remembered.
+    let mut s0 = vec![0.0; 10];
+    est.init(&mut s0);
+    let mut ds = vec![0.0; 10];
+    est.derivative(&s0, &[0.0, 0.0], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0], &mut ds);
+    let mut mem = Vec::new();
+    est.memory(&mut mem);
+    assert_eq!(mem.len(), 2);
+    assert_eq!(mem[0], 2.0);
+    // Restored into a fresh estimator, the memory is the reduction's.
+    let mut other =
+        LeastSquares::try_new(2, LeastSquaresConfig::new(2.5, 1.5, 0.5, eta0.clone())).unwrap();
+    other.set_memory(&[1.25, 0.125]);
+    let mut back = Vec::new();
+    other.tridiagonal().memory(&mut back);
+    assert_eq!(back, [1.25, 0.125]);
+    // Forgetting through the mutable access clears it again.
+    other.tridiagonal_mut().forget();
+    let mut back = Vec::new();
+    other.memory(&mut back);
+    assert!(back[0].is_nan());
+}
+
+/// A derivative buffer one entry short of `m + m(m+1)/2 + 1` is refused by the size check
+/// before anything is computed (in builds with debug assertions; without them the write of
+/// `z'` is out of bounds).
+#[cfg(debug_assertions)]
+#[test]
+#[should_panic(expected = "s.len() >= n && ds.len() >= n")]
+fn a_derivative_buffer_one_entry_short_is_refused() {
+    let mut est = ls(MatrixNorm::Spectral);
+    let mut s = vec![0.0; est.state_dim()];
+    est.init(&mut s);
+    let mut ds = vec![0.0; est.state_dim() - 1];
+    est.derivative(&s, &[1.0], &[1.0, 0.5, -0.5], &mut ds);
+}
