@@ -297,3 +297,44 @@ fn warm_start_is_cheap_accurate_and_restorable() {
     assert!(per(w) < per(c), "warm {w:?} vs cold {c:?}");
     assert_eq!(w.cold_starts, 1, "{w:?}");
 }
+
+/// A diagonal matrix is already tridiagonal (every Householder reflector is the identity):
+/// the reduction returns its diagonal exactly and a zero off-diagonal, also with entries
+/// 10³⁵⁰ apart (with the largest entry inside [2⁻⁴⁰⁰, 2⁴⁰⁰] nothing is scaled, and scaling
+/// by it would flush `1e-250` to zero) and next to an infinite
+/// entry (which must not trigger the scaling either: `0.1 · 2⁻¹⁰²³` is subnormal and loses
+/// bits).
+#[test]
+fn a_diagonal_matrix_is_its_own_tridiagonal_form_exactly() {
+    let cases: [&[f64]; 3] = [
+        &[1e100, 1e-250, 1.0, -3.0e-200],
+        &[f64::INFINITY, 0.1, 1.0],
+        &[0.1, -0.7, f64::INFINITY, 0.3, 1.0 / 3.0],
+    ];
+    for d in cases {
+        let m = d.len();
+        let mut f = vec![0.0; m * m];
+        for i in 0..m {
+            f[i * m + i] = d[i];
+        }
+        let mut tri = Tridiagonal::new(m);
+        tri.reduce(&f);
+        assert_eq!(tri.diagonal(), d);
+        assert!(tri.off_diagonal().iter().all(|&b| b == 0.0), "{d:?}");
+    }
+}
+
+/// The reflector follows LAPACK's `dlarfg` sign convention, `H x = −sign(x0) μ e₁` with
+/// `sign(0) = +1`, also when the entry `x0` next to the diagonal is exactly zero. By hand:
+/// for `F = [[1, 0, 2], [0, 3, 0], [2, 0, 5]]`, `x = (0, 2)`, `μ = 2`, `v = (2, 2)`,
+/// `τ = 1/4`, `H = [[0, −1], [−1, 0]]` swaps the trailing block `diag(3, 5)`: `T` has the
+/// diagonal `(1, 5, 3)` and the off-diagonal `(−2, 0)`, every step exact in binary.
+/// (The other sign would give an equally valid `T` with `+2`: it only fixes the convention.)
+#[test]
+fn the_reflector_sign_follows_dlarfg_when_the_leading_entry_is_zero() {
+    let f = [1.0, 0.0, 2.0, 0.0, 3.0, 0.0, 2.0, 0.0, 5.0];
+    let mut tri = Tridiagonal::new(3);
+    tri.reduce(&f);
+    assert_eq!(tri.diagonal(), &[1.0, 5.0, 3.0]);
+    assert_eq!(tri.off_diagonal(), &[-2.0, 0.0]);
+}
