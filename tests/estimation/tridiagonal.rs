@@ -338,3 +338,22 @@ fn the_reflector_sign_follows_dlarfg_when_the_leading_entry_is_zero() {
     assert_eq!(tri.diagonal(), &[1.0, 5.0, 3.0]);
     assert_eq!(tri.off_diagonal(), &[-2.0, 0.0]);
 }
+
+/// A 1 × 1 matrix and the zero matrix need no iteration: `λ_max` is the entry (0), exactly,
+/// with no Laguerre step and no cold start counted, also on a second call.
+#[test]
+fn one_by_one_and_zero_matrices_need_no_laguerre_step() {
+    for (m, f) in [(1, vec![0.3]), (1, vec![-2.5]), (4, vec![0.0; 16])] {
+        let mut tri = Tridiagonal::new(m);
+        tri.reduce(&f);
+        let want = if m == 1 { f[0] } else { 0.0 };
+        assert_eq!(tri.max_eigenvalue(), want);
+        assert_eq!(tri.max_eigenvalue(), want);
+        let st = tri.stats();
+        assert_eq!(
+            (st.eigenvalue_calls, st.laguerre_steps, st.cold_starts),
+            (2, 0, 0),
+            "m = {m}"
+        );
+    }
+}
