@@ -357,3 +357,23 @@ fn one_by_one_and_zero_matrices_need_no_laguerre_step() {
         );
     }
 }
+
+/// A warm start that lands exactly on the Gershgorin bound is the bound itself, not a start
+/// to widen: `diag(0.75, 0.25)` leaves `λ_max = 0.75` and the smallest margin `16 ε`; then
+/// for `diag(g, 0.25)` with `g = 0.75 + 24·2⁻⁵³` (no scaling: ‖T‖∞ = g < 1) the warm start
+/// `0.75 + 16 ε g` rounds to `g`, the bound and the eigenvalue: one evaluation, no cold
+/// start.
+#[test]
+fn a_warm_start_on_the_gershgorin_bound_is_not_widened() {
+    let mut tri = Tridiagonal::new(2);
+    tri.reduce(&[0.75, 0.0, 0.0, 0.25]);
+    assert_eq!(tri.max_eigenvalue(), 0.75);
+    let g = 0.75 + 24.0 * 2f64.powi(-53);
+    assert_eq!(0.75 + 16.0 * f64::EPSILON * g, g);
+    let before = tri.stats();
+    tri.reduce(&[g, 0.0, 0.0, 0.25]);
+    assert_eq!(tri.max_eigenvalue(), g);
+    let st = tri.stats();
+    assert_eq!(st.laguerre_steps - before.laguerre_steps, 1, "{st:?}");
+    assert_eq!(st.cold_starts, before.cold_starts, "{st:?}");
+}
