@@ -931,3 +931,105 @@ fn the_square_root_prediction_survives_a_coarse_step() {
         b[x2_hat]
     );
 }
+
+/// Every entry of an EKF's state is named: `x̂` first, then `P` row-major, `Pi_j` for the
+/// entry at `(i − 1) n + j − 1` after `x̂` (1-based `i`, `j`), at two and three states.
+#[test]
+fn the_ekf_names_every_entry_of_its_state() {
+    let (model, cfg) = msd_with_config();
+    let ekf = Ekf::new(&model, &model.parameter_values(), cfg).unwrap();
+    let names: Vec<String> = (0..6).map(|k| ekf.entry_name(k)).collect();
+    assert_eq!(names[0], "x1_hat (the EKF's estimate)");
+    assert_eq!(names[1], "x2_hat (the EKF's estimate)");
+    assert_eq!(names[2], "P1_1 (entry (1, 1) of the EKF's covariance P)");
+    assert_eq!(names[3], "P1_2 (entry (1, 2) of the EKF's covariance P)");
+    assert_eq!(names[4], "P2_1 (entry (2, 1) of the EKF's covariance P)");
+    assert_eq!(names[5], "P2_2 (entry (2, 2) of the EKF's covariance P)");
+    let chain = Model::from_toml_str(
+        r#"
+name = "chain"
+states = ["x1", "x2", "x3"]
+outputs = ["y"]
+[dynamics]
+x1 = 'x2'
+x2 = 'x3'
+x3 = '-x1'
+[output]
+y = 'x1'
+"#,
+        "chain.toml",
+    )
+    .unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 3], vec![1.0; 3], vec![0.0; 3], vec![1.0]);
+    let ekf = Ekf::new(&chain, &chain.parameter_values(), cfg).unwrap();
+    assert_eq!(ekf.entry_name(2), "x3_hat (the EKF's estimate)");
+    let short = |k: usize| ekf.entry_name(k).split(' ').next().unwrap().to_string();
+    let want = [
+        "P1_1", "P1_2", "P1_3", "P2_1", "P2_2", "P2_3", "P3_1", "P3_2", "P3_3",
+    ];
+    for (k, w) in (3..12).zip(want) {
+        assert_eq!(short(k), w, "entry {k}");
+    }
+}
+
+/// The settings' signs: `Q` may be zero but not negative, `R` and `P0` must be positive,
+/// every value finite; each refusal names the setting and what it must be.
+#[test]
+fn each_setting_s_sign_and_finiteness_is_checked() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let v = model.parameter_values();
+    let e = |x0: Vec<f64>, p0: Vec<f64>, q: Vec<f64>, r: Vec<f64>| {
+        let cfg = KalmanConfig::new(x0, p0, q, r);
+        let ekf = Ekf::new(&model, &v, cfg.clone()).map(|_| ());
+        let ukf = Ukf::new(&model, &v, cfg, SigmaPoints::default()).map(|_| ());
+        let (a, b) = (
+            ekf.map_err(|e| e.to_string()),
+            ukf.map_err(|e| e.to_string()),
+        );
+        assert_eq!(a, b, "the EKF and the UKF check alike");
+        a
+    };
+    let ok = (vec![-3.0, 4.0], vec![1.0, 2.0], vec![0.0, 0.5], vec![0.1]);
+    assert_eq!(
+        e(ok.0.clone(), ok.1.clone(), ok.2.clone(), ok.3.clone()),
+        Ok(())
+    );
+    assert_eq!(
+        e(ok.0.clone(), ok.1.clone(), vec![0.0, -1.0], ok.3.clone()),
+        Err("Q must be non-negative, got -1".into())
+    );
+    assert_eq!(
+        e(ok.0.clone(), ok.1.clone(), ok.2.clone(), vec![0.0]),
+        Err("R must be positive, got 0".into())
+    );
+    assert_eq!(
+        e(ok.0.clone(), ok.1.clone(), ok.2.clone(), vec![-0.5]),
+        Err("R must be positive, got -0.5".into())
+    );
+    assert_eq!(
+        e(ok.0.clone(), vec![1.0, -2.0], ok.2.clone(), ok.3.clone()),
+        Err("P0 must be positive, got -2".into())
+    );
+    assert_eq!(
+        e(
+            vec![0.0, f64::INFINITY],
+            ok.1.clone(),
+            ok.2.clone(),
+            ok.3.clone()
+        ),
+        Err("x0_hat contains inf".into())
+    );
+    assert_eq!(
+        e(
+            ok.0.clone(),
+            ok.1.clone(),
+            vec![f64::NAN, 0.0],
+            ok.3.clone()
+        ),
+        Err("Q contains NaN".into())
+    );
+    assert_eq!(
+        e(ok.0.clone(), ok.1.clone(), ok.2.clone(), vec![0.1, 0.1]),
+        Err("R has 2 entries, expected 1".into())
+    );
+}

@@ -2,7 +2,7 @@
 //! observer; checkpoints resume bit for bit; bad samples are refused with the reason; a
 //! scenario built in code runs exactly as the same scenario from a file.
 
-use gpebo::observer::{Checkpoint, Hold, Observer, OnlineConfig, UpdateError};
+use gpebo::observer::{Checkpoint, Hold, Observer, OnlineConfig, StepMethod, UpdateError};
 use gpebo::simulation::{run, Columns, Recorder, Scenario, ScenarioFile};
 use gpebo::{design, EstimatorConfig, Options};
 use std::path::Path;
@@ -247,4 +247,214 @@ fn x0_hat_starts_the_gpebo_from_an_estimate() {
         Ok(_) => panic!("accepted an observer with neither xi0 nor x0_hat"),
     };
     assert_eq!(e, "[observer] needs xi0 or x0_hat");
+}
+
+/// What one call of [`Probe::derivative`] was given.
+#[derive(Clone, Debug, PartialEq)]
+struct Call {
+    t: f64,
+    u: f64,
+    y: f64,
+    s: f64,
+}
+
+/// A scalar observer `ṡ = λ s + u + y` that records every call of its flow, so that the
+/// driver's steps (times, held or interpolated signals, stage states) can be compared with
+/// values derived by hand. `x̂ = s`, set by `estimate`; its parameters are `(λ, s₀)`.
+struct Probe {
+    lambda: f64,
+    s0: f64,
+    x: [f64; 1],
+    theta: [f64; 2],
+    calls: std::sync::Arc<std::sync::Mutex<Vec<Call>>>,
+}
+
+impl gpebo::StateObserver for Probe {
+    fn name(&self) -> &'static str {
+        "probe"
+    }
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn init(&mut self, s: &mut [f64]) {
+        s[0] = self.s0;
+    }
+    fn estimate(&mut self, _t: f64, _u: &[f64], _y: &[f64], s: &[f64]) {
+        self.x[0] = s[0];
+    }
+    fn prepares(&self) -> bool {
+        false
+    }
+    fn derivative(&mut self, t: f64, u: &[f64], y: &[f64], s: &[f64], ds: &mut [f64]) {
+        let mut calls = self.calls.lock().unwrap();
+        // A wrong step count (an interval cut into endless steps) fails here, not by hanging.
+        assert!(
+            calls.len() < 1000,
+            "more flow evaluations than any test here makes"
+        );
+        calls.push(Call {
+            t,
+            u: u[0],
+            y: y[0],
+            s: s[0],
+        });
+        ds[0] = self.lambda * s[0] + u[0] + y[0];
+    }
+    fn x_hat(&self) -> &[f64] {
+        &self.x
+    }
+    fn parameters(&self) -> &[f64] {
+        &self.theta
+    }
+}
+
+type Calls = std::sync::Arc<std::sync::Mutex<Vec<Call>>>;
+
+fn probe(lambda: f64, s0: f64, cfg: OnlineConfig) -> (Observer, Calls) {
+    let calls = Calls::default();
+    let p = Probe {
+        lambda,
+        s0,
+        x: [f64::NAN],
+        theta: [lambda, s0],
+        calls: calls.clone(),
+    };
+    (Observer::from_observer(Box::new(p), 1, 1, cfg), calls)
+}
+
+/// `R(z) = 1 + z + z²/2 + z³/6 + z⁴/24`, the growth of one classical RK4 step on `ṡ = λ s`
+/// (`z = hλ`); on `ṡ = λ s + c` one step maps `s` to `R s + (R − 1) c / λ`.
+fn rk4_growth(z: f64) -> f64 {
+    1.0 + z + z * z / 2.0 + z * z * z / 6.0 + z * z * z * z / 24.0
+}
+
+/// Euler with a zero-order hold: one step per interval, `s₁ = s₀ + h (λ s₀ + u₀ + y₀)`, with
+/// the flow evaluated once, at the interval's start and with the earlier sample's signals.
+#[test]
+fn an_euler_step_is_one_evaluation_with_the_earlier_sample() {
+    let cfg = OnlineConfig::default().method(StepMethod::Euler);
+    let (mut obs, calls) = probe(-0.5, 2.0, cfg);
+    obs.update(1.0, &[3.0], &[0.25]).unwrap();
+    assert!(
+        calls.lock().unwrap().is_empty(),
+        "the first sample only sets the time"
+    );
+    assert_eq!(obs.x_hat(), &[2.0]);
+    obs.update(1.5, &[-7.0], &[9.0]).unwrap();
+    assert_eq!(
+        *calls.lock().unwrap(),
+        vec![Call {
+            t: 1.0,
+            u: 3.0,
+            y: 0.25,
+            s: 2.0
+        }]
+    );
+    // 2 + 0.5 (−1 + 3 + 0.25) = 3.125, exact in binary.
+    assert_eq!(obs.state(), &[3.125]);
+    assert_eq!(obs.x_hat(), &[3.125]);
+    assert_eq!(obs.time(), Some(1.5));
+    // The driven observer's parameters, as it gives them.
+    assert_eq!(obs.theta_hat(), &[-0.5, 2.0]);
+}
+
+/// RK4 with a zero-order hold: the stages at `a`, `a + h/2`, `a + h/2`, `a + h`, from
+/// `s`, `s + h/2 k₁`, `s + h/2 k₂`, `s + h k₃`, and one step is `R(hλ) s + (R − 1) c / λ`.
+#[test]
+fn an_rk4_step_has_the_classical_stages_and_growth() {
+    let (lambda, s0, c) = (-0.8, 1.5, 0.75 + 0.5);
+    let (mut obs, calls) = probe(lambda, s0, OnlineConfig::default());
+    obs.update(2.0, &[0.75], &[0.5]).unwrap();
+    let h = 0.25;
+    obs.update(2.0 + h, &[100.0], &[-100.0]).unwrap();
+    let got = calls.lock().unwrap().clone();
+    assert_eq!(got.len(), 4);
+    // Times and held signals.
+    let times: Vec<f64> = got.iter().map(|c| c.t).collect();
+    assert_eq!(times, [2.0, 2.125, 2.125, 2.25]);
+    assert!(got.iter().all(|c| c.u == 0.75 && c.y == 0.5), "{got:?}");
+    // Stage states, each from the previous stage's slope (by hand).
+    let k1 = lambda * s0 + c;
+    let s2 = s0 + h / 2.0 * k1;
+    let k2 = lambda * s2 + c;
+    let s3 = s0 + h / 2.0 * k2;
+    let k3 = lambda * s3 + c;
+    let s4 = s0 + h * k3;
+    for (g, want) in got.iter().zip([s0, s2, s3, s4]) {
+        assert!((g.s - want).abs() < 1e-15, "{got:?}");
+    }
+    let r = rk4_growth(h * lambda);
+    let want = r * s0 + (r - 1.0) * c / lambda;
+    assert!(
+        (obs.state()[0] - want).abs() < 1e-14,
+        "{} {want}",
+        obs.state()[0]
+    );
+    assert_eq!(obs.x_hat(), obs.state());
+}
+
+/// A longest step splits an interval into equal steps (`⌈Δt / h⌉`); a linear hold
+/// interpolates both signals at each stage's time; a longest step that is not a positive
+/// number means one step per interval.
+#[test]
+fn steps_split_the_interval_and_a_linear_hold_interpolates() {
+    // [2, 5] with steps of at most 1.5: two steps of 1.5, stage times 2, 2.75, 2.75, 3.5,
+    // 3.5, 4.25, 4.25, 5; u from 4 to 10, y from 1 to −2 over the interval.
+    let cfg = OnlineConfig::default()
+        .hold(Hold::Linear)
+        .max_step(Some(1.5));
+    let (mut obs, calls) = probe(0.0, 0.0, cfg);
+    obs.update(2.0, &[4.0], &[1.0]).unwrap();
+    obs.update(5.0, &[10.0], &[-2.0]).unwrap();
+    let got = calls.lock().unwrap().clone();
+    let times: Vec<f64> = got.iter().map(|c| c.t).collect();
+    assert_eq!(times, [2.0, 2.75, 2.75, 3.5, 3.5, 4.25, 4.25, 5.0]);
+    let us: Vec<f64> = got.iter().map(|c| c.u).collect();
+    assert_eq!(us, [4.0, 5.5, 5.5, 7.0, 7.0, 8.5, 8.5, 10.0]);
+    let ys: Vec<f64> = got.iter().map(|c| c.y).collect();
+    assert_eq!(ys, [1.0, 0.25, 0.25, -0.5, -0.5, -1.25, -1.25, -2.0]);
+    // ṡ = u + y = 5 + (t − 2) is linear: RK4 (Simpson) integrates it exactly,
+    // ∫₂⁵ = 3 (5 + 8) / 2 = 19.5.
+    assert!((obs.state()[0] - 19.5).abs() < 1e-14, "{:?}", obs.state());
+    // Without a usable longest step: one step over the interval.
+    for h in [
+        None,
+        Some(0.0),
+        Some(-1.0),
+        Some(f64::INFINITY),
+        Some(f64::NAN),
+    ] {
+        let cfg = OnlineConfig::default().hold(Hold::Linear).max_step(h);
+        let (mut obs, calls) = probe(0.0, 0.0, cfg);
+        obs.update(2.0, &[4.0], &[1.0]).unwrap();
+        obs.update(5.0, &[10.0], &[-2.0]).unwrap();
+        let times: Vec<f64> = calls.lock().unwrap().iter().map(|c| c.t).collect();
+        assert_eq!(times, [2.0, 3.5, 3.5, 5.0], "max_step {h:?}");
+        assert!((obs.state()[0] - 19.5).abs() < 1e-14, "{:?}", obs.state());
+    }
+}
+
+/// A sample with several non-finite entries is refused, and the first of them is named (the
+/// check counts none, one or more, not an odd number).
+#[test]
+fn a_sample_with_several_bad_entries_names_the_first() {
+    let p = Probe {
+        lambda: 0.0,
+        s0: 0.0,
+        x: [0.0],
+        theta: [0.0; 2],
+        calls: Calls::default(),
+    };
+    let mut obs = Observer::from_observer(Box::new(p), 3, 1, OnlineConfig::default());
+    let e = obs
+        .update(0.5, &[1.0, f64::NAN, f64::INFINITY], &[0.0])
+        .unwrap_err();
+    assert_eq!(e.to_string(), "u2 is NaN at t = 0.5");
+    let e = obs
+        .update(0.5, &[f64::NEG_INFINITY, f64::NAN, 2.0], &[0.0])
+        .unwrap_err();
+    assert_eq!(e.to_string(), "u1 is -inf at t = 0.5");
+    assert_eq!(obs.time(), None);
+    obs.update(0.5, &[1.0, 2.0, 3.0], &[0.0]).unwrap();
+    assert_eq!(obs.time(), Some(0.5));
 }

@@ -447,8 +447,111 @@ pub(crate) fn entry_name(filter: &str, n: usize, k: usize) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{Joseph, Sparse};
-    use nalgebra::DMatrix;
+    use super::{chol_solve, cholesky, Joseph, Sparse};
+    use nalgebra::{DMatrix, DVector};
+
+    /// A symmetric positive definite `p × p` matrix with every entry non-zero.
+    fn spd(p: usize) -> DMatrix<f64> {
+        let a = DMatrix::from_fn(p, p, |i, j| ((i * 5 + j * 3) % 7) as f64 * 0.3 - 0.8);
+        &a * a.transpose() + DMatrix::from_diagonal_element(p, p, 0.5)
+    }
+
+    fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+        (0..m.nrows())
+            .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+            .collect()
+    }
+
+    /// The in-place Cholesky factor is nalgebra's (lower, zeros above the diagonal), and
+    /// `chol_solve` solves `A z = b` as nalgebra's LU does, at sizes 1 to 5.
+    #[test]
+    fn the_cholesky_factor_and_its_solve_are_the_textbook_ones() {
+        for p in 1..=5 {
+            let a = spd(p);
+            let want = a.clone().cholesky().unwrap().l();
+            let mut l = vec![f64::NAN; p * p];
+            assert!(cholesky(&row_major(&a), p, &mut l));
+            for i in 0..p {
+                for j in 0..p {
+                    let (g, e) = (l[i * p + j], want[(i, j)]);
+                    assert!(
+                        (g - e).abs() <= 1e-13 * (1.0 + e.abs()),
+                        "p = {p}: L[{i}][{j}] = {g}, want {e}"
+                    );
+                }
+            }
+            let b = DVector::from_fn(p, |i, _| 1.0 - 0.7 * i as f64);
+            let z = a.clone().lu().solve(&b).unwrap();
+            let mut got: Vec<f64> = b.iter().copied().collect();
+            chol_solve(&l, p, &mut got);
+            for i in 0..p {
+                assert!(
+                    (got[i] - z[i]).abs() <= 1e-12 * (1.0 + z[i].abs()),
+                    "p = {p}: z[{i}] = {}, want {}",
+                    got[i],
+                    z[i]
+                );
+            }
+        }
+    }
+
+    /// A matrix that is not positive definite, or not finite, has no factor: a negative or
+    /// zero pivot (singular, positive semi-definite), first or later, and an infinite one.
+    #[test]
+    fn a_matrix_that_is_not_positive_definite_has_no_cholesky_factor() {
+        let mut l = vec![0.0; 4];
+        // Pivots 4 and 1 − 1 = 0: positive semi-definite, singular.
+        assert!(!cholesky(&[4.0, 2.0, 2.0, 1.0], 2, &mut l));
+        // Pivots 4 and 1 − 4 < 0.
+        assert!(!cholesky(&[4.0, 4.0, 4.0, 1.0], 2, &mut l));
+        assert!(!cholesky(&[-1.0, 0.0, 0.0, 1.0], 2, &mut l));
+        assert!(!cholesky(&[0.0, 0.0, 0.0, 1.0], 2, &mut l));
+        assert!(!cholesky(&[f64::INFINITY, 0.0, 0.0, 1.0], 2, &mut l));
+        assert!(!cholesky(&[1.0, 0.0, 0.0, f64::NAN], 2, &mut l));
+        // Pivots 4 and 1 − 0.25 = 0.75.
+        assert!(cholesky(&[4.0, 1.0, 1.0, 1.0], 2, &mut l));
+        assert_eq!(&l[..3], &[2.0, 0.0, 0.5]);
+        assert!((l[3] - 0.75f64.sqrt()).abs() < 1e-15);
+    }
+
+    /// `Sparse::mul` is the dense product `A B` (nalgebra) for `A` with zeros left out,
+    /// `Sparse::dense` keeps every entry.
+    #[test]
+    fn the_sparse_product_is_the_dense_one() {
+        for (m, k, c) in [(2usize, 3usize, 2usize), (3, 2, 4), (1, 4, 3)] {
+            let a = DMatrix::from_fn(m, k, |i, j| {
+                if (i + 2 * j) % 3 == 0 {
+                    0.0
+                } else {
+                    1.0 + i as f64 - 0.5 * j as f64
+                }
+            });
+            let b = DMatrix::from_fn(k, c, |i, j| 0.25 * i as f64 - 0.4 * j as f64 + 0.1);
+            let want = &a * &b;
+            let at: Vec<(usize, usize)> = (0..m)
+                .flat_map(|i| (0..k).map(move |j| (i, j)))
+                .filter(|&(i, j)| a[(i, j)] != 0.0)
+                .collect();
+            let vals: Vec<f64> = at.iter().map(|&(i, j)| a[(i, j)]).collect();
+            let mut out = vec![f64::NAN; m * c];
+            Sparse::new(at).mul(&vals, &row_major(&b), &mut out, c);
+            let mut dense_out = vec![f64::NAN; m * c];
+            Sparse::dense(m, k).mul(&row_major(&a), &row_major(&b), &mut dense_out, c);
+            for i in 0..m {
+                for j in 0..c {
+                    let e = want[(i, j)];
+                    assert!(
+                        (out[i * c + j] - e).abs() < 1e-14,
+                        "({m}, {k}, {c}) [{i}][{j}]"
+                    );
+                    assert!(
+                        (dense_out[i * c + j] - e).abs() < 1e-14,
+                        "dense ({m}, {k}, {c}) [{i}][{j}]"
+                    );
+                }
+            }
+        }
+    }
 
     /// The Joseph form for a gain that is *not* the Kalman gain: then `W = K R − T Hᵀ` is
     /// not zero and every term of `P⁺ = T + W Kᵀ` counts. Compared with the textbook
