@@ -1033,3 +1033,48 @@ fn each_setting_s_sign_and_finiteness_is_checked() {
         Err("R has 2 entries, expected 1".into())
     );
 }
+
+/// A factor `A` whose diagonal is fine but with a non-finite entry elsewhere, or with a zero
+/// on its diagonal, is a covariance that stopped being positive definite: refused before any
+/// sigma point is formed, at a measurement (the state poisoned) and in the flow (the
+/// integration step's message), rather than failing later in the innovation covariance or
+/// dividing by the zero.
+#[test]
+fn a_factor_with_a_non_finite_entry_off_its_diagonal_is_refused() {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    let mut ukf = Ukf::new(
+        &model,
+        &model.parameter_values(),
+        cfg,
+        SigmaPoints::default(),
+    )
+    .unwrap();
+    let mut s = [0.1, 0.2, 1.0, 0.0, f64::NAN, 1.0];
+    ukf.at_sample(0.0, &[0.0], &[0.5], &mut s);
+    assert!(s.iter().all(|v| v.is_nan()), "{s:?}");
+    assert_eq!(
+        ukf.failure(),
+        Some("the UKF's covariance P stopped being positive definite")
+    );
+    let mut s0 = [0.0; 6];
+    ukf.init(&mut s0);
+    let mut ds = [0.0; 6];
+    let s = [0.1, 0.2, 1.0, f64::INFINITY, 0.5, 1.0];
+    ukf.derivative(0.0, &[0.0], &[0.0], &s, &mut ds);
+    assert!(ds.iter().all(|v| v.is_nan()), "{ds:?}");
+    let coarse = Some("in an integration step too coarse for it (try a smaller dt), the UKF's covariance P stopped being positive definite");
+    assert_eq!(ukf.failure(), coarse);
+    // A zero on the diagonal, every entry finite: a singular P, refused in the flow too.
+    ukf.init(&mut s0);
+    let mut ds = [0.0; 6];
+    ukf.derivative(
+        0.0,
+        &[0.0],
+        &[0.0],
+        &[0.1, 0.2, 1.0, 0.0, 2.0, 0.0],
+        &mut ds,
+    );
+    assert!(ds.iter().all(|v| v.is_nan()), "{ds:?}");
+    assert_eq!(ukf.failure(), coarse);
+}
