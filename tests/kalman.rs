@@ -587,15 +587,7 @@ fn the_ukf_reproduces_an_independent_reference_on_van_der_pol() {
 
 #[test]
 fn a_covariance_that_is_not_positive_definite_is_named() {
-    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
-    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
-    let mut ukf = Ukf::new(
-        &model,
-        &model.parameter_values(),
-        cfg,
-        SigmaPoints::default(),
-    )
-    .unwrap();
+    let mut ukf = msd_ukf();
     assert_eq!(ukf.failure(), None);
     // The state holds A (P = AAᵀ): a zero on its diagonal is a singular P.
     let mut s = [0.1, 0.2, 1.0, 0.0, 2.0, 0.0];
@@ -872,15 +864,7 @@ fn a_covariance_that_stops_being_positive_definite_stops_the_run_with_the_time()
     }
     assert!(s.failure.unwrap().contains("x1_hat (the UKF's estimate)"));
     // A factor A that is singular when the measurement comes: the update says P.
-    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
-    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
-    let mut ukf = Ukf::new(
-        &model,
-        &model.parameter_values(),
-        cfg,
-        SigmaPoints::default(),
-    )
-    .unwrap();
+    let mut ukf = msd_ukf();
     let mut st = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0];
     ukf.at_sample(0.0, &[0.0], &[0.5], &mut st);
     assert_eq!(
@@ -1041,15 +1025,7 @@ fn each_setting_s_sign_and_finiteness_is_checked() {
 /// dividing by the zero.
 #[test]
 fn a_factor_with_a_non_finite_entry_off_its_diagonal_is_refused() {
-    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
-    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
-    let mut ukf = Ukf::new(
-        &model,
-        &model.parameter_values(),
-        cfg,
-        SigmaPoints::default(),
-    )
-    .unwrap();
+    let mut ukf = msd_ukf();
     let mut s = [0.1, 0.2, 1.0, 0.0, f64::NAN, 1.0];
     ukf.at_sample(0.0, &[0.0], &[0.5], &mut s);
     assert!(s.iter().all(|v| v.is_nan()), "{s:?}");
@@ -1077,4 +1053,17 @@ fn a_factor_with_a_non_finite_entry_off_its_diagonal_is_refused() {
     );
     assert!(ds.iter().all(|v| v.is_nan()), "{ds:?}");
     assert_eq!(ukf.failure(), coarse);
+}
+
+/// The UKF of the mass-spring-damper with unit covariances, from zero.
+fn msd_ukf() -> Ukf {
+    let model = Model::from_toml_str(MODEL, "msd.toml").unwrap();
+    let cfg = KalmanConfig::new(vec![0.0; 2], vec![1.0; 2], vec![0.0; 2], vec![1.0]);
+    Ukf::new(
+        &model,
+        &model.parameter_values(),
+        cfg,
+        SigmaPoints::default(),
+    )
+    .unwrap()
 }

@@ -377,3 +377,19 @@ fn a_warm_start_on_the_gershgorin_bound_is_not_widened() {
     assert_eq!(st.laguerre_steps - before.laguerre_steps, 1, "{st:?}");
     assert_eq!(st.cold_starts, before.cold_starts, "{st:?}");
 }
+
+/// A warm start far below the new largest eigenvalue (0.25 remembered, 1 now) is widened
+/// until it reaches the Gershgorin bound, and that start counts as a cold one: the value is
+/// exact and `cold_starts` goes from 1 (the first call) to 2.
+#[test]
+fn a_warm_start_widened_to_the_gershgorin_bound_counts_as_cold() {
+    let mut tri = Tridiagonal::new(2);
+    tri.reduce(&[0.25, 0.0, 0.0, 0.125]);
+    assert_eq!(tri.max_eigenvalue(), 0.25);
+    assert_eq!(tri.stats().cold_starts, 1);
+    tri.reduce(&[1.0, 0.0, 0.0, 0.125]);
+    assert_eq!(tri.max_eigenvalue(), 1.0);
+    let st = tri.stats();
+    assert_eq!(st.cold_starts, 2, "{st:?}");
+    assert!(st.laguerre_steps > 10, "{st:?}");
+}
