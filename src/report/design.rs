@@ -293,7 +293,9 @@ fn growth_warning(d: &Design) -> Option<String> {
         .flatten()
         .map(|e| e.eval(&d.model.parameter_values()).abs())
         .fold(0.0, f64::max);
-    (rate > 1e-9 * scale.max(1e-300)).then(|| {
+    // Below this a real part is round-off of zero.
+    let roundoff = 1e-9 * scale.max(1e-300);
+    (rate > roundoff).then(|| {
         let mut s = format!(
             "warning: W is constant with an eigenvalue of real part {rate:.4} > 0: Phi = e^(W t) grows like e^({rate:.4} t), so psi is unbounded (the paper's condition D5 fails on every run); runs much longer than 1/{rate:.4} = {:.3} s risk a numerical failure (Phi passes 1e6 near t = {:.3} s)",
             1.0 / rate,
@@ -303,8 +305,8 @@ fn growth_warning(d: &Design) -> Option<String> {
             let _ = write!(
                 s,
                 "; with the measured states' linear terms left in L (an output injection: `--measured-in-l`, or `measured_in_l = true` in a scenario's [design]) W's largest real part is {:.4}{}",
-                if r.abs() <= 1e-9 * scale.max(1e-300) { 0.0 } else { r },
-                if r <= 1e-9 * scale.max(1e-300) { ", so Phi does not grow exponentially" } else { "" }
+                if r.abs() <= roundoff { 0.0 } else { r },
+                if r <= roundoff { ", so Phi does not grow exponentially" } else { "" }
             );
         }
         s
